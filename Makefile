@@ -1,0 +1,20 @@
+# The two commands: `make run` (the main job on the built-in default) and `make test`.
+# Both create or reuse .venv (pinned), build msg_defs into it and install the project first.
+PY := .venv/bin/python
+
+.PHONY: setup run test bench clean
+
+setup:
+	@./tools/setup_venv.sh
+
+run: setup
+	.venv/bin/motion-control run
+
+test: setup
+	$(PY) -m pytest -q test
+
+bench: setup
+	$(PY) benchmarks/run_all.py
+
+clean:
+	rm -rf build install log runs .pytest_cache .hypothesis

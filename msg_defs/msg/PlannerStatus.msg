@@ -1,0 +1,14 @@
+# Planner health, published with every planning cycle.
+
+std_msgs/Header header
+string planner               # trapezoid | optimizer
+string job_id
+float64 solve_time_s         # wall time of the last planning cycle
+float64 cost                 # optimizer cost (trapezoid: 0)
+float64 constraint_violation # worst required/available current ratio above 1 (0 when within limits)
+float32 horizon_fill         # fraction [0, 1] of the planner buffer that holds segments
+float64 planned_time_s       # job time covered by setpoints published so far, s
+float64 lead_s               # how far ahead of its start time the last chunk went out, s
+uint32 buffered_segments     # segments received but not yet turned into setpoints
+int64 last_trajectory_sequence  # newest TargetTrajectory chunk taken in (-1: none); ingest flow control
+uint32 setpoint_chunks       # SetpointChunk messages published in this job
