@@ -1,0 +1,69 @@
+# CoreXY FFF printer: 220 x 220 x 200 mm, NEMA17-class closed-loop steppers on every axis.
+# ros__parameters form, so any node takes it with --params-file; motion-control reads the same file.
+# Units are SI throughout (m, s, rad, kg, N, A, V, ohm, H).
+#
+# Sources and reasoning:
+# - Belts: GT2 20-tooth pulleys, 40 mm/rev would be common; this machine uses 16-tooth (32 mm/rev)
+#   as in the seed's printer (section 5.3.2), inverted (negative) as the seed's wiring is.
+# - Z: 8 mm/rev lead screw (T8x8), bed lifted against gravity. E: geared extruder, 7.5 mm of
+#   filament per motor revolution (3:1 on a 7.2 mm drive gear).
+# - Motors: a 40 mm NEMA17, 2.5 A class (datasheet class: 1.5 ohm, 3.0 mH, 0.42 N*m holding
+#   torque at 2.5 A gives kt about 0.17 N*m/A), 54 g*cm^2 rotor; ke = kt in SI units.
+# - Moving masses: X carries the toolhead (0.45 kg); Y carries the X gantry and toolhead (1.1 kg);
+#   the bed with its frame is 1.6 kg. Friction offsets are linear-rail class values.
+# - Trapezoid limits below are conservative hand-set values; issue 3 derives them from the models.
+/**:
+  ros__parameters:
+    machine:
+      name: corexy_printer
+      kinematics: corexy                # corexy | cartesian | linear
+      axis_names: [x, y, z, e]
+      actuator_names: [a, b, z, e]
+      # rad of actuator per m of axis travel. CoreXY: a = (x - y) r_a, b = (x + y) r_b.
+      rads_per_m: [-196.349540849, -196.349540849, 785.398163397, 837.758040957]
+      workspace_min_m: [0.0, 0.0, 0.0]
+      workspace_max_m: [0.22, 0.22, 0.20]
+      start_position_m: [0.0, 0.0, 0.0, 0.0]
+      limits:
+        max_velocity_m_s: [0.30, 0.30, 0.015, 0.08]
+        max_accel_m_s2: [3.0, 3.0, 0.3, 10.0]
+        actuator_max_velocity_rad_s: [110.0, 110.0, 60.0, 80.0]   # 0: no actuator limit
+        actuator_max_accel_rad_s2: [0.0, 0.0, 0.0, 0.0]
+        rapid_velocity_m_s: 0.30
+        junction_deviation_m: 0.00005
+        square_corner_velocity_m_s: 0.0   # > 0: Klipper's square_corner_velocity instead of junction_deviation_m
+      motors:                           # nominal: what the planner believes
+        resistance_ohm: [1.5, 1.5, 1.5, 1.5]
+        inductance_h: [0.0030, 0.0030, 0.0030, 0.0030]
+        pole_pairs: [50, 50, 50, 50]
+        ke_v_s_per_rad: [0.17, 0.17, 0.17, 0.17]
+        kt_nm_per_a: [0.17, 0.17, 0.17, 0.17]
+        kd_nm_s_per_rad: [0.00005, 0.00005, 0.00005, 0.00005]
+        coulomb_friction_nm: [0.004, 0.004, 0.004, 0.004]
+        rotor_inertia_kg_m2: [5.4e-6, 5.4e-6, 6.5e-6, 5.4e-6]   # Z adds the 8 mm screw and coupler
+        supply_voltage_v: [24.0, 24.0, 24.0, 24.0]
+        current_limit_a: [2.5, 2.5, 2.5, 2.5]
+      axes:
+        moving_mass_kg: [0.45, 1.1, 1.6, 0.0]
+        coulomb_friction_n: [2.0, 3.0, 4.0, 0.0]
+        viscous_friction_n_s_per_m: [2.0, 3.0, 20.0, 0.0]
+        gravity_m_s2: [0.0, 0.0, -9.81, 0.0]
+      # The simulator's "true" machine: differs from the nominal model the way a real build does,
+      # so that fitting has something to find: kt 8% low (a weaker motor than its datasheet),
+      # axis friction 30% high (belt tension, rail preload), R 5% high (warm windings).
+      true_motors:
+        resistance_ohm: [1.575, 1.575, 1.575, 1.575]
+        inductance_h: [0.0030, 0.0030, 0.0030, 0.0030]
+        pole_pairs: [50, 50, 50, 50]
+        ke_v_s_per_rad: [0.1564, 0.1564, 0.1564, 0.1564]
+        kt_nm_per_a: [0.1564, 0.1564, 0.1564, 0.1564]
+        kd_nm_s_per_rad: [0.00005, 0.00005, 0.00005, 0.00005]
+        coulomb_friction_nm: [0.004, 0.004, 0.004, 0.004]
+        rotor_inertia_kg_m2: [5.4e-6, 5.4e-6, 6.5e-6, 5.4e-6]
+        supply_voltage_v: [24.0, 24.0, 24.0, 24.0]
+        current_limit_a: [2.5, 2.5, 2.5, 2.5]
+      true_axes:
+        moving_mass_kg: [0.45, 1.1, 1.6, 0.0]
+        coulomb_friction_n: [2.6, 3.9, 5.2, 0.0]
+        viscous_friction_n_s_per_m: [2.6, 3.9, 26.0, 0.0]
+        gravity_m_s2: [0.0, 0.0, -9.81, 0.0]

@@ -1,0 +1,234 @@
+"""Machine configuration: read a machine YAML (ros__parameters form) and validate every value.
+
+The same validation serves files (load_machine) and ROS parameters (machine_from_parameters),
+so a node refuses exactly what the CLI refuses, with the same reason.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from machine_models import kinematics
+from machine_models.params import AxisParams, KinematicParams, MotorParams
+
+PREFIX = "machine."
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing or invalid; the message names the key and the reason."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Trapezoid-planner limits: per axis, per actuator (0 = none) and for corners."""
+    max_velocity_m_s: np.ndarray
+    max_accel_m_s2: np.ndarray
+    actuator_max_velocity_rad_s: np.ndarray
+    actuator_max_accel_rad_s2: np.ndarray
+    rapid_velocity_m_s: float
+    junction_deviation_m: float
+    square_corner_velocity_m_s: float
+
+
+@dataclass(frozen=True)
+class MachineConfig:
+    name: str
+    kinematics: str
+    axis_names: tuple[str, ...]
+    actuator_names: tuple[str, ...]
+    rads_per_m: np.ndarray
+    kinematic_params: KinematicParams
+    workspace_min_m: np.ndarray   # x, y, z
+    workspace_max_m: np.ndarray
+    start_position_m: np.ndarray  # one per axis
+    limits: Limits
+    motors: MotorParams
+    axes: AxisParams
+    true_motors: MotorParams
+    true_axes: AxisParams
+    source: str = ""
+    parameters: Mapping[str, Any] = field(default_factory=dict, repr=False)
+
+    @property
+    def n_axes(self) -> int:
+        return len(self.axis_names)
+
+    @property
+    def n_actuators(self) -> int:
+        return len(self.actuator_names)
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested YAML mapping -> {'machine.limits.max_accel_m_s2': [...], ...} (ROS parameter names)."""
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(flatten(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def read_parameters_file(path: str) -> dict[str, Any]:
+    """All ros__parameters of a params file, flattened, merged over every node section."""
+    with open(path, encoding="utf-8") as stream:
+        document = yaml.safe_load(stream) or {}
+    if not isinstance(document, Mapping):
+        raise ConfigError(f"{path}: not a ros__parameters YAML file")
+    merged: dict[str, Any] = {}
+    for section in document.values():
+        if isinstance(section, Mapping) and isinstance(section.get("ros__parameters"), Mapping):
+            merged.update(flatten(section["ros__parameters"]))
+    if not merged:
+        raise ConfigError(f"{path}: no ros__parameters section")
+    return merged
+
+
+def machine_path(name_or_path: str) -> str:
+    """A machine given by file path, or by name from config/machines/."""
+    if os.path.isfile(name_or_path):
+        return name_or_path
+    from motion_control.paths import config_dir  # late: keeps machine_models free of the CLI
+    candidate = os.path.join(config_dir(), "machines", f"{name_or_path}.yaml")
+    if os.path.isfile(candidate):
+        return candidate
+    known = sorted(f[:-5] for f in os.listdir(os.path.join(config_dir(), "machines")) if f.endswith(".yaml"))
+    raise ConfigError(f"machine {name_or_path!r}: no such file or machine name (known: {', '.join(known)})")
+
+
+def load_machine(name_or_path: str) -> MachineConfig:
+    path = machine_path(name_or_path)
+    return machine_from_parameters(read_parameters_file(path), source=path)
+
+
+class _Reader:
+    """Klipper-style typed getters: every value is checked where it is read."""
+
+    def __init__(self, parameters: Mapping[str, Any]):
+        self.parameters = parameters
+
+    def raw(self, key: str) -> Any:
+        name = PREFIX + key
+        if name not in self.parameters:
+            raise ConfigError(f"{name}: missing")
+        return self.parameters[name]
+
+    def string(self, key: str, choices: tuple[str, ...] | None = None) -> str:
+        value = self.raw(key)
+        if not isinstance(value, str) or not value:
+            raise ConfigError(f"{PREFIX}{key}: must be a non-empty string, got {value!r}")
+        if choices and value not in choices:
+            raise ConfigError(f"{PREFIX}{key}: must be one of {', '.join(choices)}, got {value!r}")
+        return value
+
+    def names(self, key: str) -> tuple[str, ...]:
+        value = self.raw(key)
+        if not isinstance(value, (list, tuple)) or not value or not all(isinstance(v, str) and v for v in value):
+            raise ConfigError(f"{PREFIX}{key}: must be a list of names, got {value!r}")
+        if len(set(value)) != len(value):
+            raise ConfigError(f"{PREFIX}{key}: names must be unique, got {list(value)}")
+        return tuple(value)
+
+    def number(self, key: str, minimum: float | None = None, above: float | None = None) -> float:
+        return float(self._check(key, self.raw(key), minimum, above))
+
+    def numbers(self, key: str, length: int, minimum: float | None = None,
+                above: float | None = None) -> np.ndarray:
+        value = self.raw(key)
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{PREFIX}{key}: must be a list of {length} numbers, got {value!r}")
+        if len(value) != length:
+            raise ConfigError(f"{PREFIX}{key}: must hold {length} values, got {len(value)}")
+        return np.array([self._check(f"{key}[{i}]", v, minimum, above) for i, v in enumerate(value)])
+
+    @staticmethod
+    def _check(key: str, value: Any, minimum: float | None, above: float | None) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{PREFIX}{key}: must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{PREFIX}{key}: must be finite, got {value!r}")
+        if minimum is not None and value < minimum:
+            raise ConfigError(f"{PREFIX}{key}: must be >= {minimum:g}, got {value!r}")
+        if above is not None and value <= above:
+            raise ConfigError(f"{PREFIX}{key}: must be > {above:g}, got {value!r}")
+        return float(value)
+
+
+def _motors(read: _Reader, section: str, n: int) -> MotorParams:
+    def get(key, **bounds):
+        return read.numbers(f"{section}.{key}", n, **bounds)
+    return MotorParams(
+        resistance_ohm=get("resistance_ohm", above=0.0),
+        inductance_h=get("inductance_h", above=0.0),
+        pole_pairs=get("pole_pairs", minimum=1.0),
+        ke_v_s_per_rad=get("ke_v_s_per_rad", above=0.0),
+        kt_nm_per_a=get("kt_nm_per_a", above=0.0),
+        kd_nm_s_per_rad=get("kd_nm_s_per_rad", minimum=0.0),
+        coulomb_friction_nm=get("coulomb_friction_nm", minimum=0.0),
+        rotor_inertia_kg_m2=get("rotor_inertia_kg_m2", above=0.0),
+        supply_voltage_v=get("supply_voltage_v", above=0.0),
+        current_limit_a=get("current_limit_a", above=0.0),
+    )
+
+
+def _axes(read: _Reader, section: str, n: int) -> AxisParams:
+    def get(key, **bounds):
+        return read.numbers(f"{section}.{key}", n, **bounds)
+    return AxisParams(
+        moving_mass_kg=get("moving_mass_kg", minimum=0.0),
+        coulomb_friction_n=get("coulomb_friction_n", minimum=0.0),
+        viscous_friction_n_s_per_m=get("viscous_friction_n_s_per_m", minimum=0.0),
+        gravity_m_s2=get("gravity_m_s2"),
+    )
+
+
+def machine_from_parameters(parameters: Mapping[str, Any], source: str = "") -> MachineConfig:
+    """Validate flattened `machine.*` parameters into a MachineConfig (raises ConfigError)."""
+    read = _Reader(parameters)
+    kind = read.string("kinematics", kinematics.KINDS)
+    axis_names = read.names("axis_names")
+    actuator_names = read.names("actuator_names")
+    if tuple(axis_names[:3]) != ("x", "y", "z"):
+        raise ConfigError(f"{PREFIX}axis_names: must start with x, y, z, got {list(axis_names)}")
+    n_axes, n_act = len(axis_names), len(actuator_names)
+    rads_per_m = read.numbers("rads_per_m", n_act)
+    if np.any(rads_per_m == 0.0):
+        raise ConfigError(f"{PREFIX}rads_per_m: must be non-zero, got {rads_per_m.tolist()}")
+    matrix_values = read.raw("kinematics_matrix") if kind == "linear" else None
+    try:
+        matrix = kinematics.build_matrix(kind, rads_per_m, n_axes, matrix_values)
+    except ValueError as error:
+        raise ConfigError(f"{PREFIX}kinematics: {error}") from None
+
+    workspace_min = read.numbers("workspace_min_m", 3)
+    workspace_max = read.numbers("workspace_max_m", 3)
+    if np.any(workspace_max <= workspace_min):
+        raise ConfigError(f"{PREFIX}workspace_max_m: must exceed workspace_min_m on every axis")
+    start = read.numbers("start_position_m", n_axes)
+
+    limits = Limits(
+        max_velocity_m_s=read.numbers("limits.max_velocity_m_s", n_axes, above=0.0),
+        max_accel_m_s2=read.numbers("limits.max_accel_m_s2", n_axes, above=0.0),
+        actuator_max_velocity_rad_s=read.numbers("limits.actuator_max_velocity_rad_s", n_act, minimum=0.0),
+        actuator_max_accel_rad_s2=read.numbers("limits.actuator_max_accel_rad_s2", n_act, minimum=0.0),
+        rapid_velocity_m_s=read.number("limits.rapid_velocity_m_s", above=0.0),
+        junction_deviation_m=read.number("limits.junction_deviation_m", minimum=0.0),
+        square_corner_velocity_m_s=read.number("limits.square_corner_velocity_m_s", minimum=0.0),
+    )
+    return MachineConfig(
+        name=read.string("name"), kinematics=kind, axis_names=axis_names,
+        actuator_names=actuator_names, rads_per_m=rads_per_m,
+        kinematic_params=KinematicParams(matrix=matrix),
+        workspace_min_m=workspace_min, workspace_max_m=workspace_max, start_position_m=start,
+        limits=limits,
+        motors=_motors(read, "motors", n_act), axes=_axes(read, "axes", n_axes),
+        true_motors=_motors(read, "true_motors", n_act), true_axes=_axes(read, "true_axes", n_axes),
+        source=source,
+        parameters={k: v for k, v in parameters.items() if k.startswith(PREFIX)},
+    )

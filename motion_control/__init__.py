@@ -1,0 +1,1 @@
+"""motion_control: the command line, the run orchestration and ROS node support."""
