@@ -1,0 +1,40 @@
+"""`motion-control`: the stack's command line.
+
+Subcommands import their module only when chosen, so `check` and `plan` start without rclpy.
+"""
+from __future__ import annotations
+
+import sys
+
+COMMANDS = {
+    "run": ("motion_control.run_job", "main", "run a job through the ROS 2 node graph"),
+    "check": ("motion_planner.ingest.check", "main_check", "validate a job file"),
+    "plan": ("motion_planner.plan", "main_plan", "plan a job offline, without ROS"),
+    "echo": ("motion_control.echo", "main", "print a topic's messages as YAML (ros2 topic echo)"),
+    "bag-info": ("motion_control.bag_info", "main", "describe a recording (ros2 bag info)"),
+}
+
+
+def usage() -> str:
+    lines = ["usage: motion-control COMMAND [ARGS]", "", "commands:"]
+    lines += [f"  {name:<10} {help_text}" for name, (_, _, help_text) in COMMANDS.items()]
+    lines += ["", "motion-control COMMAND --help for a command's options"]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ("-h", "--help"):
+        print(usage())
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"motion-control: unknown command {name!r}\n\n{usage()}", file=sys.stderr)
+        return 2
+    module_name, function_name, _ = COMMANDS[name]
+    module = __import__(module_name, fromlist=[function_name])
+    return getattr(module, function_name)(rest)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

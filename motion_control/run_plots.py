@@ -1,0 +1,50 @@
+"""PNG plots of a run: speed along the path, and each actuator's position, velocity, acceleration."""
+from __future__ import annotations
+
+import os
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from motion_control.run_summary import SetpointSeries, axis_states  # noqa: E402
+
+
+def plot_speed(series: SetpointSeries, machine, path: str) -> str:
+    _, axis_velocity, _ = axis_states(series, machine)
+    speed = np.linalg.norm(axis_velocity[:, :3], axis=1)
+    figure, axes = plt.subplots(figsize=(10, 4))
+    axes.plot(series.time_s, speed * 1e3, linewidth=0.8)
+    axes.set_xlabel("time (s)")
+    axes.set_ylabel("speed along the path (mm/s)")
+    axes.set_title(f"{machine.name}: tool speed")
+    axes.grid(alpha=0.3)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return path
+
+
+def plot_actuators(series: SetpointSeries, path: str) -> str:
+    figure, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    rows = ((series.positions, "position (rad)"), (series.velocities, "velocity (rad/s)"),
+            (series.accelerations, "acceleration (rad/s^2)"))
+    for axis, (values, label) in zip(axes, rows):
+        for i, name in enumerate(series.actuator_names):
+            axis.plot(series.time_s, values[:, i], linewidth=0.8, label=name)
+        axis.set_ylabel(label)
+        axis.grid(alpha=0.3)
+    axes[0].legend(loc="upper right", ncol=len(series.actuator_names))
+    axes[-1].set_xlabel("time (s)")
+    figure.suptitle("actuator setpoints")
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return path
+
+
+def write_plots(series: SetpointSeries, machine, out_dir: str) -> list[str]:
+    return [plot_speed(series, machine, os.path.join(out_dir, "speed.png")),
+            plot_actuators(series, os.path.join(out_dir, "actuators.png"))]

@@ -1,0 +1,217 @@
+"""gcode_ingest: load a job, validate all of it, then stream it to the planner with flow control.
+
+Topics: publishes /job/trajectory (TargetTrajectory) and /job/status (JobStatus, latched);
+subscribes /planner/status (flow control, progress, completion) and /job/path (nav_msgs/Path,
+a job from points). Service: ~/load_job (LoadJob).
+
+Flow control: at most `window_chunks` chunks beyond the newest one the planner reports taken in
+(PlannerStatus.last_trajectory_sequence), so the planner is never starved and never flooded.
+"""
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+import rclpy
+from motion_control_msgs.msg import JobStatus, PlannerStatus, TargetTrajectory
+from motion_control_msgs.srv import LoadJob
+from nav_msgs.msg import Path
+from rclpy.node import Node
+
+from machine_models.config import ConfigError, load_machine
+from motion_control.ros import qos
+from motion_control.ros.diagnostics import ERROR, OK, DiagnosticsPublisher
+from motion_control.ros.parameters import ParamSpec, above, at_least, declare, within
+from motion_control.ros.spin import run
+from motion_planner import ingest
+from motion_planner.job_stream import chunks
+from motion_planner.trajectory_messages import to_message
+
+SPECS = [
+    ParamSpec("machine", "corexy_printer", "machine name (config/machines) or machine YAML path"),
+    ParamSpec("job", "", "job file to load at start-up ('' = wait for ~/load_job or /job/path)"),
+    ParamSpec("start", True, "start streaming a valid job as soon as it is loaded"),
+    ParamSpec("chunk_segments", 200, "segments per TargetTrajectory message", at_least(1)),
+    ParamSpec("window_chunks", 4, "chunks sent beyond the newest one the planner has taken in",
+              at_least(1)),
+    ParamSpec("chordal_tolerance_m", 2e-6, "arc linearisation tolerance, m", above(0.0)),
+    ParamSpec("current_scale", 1.0, "fraction of available motor current the planner may use",
+              within(0.0, 1.0)),
+    ParamSpec("didt_scale", 1.0, "fraction of available dI/dt the planner may use", within(0.0, 1.0)),
+    ParamSpec("path_feed_m_s", 0.05, "feed for jobs that arrive as nav_msgs/Path, m/s", above(0.0)),
+    ParamSpec("status_period_s", 0.5, "JobStatus and diagnostics period while running, s", above(0.0)),
+]
+
+
+def _machine_reason(values: dict) -> str | None:
+    try:
+        load_machine(values["machine"])
+    except (ConfigError, OSError) as error:
+        return f"machine: {error}"
+    return None
+
+
+class GcodeIngestNode(Node):
+    def __init__(self):
+        super().__init__("gcode_ingest")
+        self.values = declare(self, SPECS, extra_check=_machine_reason)
+        self.machine = load_machine(self.values["machine"])
+        self.trajectory_publisher = self.create_publisher(TargetTrajectory, "/job/trajectory", qos.TRAJECTORY)
+        self.status_publisher = self.create_publisher(JobStatus, "/job/status", qos.LATCHED)
+        self.create_subscription(PlannerStatus, "/planner/status", self._on_planner_status, qos.STATUS)
+        self.create_subscription(Path, "/job/path", self._on_path, qos.TRAJECTORY)
+        self.create_service(LoadJob, "~/load_job", self._on_load_job)
+        self.diagnostics = DiagnosticsPublisher(self)
+        self.status = JobStatus(state=JobStatus.IDLE)
+        self.stream = None
+        self.sent_sequence = -1
+        self.acked_sequence = -1
+        self.last_status_time = 0.0
+        self.create_timer(0.01, self._pump)
+        self._publish_status()
+        if self.values["job"]:
+            self.load_file(self.values["job"], self.values["start"])
+
+    # --- loading -------------------------------------------------------------------------
+    def _options(self) -> ingest.IngestOptions:
+        return ingest.IngestOptions(chordal_tolerance_m=self.values["chordal_tolerance_m"],
+                                    current_scale=self.values["current_scale"],
+                                    didt_scale=self.values["didt_scale"])
+
+    def load_file(self, path: str, start: bool) -> JobStatus:
+        if self.status.state == JobStatus.RUNNING:
+            return self._refuse(f"job {self.status.job_id} is running")
+        job_id = f"{os.path.splitext(os.path.basename(path))[0]}-{int(time.time())}"
+        self.status = JobStatus(job_id=job_id, source=path)
+        try:
+            result = ingest.validate_job(path, self.machine, self._options())
+        except OSError as error:
+            return self._fail(f"cannot read {path}: {error.strerror or error}")
+        self.status.total_lines = result.line_count
+        self.status.path_length_m = float(result.path_length_m)
+        self.status.errors = [str(e) for e in result.errors]
+        if not result.ok:
+            return self._fail(f"{len(result.errors)} error(s) in {path}; nothing was run")
+        self.get_logger().info(f"job {job_id}: {path} valid, {result.move_count} moves, "
+                               f"{result.path_length_m:.3f} m")
+        moves = ingest.iter_moves(path, self.machine, self._options())
+        return self._loaded(moves, start)
+
+    def load_points(self, positions: np.ndarray, source: str) -> JobStatus:
+        if self.status.state == JobStatus.RUNNING:
+            return self._refuse(f"job {self.status.job_id} is running")
+        self.status = JobStatus(job_id=f"path-{int(time.time())}", source=source)
+        try:
+            moves = ingest.moves_from_points(positions, self.values["path_feed_m_s"], self.machine,
+                                             self._options())
+        except ingest.JobError as error:
+            self.status.errors = [str(e) for e in error.errors]
+            return self._fail(f"{len(error.errors)} error(s) in {source}; nothing was run")
+        self.status.path_length_m = float(sum(float(np.sum(b.xyz_length())) for b in moves))
+        return self._loaded(iter(moves), start=True)
+
+    def _loaded(self, moves, start: bool) -> JobStatus:
+        self.status.state = JobStatus.LOADED
+        self.pending_moves = moves
+        self.stream = None
+        if start:
+            self._start()
+        self._publish_status()
+        return self.status
+
+    def _start(self) -> None:
+        self.stream = chunks(self.pending_moves, self.values["chunk_segments"])
+        self.sent_sequence = -1
+        self.acked_sequence = -1
+        self.status.state = JobStatus.RUNNING
+
+    def _refuse(self, reason: str) -> JobStatus:
+        refused = JobStatus(state=JobStatus.FAILED, reason=reason)
+        self.get_logger().warning(f"load refused: {reason}")
+        return refused
+
+    def _fail(self, reason: str) -> JobStatus:
+        self.status.state = JobStatus.FAILED
+        self.status.reason = reason
+        self.stream = None
+        self.get_logger().error(f"job {self.status.job_id} failed: {reason}")
+        for error in self.status.errors[:20]:
+            self.get_logger().error(f"  {error}")
+        self._publish_status()
+        return self.status
+
+    # --- ROS callbacks ---------------------------------------------------------------------
+    def _on_load_job(self, request, response):
+        status = self.load_file(request.path, request.start)
+        response.accepted = status.state in (JobStatus.LOADED, JobStatus.RUNNING)
+        response.job_id = status.job_id if response.accepted else ""
+        response.message = status.reason or f"job {status.job_id} {'running' if request.start else 'loaded'}"
+        response.errors = list(status.errors)
+        return response
+
+    def _on_path(self, message: Path) -> None:
+        positions = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z]
+                              for p in message.poses])
+        self.load_points(positions, source="/job/path")
+
+    def _on_planner_status(self, message: PlannerStatus) -> None:
+        if message.job_id != self.status.job_id or self.status.state != JobStatus.RUNNING:
+            return
+        self.acked_sequence = max(self.acked_sequence, message.last_trajectory_sequence)
+        self.status.current_line = message.executing_line
+        if self.status.total_lines:
+            self.status.progress = min(1.0, message.executing_line / self.status.total_lines)
+        if message.error:
+            self._fail(f"planner: {message.error}")
+        elif message.job_finished:
+            self.status.state = JobStatus.DONE
+            self.status.progress = 1.0
+            self.get_logger().info(f"job {self.status.job_id} done")
+            self._publish_status()
+
+    # --- streaming -------------------------------------------------------------------------
+    def _pump(self) -> None:
+        if self.stream is not None:
+            self._send_window()
+        now = time.monotonic()
+        if now - self.last_status_time >= self.values["status_period_s"]:
+            self._publish_status()
+
+    def _send_window(self) -> None:
+        while self.sent_sequence < self.acked_sequence + self.values["window_chunks"]:
+            try:
+                chunk = next(self.stream)
+            except StopIteration:
+                self.stream = None
+                return
+            except ingest.JobError as error:  # validated already; only a file changed under us
+                self.status.errors = [str(e) for e in error.errors]
+                self._fail("the job file changed while running")
+                return
+            message = to_message(chunk.moves, self.status.job_id, chunk.sequence, chunk.end_of_job,
+                                 self.machine.axis_names)
+            message.header.stamp = self.get_clock().now().to_msg()
+            self.trajectory_publisher.publish(message)
+            self.sent_sequence = chunk.sequence
+            if chunk.end_of_job:
+                self.stream = None
+                return
+
+    def _publish_status(self) -> None:
+        self.last_status_time = time.monotonic()
+        self.status.header.stamp = self.get_clock().now().to_msg()
+        self.status_publisher.publish(self.status)
+        failed = self.status.state == JobStatus.FAILED
+        self.diagnostics.publish(ERROR if failed else OK, self.status.reason or "ok", {
+            "job_id": self.status.job_id, "state": self.status.state,
+            "sent_sequence": self.sent_sequence, "acked_sequence": self.acked_sequence,
+            "progress": float(self.status.progress)})
+
+
+def main(args=None) -> int:
+    return run(GcodeIngestNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
