@@ -1,0 +1,105 @@
+"""The live part of `motion-control run`: an rclpy node that starts the graph, waits until every
+node is connected, loads the job through ~/load_job, follows /job/status to the end, and stops
+the graph (SIGINT, last started first)."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import rclpy
+from motion_control_msgs.msg import JobStatus
+from motion_control_msgs.srv import LoadJob
+
+from motion_control.graph import RunningGraph
+from motion_control.ros import qos
+
+READY_TIMEOUT_S = 60.0
+
+
+@dataclass
+class Outcome:
+    done: bool
+    message: str
+    job_id: str = ""
+    wall_time_s: float = 0.0
+    exit_codes: dict | None = None
+
+
+class RunSession:
+    def __init__(self, graph: RunningGraph):
+        self.graph = graph
+        self.status: JobStatus | None = None
+
+    def __enter__(self):
+        rclpy.init()
+        self.node = rclpy.create_node("motion_control_run")
+        self.node.create_subscription(JobStatus, "/job/status", self._on_status, qos.LATCHED)
+        return self
+
+    def __exit__(self, *exc):
+        self.graph.stop()
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+        return False
+
+    def _on_status(self, message: JobStatus) -> None:
+        self.status = message
+
+    def _spin_until(self, condition, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if condition():
+                return True
+            crashed = [(name, code) for name, code in self.graph.exited()]
+            if crashed:
+                name, code = crashed[0]
+                raise RuntimeError(f"node {name} exited with code {code}:\n{self.graph.log_tail(name)}")
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        return False
+
+    def _connected(self, expected_nodes: set[str]) -> bool:
+        names = set(self.node.get_node_names())
+        if not expected_nodes <= names:
+            return False
+        # The recorder and the planner must be listening before the first chunk goes out.
+        return (self.node.count_subscribers("/job/trajectory") >= 2
+                and self.node.count_subscribers("/planner/setpoints") >= 1)
+
+    def execute(self, specs, job_path: str, timeout_s: float) -> Outcome:
+        started = time.monotonic()
+        try:
+            for spec in specs:
+                self.graph.start(spec)
+            expected = {spec.name for spec in specs}
+            if not self._spin_until(lambda: self._connected(expected), READY_TIMEOUT_S):
+                return Outcome(False, f"the graph did not connect within {READY_TIMEOUT_S:.0f} s")
+            job_id = self._load(job_path)
+            print(f"job {job_id} running")
+            finished = self._spin_until(lambda: self._ended(job_id), timeout_s)
+        except RuntimeError as error:
+            return Outcome(False, str(error), wall_time_s=time.monotonic() - started)
+        wall = time.monotonic() - started
+        self._spin_until(lambda: False, 1.0)  # let the recorder take the last messages
+        codes = self.graph.stop()
+        if not finished:
+            return Outcome(False, f"job {job_id} did not finish within {timeout_s:.0f} s", job_id, wall, codes)
+        if self.status.state == JobStatus.FAILED:
+            return Outcome(False, f"job {job_id} failed: {self.status.reason}", job_id, wall, codes)
+        return Outcome(True, f"job {job_id} done", job_id, wall, codes)
+
+    def _load(self, job_path: str) -> str:
+        client = self.node.create_client(LoadJob, "/gcode_ingest/load_job")
+        if not self._spin_until(client.service_is_ready, READY_TIMEOUT_S):
+            raise RuntimeError("gcode_ingest's load_job service did not appear")
+        future = client.call_async(LoadJob.Request(path=job_path, start=True))
+        self._spin_until(future.done, READY_TIMEOUT_S)
+        response = future.result()
+        if response is None or not response.accepted:
+            errors = "\n".join(response.errors) if response else ""
+            raise RuntimeError(f"job refused: {response.message if response else 'no answer'}\n{errors}")
+        return response.job_id
+
+    def _ended(self, job_id: str) -> bool:
+        status = self.status
+        return (status is not None and status.job_id == job_id
+                and status.state in (JobStatus.DONE, JobStatus.FAILED))
