@@ -1,0 +1,128 @@
+"""Motor model (seed 5.3.1, eq. 5.2 and 5.3) and the currents a driver can deliver (5.6.1.3).
+
+Pure JAX functions of MotorParams. Every argument broadcasts, so one call serves a single motor
+(scalar parameters), one sample per actuator (n_actuators,) or a time series (..., n_actuators).
+Speeds are mechanical rotor speeds in rad/s, positive in the actuator's positive direction.
+
+Two sets of current bounds:
+- current_bounds: the hard-clipped model, used to JUDGE plans.
+- smooth_current_bounds: the seed's tanh saturations (eq. 5.6), differentiable everywhere, for
+  the optimizer's cost. They are conservative (inside the hard bounds) wherever |w| < V/ke.
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from machine_models.friction import SMOOTH_RAD_S, actuator_friction_torque
+from machine_models.params import MotorParams
+
+
+def electrical_speed(motor: MotorParams, speed):
+    """w_e = p * w: 50 pole pairs make a stepper's windings see 50x the rotor speed."""
+    return motor.pole_pairs * jnp.asarray(speed)
+
+
+def impedance(motor: MotorParams, speed):
+    """Z(w) = sqrt(R^2 + (w_e L)^2) in ohm; equals R at standstill."""
+    reactance = electrical_speed(motor, speed) * motor.inductance_h
+    return jnp.sqrt(motor.resistance_ohm ** 2 + reactance ** 2)
+
+
+def potential_voltage(motor: MotorParams, applied_voltage, speed):
+    """V_p = V_a - ke * w: what is left of the applied voltage after back-EMF."""
+    return applied_voltage - motor.ke_v_s_per_rad * jnp.asarray(speed)
+
+
+def steady_current(motor: MotorParams, applied_voltage, speed):
+    """I_ss = V_p / Z (eq. 5.2): current amplitude at constant applied voltage and speed."""
+    return potential_voltage(motor, applied_voltage, speed) / impedance(motor, speed)
+
+
+def current_rate(motor: MotorParams, applied_voltage, current, speed):
+    """dI/dt = (V_p - R I) / L in A/s (eq. 5.2)."""
+    drop = motor.resistance_ohm * current
+    return (potential_voltage(motor, applied_voltage, speed) - drop) / motor.inductance_h
+
+
+def torque(motor: MotorParams, current):
+    """Q = kt * I in N*m (eq. 5.3)."""
+    return motor.kt_nm_per_a * current
+
+
+def rotor_acceleration(motor: MotorParams, current, speed, load_torque=0.0, smooth_rad_s=SMOOTH_RAD_S):
+    """dw/dt = (kt I - Fc(w) - Q_load) / J in rad/s^2.
+
+    Eq. 5.3 has only kd * w; the configured rotor Coulomb friction is added through Fc, the same
+    friction law the inverse model uses, so the two agree. With coulomb_friction_nm = 0 and no
+    load this is the seed's equation, whose constant-current steady speed is kt I / kd."""
+    friction = actuator_friction_torque(motor, speed, smooth_rad_s)
+    return (torque(motor, current) - friction - load_torque) / motor.rotor_inertia_kg_m2
+
+
+def current_bounds(motor: MotorParams, speed, margin=1.0):
+    """Hard (I_min, I_max) in A the driver can reach in steady state at rotor speed w.
+
+    I_max = clip((+V - ke w) / Z, -I_lim, I_lim), I_min = clip((-V - ke w) / Z, -I_lim, I_lim).
+    Signs: with w > 0 back-EMF eats into positive current (accelerating forward) and adds to
+    negative current (braking: the back-EMF drives the current the way we want). Beyond
+    w = V/ke even I_max < 0: the motor generates whatever we do. Negative speed mirrors this:
+    I_max(-w) = -I_min(w).
+
+    (V - ke w)/Z is the seed's magnitude model. For an ideal dq current loop with Id = 0 the
+    exact steady-state condition is (R I + ke w)^2 + (w_e L I)^2 <= V^2, which this bound always
+    satisfies (R <= Z): the seed's model is conservative against ideal FOC, never optimistic.
+
+    margin in (0, 1] keeps a reserve: each bound moves towards zero by that factor when it has
+    its usual sign, and stays put when over-speed has flipped it, so the margined interval always
+    lies inside the hard one."""
+    z = impedance(motor, speed)
+    limit = motor.current_limit_a
+    upper = jnp.clip(potential_voltage(motor, motor.supply_voltage_v, speed) / z, -limit, limit)
+    lower = jnp.clip(potential_voltage(motor, -motor.supply_voltage_v, speed) / z, -limit, limit)
+    return jnp.maximum(lower, margin * lower), jnp.minimum(upper, margin * upper)
+
+
+def _smooth_bound(motor: MotorParams, voltage, speed):
+    """One side of eq. 5.6 for a signed supply voltage (+V for I_max, -V for I_min).
+
+    The seed writes the back-EMF as ke * w_e (electrical speed); ke is per mechanical rad/s
+    (V_p = V_a - ke w_m in eq. 5.2, and ke = kt in SI units), so mechanical speed is used here:
+    with w_e the bound would reach zero at 1/50th of the real no-load speed."""
+    v_max = jnp.tanh(potential_voltage(motor, voltage, speed) / voltage) * voltage
+    limit = motor.current_limit_a
+    return jnp.tanh(v_max / impedance(motor, speed) / limit) * limit
+
+
+def smooth_current_bounds(motor: MotorParams, speed):
+    """Smooth (I_min, I_max) in A, the seed's eq. 5.6 and its negative-voltage twin.
+
+    tanh saturates the voltage and the current limit without killing gradients. |tanh x| <= |x|
+    pulls both bounds towards zero: below the hard ones while |w| < V/ke. Past that speed (where
+    the hard I_max is already negative) the smooth I_max is the higher, so it is not a judge."""
+    supply = motor.supply_voltage_v
+    return _smooth_bound(motor, -supply, speed), _smooth_bound(motor, supply, speed)
+
+
+def standstill_current_rate_limit(motor: MotorParams):
+    """Eq. 5.7: |dI/dt| <= V / L in A/s, exact only at zero speed and zero current."""
+    return motor.supply_voltage_v / motor.inductance_h
+
+
+def current_rate_bounds(motor: MotorParams, speed, current=0.0):
+    """(min, max) dI/dt in A/s with back-EMF and the resistive drop (the seed's future work).
+
+    Applied voltage spans [-V, +V]: dI/dt spans [(-V - ke w - R I)/L, (V - ke w - R I)/L].
+    current = 0 gives V_p/L with V_p = V - ke w; at w = 0 both reduce to eq. 5.7."""
+    supply = motor.supply_voltage_v
+    return (current_rate(motor, -supply, current, speed),
+            current_rate(motor, supply, current, speed))
+
+
+def current_loop_gains(motor: MotorParams, bandwidth_hz):
+    """(kp, ki) of the FOC current PI loop for crossover 2 pi f_c: kp = wc L (V/A), ki = wc R (V/(A s)).
+
+    The PI zero ki/kp = R/L cancels the winding's pole, leaving wc/s open loop. The seed (5.4)
+    writes kp = R, ki = wc L: swapped, which leaves the loop crossing near R/L rad/s whatever
+    bandwidth was asked for, with an uncancelled pole."""
+    crossover = 2.0 * jnp.pi * bandwidth_hz
+    return crossover * motor.inductance_h, crossover * motor.resistance_ohm
