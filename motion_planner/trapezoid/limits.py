@@ -1,0 +1,66 @@
+"""Path speed and acceleration limits of straight moves, from axis and actuator limits.
+
+On a move with unit direction u (per metre of path; the e entry rides along as de/length) the
+axis rates are v*u and the actuator rates v*(M @ u), so every per-axis or per-actuator maximum
+scales the path limit by 1/|component| (GRBL's limit_value_by_axis_maximum). On CoreXY a motor
+limit is therefore direction dependent in cartesian terms: a diagonal loads one motor only.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import numpy as np
+
+from machine_models.config import MachineConfig
+from machine_models.kinematics import inverse_kinematics
+
+
+def to_actuators(machine: MachineConfig, axis_values: np.ndarray) -> np.ndarray:
+    """Axis positions, rates or directions (..., n_axes) -> actuator ones, in float64."""
+    with jax.enable_x64(True):
+        return np.asarray(inverse_kinematics(machine.kinematic_params, axis_values))
+
+
+def replace_limits(machine: MachineConfig, **changes) -> MachineConfig:
+    """The machine with some fields of its Limits replaced."""
+    return dataclasses.replace(machine, limits=dataclasses.replace(machine.limits, **changes))
+
+
+def component_limit(maximum: np.ndarray, unit: np.ndarray) -> np.ndarray:
+    """Largest s with |s * unit[:, i]| <= maximum[i] for every i; maximum <= 0 means no limit.
+
+    Rows with no limited non-zero component give inf."""
+    magnitude = np.abs(unit)
+    limited = (magnitude > 0.0) & (maximum > 0.0)
+    ratio = np.divide(maximum, magnitude, out=np.full(unit.shape, np.inf), where=limited)
+    return functools.reduce(np.minimum, ratio.T, np.full(len(unit), np.inf))  # few columns: faster than min(axis=1)
+
+
+class DirectionLimits:
+    """Path speed and acceleration limits for batches of unit directions."""
+
+    def __init__(self, machine: MachineConfig, path_accel_m_s2: float = np.inf):
+        self.machine = machine
+        limits = machine.limits
+        self.axis_velocity = np.asarray(limits.max_velocity_m_s, float)
+        self.axis_accel = np.asarray(limits.max_accel_m_s2, float)
+        self.actuator_velocity = np.asarray(limits.actuator_max_velocity_rad_s, float)
+        self.actuator_accel = np.asarray(limits.actuator_max_accel_rad_s2, float)
+        self.path_accel = float(path_accel_m_s2)
+
+    def speed_and_accel(self, unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(max path speed m/s, max path acceleration m/s^2) per row of unit (n, n_axes)."""
+        rates = to_actuators(self.machine, unit)
+        speed = np.minimum(component_limit(self.axis_velocity, unit),
+                           component_limit(self.actuator_velocity, rates))
+        return speed, self._accel(unit, rates)
+
+    def accel(self, unit: np.ndarray) -> np.ndarray:
+        return self._accel(unit, to_actuators(self.machine, unit))
+
+    def _accel(self, unit: np.ndarray, rates: np.ndarray) -> np.ndarray:
+        accel = np.minimum(component_limit(self.axis_accel, unit),
+                           component_limit(self.actuator_accel, rates))
+        return np.minimum(accel, self.path_accel)
