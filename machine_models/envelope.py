@@ -177,6 +177,8 @@ def trapezoid_limits_from_models(machine, margin=0.8, move_length_m=0.01, truth=
     the rotor inertia dominating it picks huge accelerations at a low speed: on the printer it
     makes 10 mm moves 40 to 60% slower than the time criterion (printer, mill).
     Nominal models by default: those are what the planner believes (truth=True: the simulator's)."""
+    if not 0.0 < margin <= 1.0:
+        raise ValueError(f"margin must be in (0, 1], got {margin}")
     plant = plant_from_machine(machine, truth)
     n_axes = machine.n_axes
     max_velocity, max_accel = np.zeros(n_axes), np.zeros(n_axes)

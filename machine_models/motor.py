@@ -8,9 +8,12 @@ Two sets of current bounds:
 - current_bounds: the hard-clipped model, used to JUDGE plans.
 - smooth_current_bounds: the seed's tanh saturations (eq. 5.6), differentiable everywhere, for
   the optimizer's cost. They are conservative (inside the hard bounds) wherever |w| < V/ke.
+- soft_current_bounds: the hard model with softplus corners, also differentiable, but within
+  a chosen width of the hard bounds (eq. 5.6 gives away over half the braking current at speed).
 """
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from machine_models.friction import SMOOTH_RAD_S, actuator_friction_torque
@@ -101,6 +104,28 @@ def smooth_current_bounds(motor: MotorParams, speed):
     the hard I_max is already negative) the smooth I_max is the higher, so it is not a judge."""
     supply = motor.supply_voltage_v
     return _smooth_bound(motor, -supply, speed), _smooth_bound(motor, supply, speed)
+
+
+def soft_clip(value, lower, upper, width):
+    """clip(value, lower, upper) with softplus corners of `width`: differentiable, within
+    width * ln 2 of the hard clip, and pulled inwards near each limit."""
+    above = width * jax.nn.softplus((value - upper) / width)
+    below = width * jax.nn.softplus((lower - value) / width)
+    return value - above + below
+
+
+def soft_current_bounds(motor: MotorParams, speed, width_a=0.05):
+    """Smooth (I_min, I_max) in A that converge to the hard bounds as width_a -> 0.
+
+    The sharper saturation the seed names as future work (5.6.1.3). eq. 5.6's first tanh caps
+    the usable voltage at V, so it throws away the back-EMF's help when braking: at -150 rad/s
+    it allows 1 A of braking current where the hard model allows 2.2 A. Here only the current
+    limit is softened, by width_a."""
+    z = impedance(motor, speed)
+    limit = motor.current_limit_a
+    upper = potential_voltage(motor, motor.supply_voltage_v, speed) / z
+    lower = potential_voltage(motor, -motor.supply_voltage_v, speed) / z
+    return soft_clip(lower, -limit, limit, width_a), soft_clip(upper, -limit, limit, width_a)
 
 
 def standstill_current_rate_limit(motor: MotorParams):
