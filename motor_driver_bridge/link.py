@@ -1,0 +1,596 @@
+"""Host end of the driver link: sequencing, acknowledgement, retransmission, heartbeat, stats.
+
+One Link per driver. The port is anything with pyserial's read(size)/write(data) (a
+serial.Serial for hardware, the same class opened on a pty's path for the simulated driver).
+A reader thread decodes incoming frames and runs the timers, so the methods called from a ROS
+node never wait on the driver: commands return concurrent.futures.Future, telemetry batches
+and events arrive in thread-safe queues. Rules: docs/driver-protocol.md sections 6 to 8.
+"""
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+from collections import deque
+from concurrent.futures import Future
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import serial
+
+from motor_driver_bridge.protocol import (
+    DRIVER_TO_HOST, MAX_SETPOINTS, PROTOCOL_MAJOR, RETRYABLE, SEQ_WINDOW, SUCCESS, Ack,
+    ClearFaults, Configure, CurrentCommand, Disable, Enable, GetVersion, Halt, HeaderFlag,
+    Heartbeat, MeasureResult, MeasureRL, Message, MessageDecoder, Result, SetpointBlock,
+    SetTelemetry, State, Status, Telemetry, Version, to_wire)
+
+# Event kinds (Event.kind)
+LINK_UP = "link_up"                  # first valid frame, or frames again after LINK_LOST
+LINK_LOST = "link_lost"              # no valid frame for link_timeout_s
+STATUS = "status"                    # detail: the Status message
+DRIVER_FAULT = "driver_fault"        # detail: Fault bits newly set
+SETPOINT_FAULT = "setpoint_fault"    # detail: (reason, start_index); the stream was halted
+
+
+class LinkError(Exception):
+    """The link could not do what was asked (closed, no handshake, stream dropped)."""
+
+
+class CommandFailed(LinkError):
+    def __init__(self, message: Message, result: int, detail: int = 0):
+        name = Result(result).name if result in set(Result) else str(result)
+        super().__init__(f"{type(message).__name__} nacked: {name} (detail {detail})")
+        self.result, self.detail = result, detail
+
+
+class DeadlineExpired(LinkError):
+    """No acknowledgement (or reply) before the deadline."""
+
+
+class VersionMismatch(LinkError):
+    """The driver speaks another major protocol version."""
+
+
+@dataclass(frozen=True)
+class LinkSettings:
+    retransmit_timeout_s: float = 0.05
+    heartbeat_interval_s: float = 0.1
+    link_timeout_s: float = 0.5       # no valid frame for this long: LINK_LOST
+    command_timeout_s: float = 1.0    # a command not acknowledged by then fails
+    measure_timeout_s: float = 30.0   # MEASURE_RESULT wait after the ACK
+    poll_s: float = 0.005             # read timeout of the reader thread: timer resolution
+    telemetry_queue: int = 1000       # batches; more are counted as telemetry_overflow
+
+
+@dataclass(frozen=True)
+class Event:
+    kind: str
+    time: float                       # host clock
+    detail: object = None
+
+
+@dataclass
+class LinkStats:
+    frames_sent: int = 0
+    frames_received: int = 0
+    bytes_received: int = 0
+    retransmissions: int = 0
+    duplicates: int = 0               # DUPLICATE results and acks of frames already settled
+    drops: int = 0                    # driver frames missed: gaps in the driver's seq
+    rejected: dict = field(default_factory=dict)  # bad frames by reason (framing.REJECT_REASONS)
+    nacks: dict = field(default_factory=dict)     # Result name -> count
+    deadline_misses: int = 0
+    heartbeats_missed: int = 0
+    port_errors: int = 0
+    telemetry_samples: int = 0
+    telemetry_lost: int = 0           # gaps in the driver's telemetry sample counter
+    telemetry_overflow: int = 0       # samples dropped because the queue was full
+    latency_last_s: float = math.nan  # ACK round trip of frames sent once (Karn)
+    latency_min_s: float = math.nan
+    latency_max_s: float = math.nan
+    latency_mean_s: float = math.nan
+    latency_samples: int = 0
+    buffer_fill: int = 0              # setpoint samples held by the driver, last reported
+    buffer_capacity: int = 0
+    next_sample: int = 0              # driver's first stream index not held
+    driver_state: int = State.DISABLED
+    driver_faults: int = 0
+
+    @property
+    def crc_errors(self) -> int:
+        return self.rejected.get("crc", 0)
+
+    def add_latency(self, rtt: float) -> None:
+        n = self.latency_samples
+        self.latency_last_s = rtt
+        self.latency_min_s = rtt if n == 0 else min(self.latency_min_s, rtt)
+        self.latency_max_s = rtt if n == 0 else max(self.latency_max_s, rtt)
+        mean = 0.0 if n == 0 else self.latency_mean_s
+        self.latency_mean_s = mean + (rtt - mean) / (n + 1)
+        self.latency_samples = n + 1
+
+
+class ClockSync:
+    """Driver clock = host clock + offset, from ACK round trips (the driver stamps near the
+    middle); the sample with the shortest round trip among the recent ones is trusted most."""
+
+    def __init__(self, keep: int = 16):
+        self._samples: deque[tuple[float, float]] = deque(maxlen=keep)
+
+    @property
+    def known(self) -> bool:
+        return bool(self._samples)
+
+    def add(self, sent: float, received: float, driver_time_us: int) -> None:
+        self._samples.append((received - sent, driver_time_us * 1e-6 - (sent + received) / 2))
+
+    def offset_s(self) -> float:
+        if not self._samples:
+            raise LinkError("driver clock unknown: no acknowledgement received yet")
+        return min(self._samples)[1]
+
+
+@dataclass
+class _Pending:
+    """A sequenced frame awaiting its ACK (or, for kind 'version', its VERSION reply)."""
+    seq: int
+    message: Message
+    kind: str                    # command | version | measure | block | heartbeat
+    future: Future | None
+    deadline: float
+    first_sent: float = 0.0
+    last_sent: float = 0.0
+    attempts: int = 0
+
+    @property
+    def retransmit(self) -> bool:
+        return self.kind != "heartbeat"
+
+
+def newer_or_same(seq: int, reference: int) -> bool:
+    return (seq - reference) & 0xFFFF < 0x8000
+
+
+class Link:
+    def __init__(self, port, settings: LinkSettings = LinkSettings(), clock=time.monotonic,
+                 owns_port: bool = False):
+        self.port = port
+        self.settings = settings
+        self.clock = clock
+        self.owns_port = owns_port
+        self.telemetry: queue.Queue[Telemetry] = queue.Queue(settings.telemetry_queue)
+        self.events: queue.Queue[Event] = queue.Queue()
+        self.version: Version | None = None
+        self._decoder = MessageDecoder(DRIVER_TO_HOST)
+        self._lock = threading.RLock()
+        self._write_lock = threading.Lock()
+        self._stats = LinkStats(rejected=self._decoder.errors)
+        self._sync = ClockSync()
+        self._synced = threading.Event()
+        self._seq = 1
+        self._pending: dict[int, _Pending] = {}    # insertion order is seq order
+        self._commands: deque[_Pending] = deque()  # waiting for the sequence window
+        self._blocks: deque[_Pending] = deque()    # waiting for the window or driver buffer
+        self._measurements: dict[int, _Pending] = {}
+        self._stream_first_seq: int | None = None
+        self._stream_epoch_us: int | None = None
+        self._driver_seq: int | None = None
+        self._telemetry_next: int | None = None
+        self._last_rx = -math.inf
+        self._alive = False
+        self._last_heartbeat = -math.inf
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="driver-link", daemon=True)
+
+    @classmethod
+    def open(cls, url: str, baudrate: int = 921600, settings: LinkSettings = LinkSettings(),
+             **kwargs) -> Link:
+        """A started link on a serial port or pty path (anything serial_for_url takes)."""
+        port = serial.serial_for_url(url, baudrate=baudrate, timeout=settings.poll_s,
+                                     write_timeout=1.0)
+        return cls(port, settings, owns_port=True, **kwargs).start()
+
+    def start(self) -> Link:
+        self._write(b"\x00")  # ends any partial frame the driver holds
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        with self._lock:
+            for entry in [*self._pending.values(), *self._commands, *self._blocks,
+                          *self._measurements.values()]:
+                fail(entry.future, LinkError("link closed"))
+            self._pending.clear()
+            self._commands.clear()
+            self._blocks.clear()
+            self._measurements.clear()
+        if self.owns_port:
+            self.port.close()
+
+    def __enter__(self) -> Link:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ---- state ---------------------------------------------------------------------------
+
+    @property
+    def alive(self) -> bool:
+        return self._alive
+
+    def stats(self) -> LinkStats:
+        """A snapshot of the counters."""
+        with self._lock:
+            return replace(self._stats, rejected=dict(self._stats.rejected),
+                           nacks=dict(self._stats.nacks))
+
+    def driver_time_us(self, host_time: float | None = None) -> int:
+        """Driver clock (us) at a host clock time (default now)."""
+        host_time = self.clock() if host_time is None else host_time
+        with self._lock:
+            return int(round((host_time + self._sync.offset_s()) * 1e6))
+
+    def host_time(self, driver_time_us: int) -> float:
+        with self._lock:
+            return driver_time_us * 1e-6 - self._sync.offset_s()
+
+    # ---- commands ------------------------------------------------------------------------
+
+    def request_version(self) -> Future:
+        """GET_VERSION: starts the session; the Future gives the Version (stop-and-wait)."""
+        with self._lock:
+            if self._pending or self._commands:
+                raise LinkError("GET_VERSION must be the only frame in flight")
+            return self._submit(GetVersion(), "version")
+
+    def handshake(self, timeout_s: float = 2.0) -> Version:
+        """Blocking: the version handshake, then the first clock sample (a heartbeat's ACK if
+        GET_VERSION needed a retransmission). Raises VersionMismatch, DeadlineExpired."""
+        version = self.request_version().result(timeout_s)
+        if not self._synced.wait(timeout_s):
+            raise DeadlineExpired("no ACK to synchronise the driver clock")
+        return version
+
+    def send(self, message: Message) -> Future:
+        """Any command but SETPOINTS; the Future gives the Ack or raises CommandFailed."""
+        if isinstance(message, (SetpointBlock, GetVersion, MeasureRL)):
+            raise LinkError(f"use the dedicated method for {type(message).__name__}")
+        with self._lock:
+            self._require_session()
+            if isinstance(message, (Halt, Disable)):
+                self._drop_stream(LinkError(f"stream dropped by {type(message).__name__}"))
+            return self._submit(message, "command")
+
+    def configure(self, config: Configure) -> Future:
+        bad = config.problem()
+        if bad is not None:
+            raise ValueError(f"Configure.{bad} is invalid")
+        return self.send(config)
+
+    def enable(self) -> Future:
+        return self.send(Enable())
+
+    def disable(self) -> Future:
+        return self.send(Disable())
+
+    def halt(self) -> Future:
+        return self.send(Halt())
+
+    def clear_faults(self) -> Future:
+        return self.send(ClearFaults())
+
+    def set_telemetry(self, interval_us: int, batch: int) -> Future:
+        return self.send(SetTelemetry(interval_us, batch))
+
+    def command_current(self, iq_a: float, duration_s: float, id_a: float = 0.0) -> Future:
+        return self.send(CurrentCommand(iq_a, id_a, int(round(duration_s * 1e6))))
+
+    def measure_rl(self, request: MeasureRL) -> Future:
+        """The Future gives the MeasureResult (it fails on a nack or no result in time)."""
+        with self._lock:
+            self._require_session()
+            return self._submit(request, "measure")
+
+    def send_setpoints(self, start_index: int, start_time_us: int, interval_us: int,
+                       positions, velocities, accelerations,
+                       end_of_stream: bool = False) -> list[Future]:
+        """Queue samples start_index.. of the stream (sample k due at start_time_us +
+        (k - start_index) * interval_us, driver clock), split into blocks. Each Future gives
+        the Ack that covered its block; a block not acknowledged before its first sample is
+        due is a SETPOINT_FAULT event (the link then halts the driver)."""
+        positions = np.asarray(positions, dtype=np.float64)
+        futures = []
+        with self._lock:
+            self._require_session()
+            for first in range(0, len(positions), MAX_SETPOINTS):
+                part = slice(first, first + MAX_SETPOINTS)
+                last = first + MAX_SETPOINTS >= len(positions)
+                block = SetpointBlock(start_index + first, start_time_us + first * interval_us,
+                                      interval_us, positions[part], np.asarray(velocities)[part],
+                                      np.asarray(accelerations)[part], end_of_stream and last)
+                futures.append(self._queue_block(block))
+            self._send_queued(self.clock())
+        return futures
+
+    @property
+    def next_sample(self) -> int:
+        """The driver's acknowledged stream position: samples below it are held or done."""
+        return self._stats.next_sample
+
+    # ---- sending -------------------------------------------------------------------------
+
+    def _require_session(self) -> None:
+        if self.version is None:
+            raise LinkError("no version handshake yet")
+
+    def _submit(self, message: Message, kind: str) -> Future:
+        now = self.clock()
+        timeout = self.settings.command_timeout_s
+        entry = _Pending(0, message, kind, Future(), now + timeout)
+        if self._window_open() and not self._commands:
+            self._transmit_new(entry, now)
+        else:
+            self._commands.append(entry)
+        return entry.future
+
+    def _queue_block(self, block: SetpointBlock) -> Future:
+        if block.start_index == 0 or self._stream_epoch_us is None:
+            self._stream_epoch_us = block.start_time_us - block.start_index * block.interval_us
+            self._stream_first_seq = None
+        deadline = self.host_time(block.start_time_us)
+        entry = _Pending(0, block, "block", Future(), deadline)
+        self._blocks.append(entry)
+        return entry.future
+
+    def _window_open(self) -> bool:
+        """A new seq keeps every retransmittable frame within the driver's duplicate window."""
+        oldest = next((e.seq for e in self._pending.values() if e.retransmit), None)
+        return oldest is None or (self._seq - oldest) & 0xFFFF < SEQ_WINDOW
+
+    def _transmit_new(self, entry: _Pending, now: float) -> None:
+        entry.seq = self._seq
+        self._seq = (self._seq + 1) & 0xFFFF
+        self._pending[entry.seq] = entry
+        if entry.kind == "block" and self._stream_first_seq is None:
+            self._stream_first_seq = entry.seq
+        entry.first_sent = now
+        self._transmit(entry, now)
+
+    def _transmit(self, entry: _Pending, now: float) -> None:
+        flags = HeaderFlag.RETRANSMIT if entry.attempts else 0
+        if entry.attempts:
+            self._stats.retransmissions += 1
+        entry.attempts += 1
+        entry.last_sent = now
+        self._write(to_wire(entry.message, entry.seq, 0, flags))
+
+    def _write(self, wire: bytes) -> None:
+        with self._write_lock:
+            try:
+                self.port.write(wire)
+            except (serial.SerialException, OSError):
+                self._stats.port_errors += 1
+                return
+        self._stats.frames_sent += 1
+
+    def _send_queued(self, now: float) -> None:
+        while self._commands and self._window_open():
+            self._transmit_new(self._commands.popleft(), now)
+        while self._blocks and self._window_open() and self._room_for(self._blocks[0], now):
+            self._transmit_new(self._blocks.popleft(), now)
+
+    def _room_for(self, entry: _Pending, now: float) -> bool:
+        """Whether the driver's buffer can take the block, counting the samples it executed
+        since the stream epoch on the (synchronised) driver clock."""
+        capacity = self.version.setpoint_capacity
+        block = entry.message
+        due = math.floor((self.driver_time_us(now) - self._stream_epoch_us) / block.interval_us)
+        return block.end_index - max(due + 1, 0) <= capacity
+
+    # ---- the reader thread ---------------------------------------------------------------
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self.port.read(getattr(self.port, "in_waiting", 0) or 1)
+            except (serial.SerialException, OSError):
+                with self._lock:
+                    self._stats.port_errors += 1
+                self._stop.wait(self.settings.poll_s)
+                data = b""
+            now = self.clock()
+            with self._lock:
+                if data:
+                    self._receive(data, now)
+                self._service(now)
+
+    def _receive(self, data: bytes, now: float) -> None:
+        self._stats.bytes_received += len(data)
+        for frame in self._decoder.feed(data):
+            if frame.message is None:
+                continue
+            self._stats.frames_received += 1
+            self._last_rx = now
+            self._count_driver_seq(frame.seq)
+            handler = self._HANDLERS[type(frame.message)]
+            handler(self, frame.ack, frame.message, now)
+
+    def _count_driver_seq(self, seq: int) -> None:
+        if self._driver_seq is not None:
+            gap = (seq - self._driver_seq) & 0xFFFF
+            if gap < 0x8000:     # otherwise older: a restarted driver
+                self._stats.drops += gap
+        self._driver_seq = (seq + 1) & 0xFFFF
+
+    def _on_ack(self, seq: int, ack: Ack, now: float) -> None:
+        self._note_driver(ack.state, ack.faults, ack.buffer_fill, now)
+        entry = self._pending.get(seq)
+        if entry is None:
+            self._stats.duplicates += 1
+        else:
+            if entry.attempts == 1:
+                self._stats.add_latency(now - entry.first_sent)
+                self._sync.add(entry.first_sent, now, ack.driver_time_us)
+                self._synced.set()
+            self._settle(entry, ack, now)
+        self._confirm_blocks(seq, ack)
+
+    def _settle(self, entry: _Pending, ack: Ack, now: float) -> None:
+        if ack.result == Result.DUPLICATE:
+            self._stats.duplicates += 1
+        if ack.result not in SUCCESS:
+            name = Result(ack.result).name if ack.result in set(Result) else str(ack.result)
+            self._stats.nacks[name] = self._stats.nacks.get(name, 0) + 1
+        if entry.kind == "version" and ack.result in SUCCESS:
+            return   # settled by the VERSION reply
+        if entry.kind == "block" and ack.result in RETRYABLE:
+            self._repair(entry, ack)
+            return
+        del self._pending[entry.seq]
+        if ack.result not in SUCCESS:
+            fail(entry.future, CommandFailed(entry.message, ack.result, ack.detail))
+            if entry.kind == "block":
+                self._setpoint_fault(f"nacked {Result(ack.result).name}", entry.message, now)
+        elif entry.kind == "measure":
+            entry.deadline = now + self.settings.measure_timeout_s
+            self._measurements[entry.seq] = entry
+        elif entry.future is not None:
+            entry.future.set_result(ack)
+
+    def _repair(self, entry: _Pending, ack: Ack) -> None:
+        """SETPOINT_GAP: resend the block holding next_sample if it was last sent before this
+        one (so it was lost), then this one; BUFFER_FULL: the normal timer resends it."""
+        if ack.result != Result.SETPOINT_GAP:
+            return
+        missing = next((e for e in self._pending.values() if e.kind == "block"
+                        and e.message.start_index <= ack.next_sample < e.message.end_index), None)
+        if missing is not None and missing.last_sent <= entry.last_sent:
+            self._transmit(missing, self.clock())
+        entry.last_sent = -math.inf
+
+    def _confirm_blocks(self, seq: int, ack: Ack) -> None:
+        """Cumulative: next_sample covers every block below it, if the ACK answers a frame sent
+        after this stream began (earlier ACKs speak of an older stream)."""
+        if self._stream_first_seq is None or not newer_or_same(seq, self._stream_first_seq):
+            return
+        self._stats.next_sample = ack.next_sample
+        for entry in [e for e in self._pending.values() if e.kind == "block"]:
+            if entry.message.end_index <= ack.next_sample:
+                del self._pending[entry.seq]
+                entry.future.set_result(ack)
+
+    def _on_version(self, seq: int, version: Version, now: float) -> None:
+        entry = self._pending.get(seq)
+        if entry is None or entry.kind != "version":
+            return
+        del self._pending[seq]
+        if version.protocol_major != PROTOCOL_MAJOR:
+            fail(entry.future, VersionMismatch(
+                f"driver protocol {version.protocol_major}.{version.protocol_minor}, "
+                f"host {PROTOCOL_MAJOR}.x"))
+            return
+        self.version = version
+        self._stats.buffer_capacity = version.setpoint_capacity
+        entry.future.set_result(version)
+
+    def _on_telemetry(self, seq: int, batch: Telemetry, now: float) -> None:
+        if self._telemetry_next is not None:
+            gap = (batch.first_sample - self._telemetry_next) & 0xFFFFFFFF
+            if gap < 0x80000000:
+                self._stats.telemetry_lost += gap
+        self._telemetry_next = (batch.first_sample + batch.count) & 0xFFFFFFFF
+        self._stats.telemetry_samples += batch.count
+        try:
+            self.telemetry.put_nowait(batch)
+        except queue.Full:
+            self._stats.telemetry_overflow += batch.count
+
+    def _on_status(self, seq: int, status: Status, now: float) -> None:
+        self._note_driver(status.state, status.faults, status.buffer_fill, now)
+        self.events.put(Event(STATUS, now, status))
+
+    def _on_measure_result(self, seq: int, result: MeasureResult, now: float) -> None:
+        entry = self._measurements.pop(seq, None)
+        if entry is None and getattr(self._pending.get(seq), "kind", None) == "measure":
+            entry = self._pending.pop(seq)   # its ACK was lost; the result says it all
+        if entry is not None:
+            entry.future.set_result(result)
+
+    _HANDLERS = {Ack: _on_ack, Version: _on_version, Telemetry: _on_telemetry,
+                 Status: _on_status, MeasureResult: _on_measure_result}
+
+    def _note_driver(self, state: int, faults: int, buffer_fill: int, now: float) -> None:
+        new = faults & ~self._stats.driver_faults
+        self._stats.driver_state, self._stats.driver_faults = state, faults
+        self._stats.buffer_fill = buffer_fill
+        if new:
+            self.events.put(Event(DRIVER_FAULT, now, new))
+
+    # ---- timers --------------------------------------------------------------------------
+
+    def _service(self, now: float) -> None:
+        self._check_alive(now)
+        for entry in list(self._pending.values()):
+            if entry.seq not in self._pending:
+                continue   # settled by a fault handled earlier in this pass
+            if now >= entry.deadline:
+                self._expire(entry, now)
+            elif entry.retransmit and now - entry.last_sent >= self.settings.retransmit_timeout_s:
+                self._transmit(entry, now)
+        for seq, entry in list(self._measurements.items()):
+            if now >= entry.deadline:
+                del self._measurements[seq]
+                fail(entry.future, DeadlineExpired("no MEASURE_RESULT in time"))
+        if self._blocks and now >= self._blocks[0].deadline:
+            self._setpoint_fault("not sent before due", self._blocks[0].message, now)
+        self._heartbeat(now)
+        self._send_queued(now)
+
+    def _expire(self, entry: _Pending, now: float) -> None:
+        del self._pending[entry.seq]
+        if entry.kind == "heartbeat":
+            self._stats.heartbeats_missed += 1
+            return
+        self._stats.deadline_misses += 1
+        fail(entry.future, DeadlineExpired(f"{type(entry.message).__name__} seq {entry.seq}"))
+        if entry.kind == "block":
+            self._setpoint_fault("not acknowledged before due", entry.message, now)
+
+    def _heartbeat(self, now: float) -> None:
+        if self.version is None or now - self._last_heartbeat < self.settings.heartbeat_interval_s:
+            return
+        if self._window_open():
+            self._last_heartbeat = now
+            entry = _Pending(0, Heartbeat(), "heartbeat", None, now + self.settings.link_timeout_s)
+            self._transmit_new(entry, now)
+
+    def _check_alive(self, now: float) -> None:
+        alive = now - self._last_rx < self.settings.link_timeout_s
+        if alive != self._alive:
+            self._alive = alive
+            self.events.put(Event(LINK_UP if alive else LINK_LOST, now))
+
+    def _setpoint_fault(self, reason: str, block: SetpointBlock, now: float) -> None:
+        """A gap the link cannot repair in time: report it, drop the stream, halt the driver."""
+        self.events.put(Event(SETPOINT_FAULT, now, (reason, block.start_index)))
+        self._drop_stream(LinkError(f"setpoint stream failed: {reason}"))
+        self._submit(Halt(), "command")
+
+    def _drop_stream(self, error: LinkError) -> None:
+        for entry in [e for e in self._pending.values() if e.kind == "block"]:
+            del self._pending[entry.seq]
+            fail(entry.future, error)
+        while self._blocks:
+            fail(self._blocks.popleft().future, error)
+        self._stream_first_seq = None
+        self._stream_epoch_us = None
+
+
+def fail(future: Future | None, error: Exception) -> None:
+    if future is not None and not future.done():
+        future.set_exception(error)
