@@ -38,9 +38,9 @@ def no_load_speed(motors):
 def direction_no_load_speed(plant: Plant, direction):
     """Path speed (m/s) along unit direction u at which the first actuator reaches V / ke."""
     rotor_per_path = jnp.abs(kinematics.inverse_kinematics(plant.kinematics, direction))
-    per_actuator = jnp.where(rotor_per_path > 0, no_load_speed(plant.motors) / jnp.where(
-        rotor_per_path > 0, rotor_per_path, 1.0), jnp.inf)
-    return jnp.min(per_actuator, axis=-1)
+    moving = rotor_per_path > 0
+    per_actuator = no_load_speed(plant.motors) / jnp.where(moving, rotor_per_path, 1.0)
+    return jnp.min(jnp.where(moving, per_actuator, jnp.inf), axis=-1)
 
 
 def acceleration_interval(plant: Plant, direction, speeds, margin=1.0):

@@ -37,7 +37,11 @@ def potential_voltage(motor: MotorParams, applied_voltage, speed):
 
 
 def steady_current(motor: MotorParams, applied_voltage, speed):
-    """I_ss = V_p / Z (eq. 5.2): current amplitude at constant applied voltage and speed."""
+    """I_ss = V_p / Z (eq. 5.2): current amplitude at constant applied voltage and speed.
+
+    This is the phasor view (phase currents alternate at w_e). The scalar current_rate ODE has
+    no reactance and settles at V_p / R instead, so a simulator integrating it lets the motor
+    deliver more at speed than the bounds below assume: they stay on the safe side."""
     return potential_voltage(motor, applied_voltage, speed) / impedance(motor, speed)
 
 

@@ -29,8 +29,14 @@ def _grid(n_panels: int, width: float = 5.0, height: float = 3.6):
     return figure, panels[:n_panels]
 
 
-def _save(figure: Figure, path: str) -> str:
-    figure.tight_layout()
+def _save(figure: Figure, path: str, legend_from=None) -> str:
+    """Write the PNG; legend_from: a panel whose legend goes below all panels, off the data."""
+    bottom = 0.0
+    if legend_from is not None:
+        handles, labels = legend_from.get_legend_handles_labels()
+        figure.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
+        bottom = 0.9 / figure.get_figheight() * -(-len(labels) // 3) * 0.45
+    figure.tight_layout(rect=(0.0, bottom, 1.0, 1.0))
     figure.savefig(path, dpi=110)
     return path
 
@@ -59,9 +65,8 @@ def plot_torque_speed(machine, path: str) -> str:
         panel.set_xlabel("rotor speed (rad/s)")
         panel.set_ylabel("motor torque (N m)")
         panel.grid(alpha=0.3)
-    panels[0].legend(loc="lower left", fontsize=7)
     figure.suptitle(f"{machine.name}: torque the drivers can deliver")
-    return _save(figure, path)
+    return _save(figure, path, legend_from=panels[0])
 
 
 def _box(panel, max_velocity, max_accel, **style):
@@ -114,11 +119,10 @@ def plot_envelopes(machine, path: str, margin: float, limits) -> str:
         mass = float(machine.axes.moving_mass_kg[k])
         if mass > 0:
             panel.secondary_yaxis("right", functions=(lambda a, m=mass: a * m,
-                                                      lambda f, m=mass: f / m)).set_ylabel("m a (N)")
+                                                      lambda f, m=mass: f / m)).set_ylabel("moving mass x a (N)")
         panel.grid(alpha=0.3)
-    panels[0].legend(loc="lower left", fontsize=7)
     figure.suptitle(f"{machine.name}: acceleration-velocity envelopes, one axis moving")
-    return _save(figure, path)
+    return _save(figure, path, legend_from=panels[0])
 
 
 def plot_direction_limits(machine, path: str, margin: float, limits) -> str | None:
