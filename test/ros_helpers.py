@@ -77,14 +77,21 @@ class RosNode:
         rclpy.try_shutdown(context=self.context)
 
 
-def start_node(module: str, parameters: dict, domain_id: int, log_path: Path,
-               extra_args: tuple[str, ...] = ()) -> subprocess.Popen:
-    """`python -m module --ros-args -p name:=value ...` in the domain; output to log_path."""
-    command = [sys.executable, "-m", module, *extra_args, "--ros-args"]
+def start_module(module: str, args: list[str], domain_id: int, output_path: Path,
+                 errors_path: Path | None = None) -> subprocess.Popen:
+    """`python -m module args...` in the domain; stdout to output_path, stderr too unless
+    errors_path is given."""
+    with open(output_path, "wb") as output, open(errors_path or os.devnull, "wb") as errors:
+        return subprocess.Popen([sys.executable, "-m", module, *args], stdout=output,
+                                stderr=errors if errors_path else subprocess.STDOUT, env=ros_env(domain_id))
+
+
+def start_node(module: str, parameters: dict, domain_id: int, log_path: Path) -> subprocess.Popen:
+    """A node process, `python -m module --ros-args -p name:=value ...`, as graph.py starts them."""
+    arguments = ["--ros-args"]
     for name, value in parameters.items():
-        command += ["-p", parameter_argument(name, value)]
-    with open(log_path, "wb") as log:
-        return subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=ros_env(domain_id))
+        arguments += ["-p", parameter_argument(name, value)]
+    return start_module(module, arguments, domain_id, log_path)
 
 
 def run_module(module: str, args: list[str], domain_id: int, timeout_s: float = WAIT_S) -> subprocess.CompletedProcess:

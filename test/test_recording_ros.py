@@ -1,0 +1,178 @@
+"""bag_recorder and echo as separate processes over Fast DDS, each test in a domain of its own."""
+import signal
+
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray
+from motion_control_msgs.msg import JobStatus, SetpointChunk
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.serialization import deserialize_message
+
+from motion_control.echo import message_to_plain
+from motion_control.ros import qos
+from recording import BagReader, recover
+from ros_helpers import (RosNode, diagnostic_values, fresh_domain_id, run_module, start_module, start_node,
+                         stop_process)
+from test_recording_core import MACHINE_FILE
+
+RECORDER = "recording.bag_recorder_node"
+
+
+def job_status():
+    status = JobStatus(job_id="job-1", source="part.gcode", state=JobStatus.RUNNING, progress=0.5,
+                       current_line=7, total_lines=20, errors=["part.gcode:2:1: unknown word"])
+    status.header.frame_id = "machine"
+    return status
+
+
+def setpoint_chunk(sequence):
+    chunk = SetpointChunk(job_id="job-1", sequence=sequence, sample_interval_s=0.001,
+                          actuator_names=["a", "b"], positions=[0.1 * sequence, 0.2, 0.3, 0.4],
+                          velocities=[1.0, 2.0, 3.0, 4.0], accelerations=[0.5] * 4, source_line=[7, 7])
+    chunk.start_time.sec = sequence
+    return chunk
+
+
+class Recording:
+    """A bag_recorder process and the test's publishers of latched status and setpoints."""
+
+    def __init__(self, ros: RosNode, tmp_path, storage: str, domain_id: int):
+        self.ros = ros
+        self.bag = tmp_path / "bag"
+        self.report = {}
+        node = ros.node
+        self.status_publisher = node.create_publisher(JobStatus, "/job/status", qos.LATCHED)
+        self.status = job_status()
+        self.status_publisher.publish(self.status)  # before the recorder is up: only latching delivers it
+        self.setpoint_publisher = node.create_publisher(SetpointChunk, "/planner/setpoints", qos.SETPOINTS)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+        parameters = {"output": str(self.bag), "storage": storage, "machine": "corexy_printer",
+                      "topics": ["/job/status", "/planner/*"], "discovery_period_s": 0.2}
+        self.process = start_node(RECORDER, parameters, domain_id, tmp_path / "recorder.log")
+
+    def _on_diagnostics(self, array):
+        values = diagnostic_values(array, "bag_recorder")
+        if values is not None:
+            self.report = values
+
+    def written(self, topic: str) -> int:
+        return int(self.report.get(f"{topic} messages", 0))
+
+    def publish_setpoints(self, count: int):
+        self.ros.wait_for_subscriber(self.setpoint_publisher)
+        chunks = [setpoint_chunk(i) for i in range(count)]
+        for chunk in chunks:
+            self.setpoint_publisher.publish(chunk)
+        # the recorder's diagnostics count what it wrote (and flushed) before publishing them
+        self.ros.spin_until(lambda: self.written("/planner/setpoints") == count
+                            and self.written("/job/status") == 1, "the recorder's report of all messages")
+        return chunks
+
+
+def assert_recorded(bag, status, chunks):
+    with BagReader(bag) as reader:
+        raw = {}
+        for topic, _, _, data in reader.raw_messages(["/job/status", "/planner/setpoints"]):
+            raw.setdefault(topic, []).append(data)
+        machine_text = reader.machine_yaml()
+        decoded = next(reader.messages(["/planner/setpoints"])).message
+    assert [deserialize_message(data, JobStatus) for data in raw["/job/status"]] == [status]
+    assert [deserialize_message(data, SetpointChunk) for data in raw["/planner/setpoints"]] == chunks
+    assert decoded.positions.tolist() == list(chunks[0].positions)  # rosbags decodes it too
+    with open(MACHINE_FILE, encoding="utf-8") as stream:
+        assert machine_text == stream.read()
+
+
+def record_then_stop(tmp_path, storage, sig):
+    domain_id = fresh_domain_id()
+    with RosNode(domain_id) as ros:
+        recording = Recording(ros, tmp_path, storage, domain_id)
+        try:
+            chunks = recording.publish_setpoints(3)
+        finally:
+            code = stop_process(recording.process, sig)
+    return recording, chunks, code
+
+
+def test_recorder_closes_the_bag_on_sigint(tmp_path):
+    recording, chunks, code = record_then_stop(tmp_path, "mcap", signal.SIGINT)
+    assert code == 0
+    assert_recorded(recording.bag, recording.status, chunks)
+    with BagReader(recording.bag) as reader:
+        info = reader.info()
+    assert info.storage == "mcap" and info.machine_name == "corexy_printer"
+    assert {t.name: t.latched for t in info.topics}["/job/status"]
+    log = (tmp_path / "recorder.log").read_text()
+    assert "recording /job/status (motion_control_msgs/msg/JobStatus; reliable, transient_local)" in log
+
+
+def test_recorder_closes_the_bag_on_sigterm(tmp_path):
+    recording, chunks, code = record_then_stop(tmp_path, "sqlite3", signal.SIGTERM)
+    assert code == 0
+    assert_recorded(recording.bag, recording.status, chunks)
+
+
+def test_sigkilled_recording_is_rescued_up_to_the_last_flush(tmp_path):
+    recording, chunks, code = record_then_stop(tmp_path, "mcap", signal.SIGKILL)
+    assert code == -signal.SIGKILL
+    assert not (recording.bag / "metadata.yaml").exists()
+    recover(recording.bag, tmp_path / "rescued")
+    assert_recorded(tmp_path / "rescued", recording.status, chunks)
+
+
+def _set_parameter(ros, client, name, value: ParameterValue):
+    future = client.call_async(SetParameters.Request(parameters=[Parameter(name=name, value=value)]))
+    ros.spin_until(future.done, f"the answer to setting {name}")
+    return future.result().results[0]
+
+
+def test_recorder_refuses_bad_parameters_with_the_reason(tmp_path):
+    domain_id = fresh_domain_id()
+    started = run_module(RECORDER, ["--ros-args", "-p", f"output:={tmp_path}"], domain_id)
+    assert started.returncode == 2 and "exists already" in started.stderr
+    with RosNode(domain_id) as ros:
+        process = start_node(RECORDER, {"output": str(tmp_path / "bag")}, domain_id, tmp_path / "log")
+        try:
+            client = ros.node.create_client(SetParameters, "/bag_recorder/set_parameters")
+            ros.spin_until(client.service_is_ready, "the recorder's parameter service")
+            bad_topics = ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=["x"])
+            refused = _set_parameter(ros, client, "topics", bad_topics)
+            other_storage = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="sqlite3")
+            read_only = _set_parameter(ros, client, "storage", other_storage)
+            good_topics = ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=["/a/*"])
+            accepted = _set_parameter(ros, client, "topics", good_topics)
+        finally:
+            code = stop_process(process, signal.SIGINT)
+    assert not refused.successful and "must be an absolute name" in refused.reason
+    assert not read_only.successful and "read-only" in read_only.reason
+    assert accepted.successful and code == 0
+
+
+def test_echo_prints_a_latched_message_as_yaml(tmp_path):
+    domain_id = fresh_domain_id()
+    with RosNode(domain_id) as ros:
+        status = job_status()
+        publisher = ros.node.create_publisher(JobStatus, "/job/status", qos.LATCHED)
+        publisher.publish(status)
+        finished = run_module("motion_control.echo", ["/job/status", "--count", "1"], domain_id, timeout_s=15)
+    assert finished.returncode == 0, finished.stderr
+    documents = list(yaml.safe_load_all(finished.stdout))
+    assert documents == [message_to_plain(status), None]  # one message, then the closing ---
+
+
+def test_echo_stops_cleanly_on_sigint(tmp_path):
+    domain_id = fresh_domain_id()
+    output = tmp_path / "echo.out"
+    with RosNode(domain_id) as ros:
+        process = start_module("motion_control.echo", ["/planner/setpoints", "--no-arr"], domain_id,
+                               output, tmp_path / "echo.err")
+        publisher = ros.node.create_publisher(SetpointChunk, "/planner/setpoints", qos.SETPOINTS)
+        try:
+            ros.wait_for_subscriber(publisher)
+            publisher.publish(setpoint_chunk(4))
+            ros.spin_until(lambda: "---" in output.read_text(), "echo to print the message")
+        finally:
+            code = stop_process(process, signal.SIGINT)
+    assert code == 0
+    printed = yaml.safe_load_all(output.read_text())
+    assert next(printed)["positions"] == "<sequence type: double, length: 4>"
