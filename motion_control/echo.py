@@ -90,17 +90,13 @@ class _Echo:
         if self.args.timeout is not None:
             self.deadline = time.monotonic() + self.args.timeout
 
-    def expired(self) -> bool:
-        self.timed_out = self.deadline is not None and time.monotonic() > self.deadline
-        return self.timed_out
-
     def done(self) -> bool:
+        if self.deadline is not None and time.monotonic() > self.deadline:
+            self.timed_out = True
         counted = self.args.count is not None and self.received >= self.args.count
-        return self.stop.is_set() or counted or self.expired()
+        return self.stop.is_set() or counted or self.timed_out
 
     def print_message(self, message) -> None:
-        if self.done():
-            return  # a message taken in the same executor turn as the last one wanted
         text = message_to_yaml(message, self.args.no_arr, self.args.flow_style)
         sys.stdout.write(f"{text}---\n")
         sys.stdout.flush()

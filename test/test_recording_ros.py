@@ -120,6 +120,29 @@ def test_sigkilled_recording_is_rescued_up_to_the_last_flush(tmp_path):
     assert_recorded(tmp_path / "rescued", recording.status, chunks)
 
 
+def test_recorder_follows_a_publisher_that_offers_less(tmp_path):
+    """A volatile publisher joins a latched topic: the transient_local subscription cannot match
+    it, so the recorder subscribes again as volatile and gets its messages too."""
+    domain_id = fresh_domain_id()
+    with RosNode(domain_id) as ros:
+        recording = Recording(ros, tmp_path, "mcap", domain_id)
+        try:
+            ros.spin_until(lambda: recording.written("/job/status") == 1, "the latched status recorded")
+            volatile = ros.node.create_publisher(JobStatus, "/job/status", qos.STATUS)
+            ros.wait_for_subscriber(volatile)
+            later = job_status()
+            later.state = JobStatus.DONE
+            volatile.publish(later)
+            ros.spin_until(lambda: recording.written("/job/status") == 2, "the volatile publisher's status")
+        finally:
+            code = stop_process(recording.process, signal.SIGINT)
+    assert code == 0
+    with BagReader(recording.bag) as reader:
+        states = [m.message.state for m in reader.messages(["/job/status"])]
+    assert states == [JobStatus.RUNNING, JobStatus.DONE]
+    assert "/job/status: a publisher offers less; now reliable, volatile" in (tmp_path / "recorder.log").read_text()
+
+
 def _set_parameter(ros, client, name, value: ParameterValue):
     future = client.call_async(SetParameters.Request(parameters=[Parameter(name=name, value=value)]))
     ros.spin_until(future.done, f"the answer to setting {name}")
@@ -176,3 +199,8 @@ def test_echo_stops_cleanly_on_sigint(tmp_path):
     assert code == 0
     printed = yaml.safe_load_all(output.read_text())
     assert next(printed)["positions"] == "<sequence type: double, length: 4>"
+
+
+def test_echo_gives_up_on_a_topic_that_never_appears():
+    finished = run_module("motion_control.echo", ["/nothing/here", "--timeout", "0.5"], fresh_domain_id())
+    assert finished.returncode == 1 and "/nothing/here did not appear within 0.5 s" in finished.stderr
