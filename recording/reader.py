@@ -125,7 +125,6 @@ class BagReader:
     def close(self) -> None:
         self._reader.close()
 
-    @property
     def topics(self) -> dict[str, TopicInfo]:
         """Every topic in the bag by name, in name order."""
         topics = {}
@@ -148,7 +147,7 @@ class BagReader:
             message_count=count,
             start_ns=self._reader.start_time if count else None,
             end_ns=self._reader.end_time - 1 if count else None,  # rosbags' end is exclusive
-            topics=tuple(self.topics.values()),
+            topics=tuple(self.topics().values()),
             custom_data=custom,
             machine_name=name,
             machine_source=source,
