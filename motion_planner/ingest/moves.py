@@ -3,6 +3,10 @@
 A job is an iterator of MoveBatch, each a few thousand moves, so memory stays constant on a file
 of any size. Consecutive moves are contiguous (end[i] == start[i + 1]), across batches too:
 G92 shifts the program's coordinates, never the machine's. Arcs arrive already linearised.
+
+A stop row is a zero-length move (end == start in every column, feed inf, rapid False): the
+machine comes to rest there and waits `dwell` s: G4's time, 0 for M0/M1 pauses, M400 and the end
+of a G28. The ingest writes no other zero-length rows.
 """
 from __future__ import annotations
 
@@ -46,6 +50,10 @@ class MoveBatch:
             current_scale=np.ones(n, np.float32) if current_scale is None else np.asarray(current_scale, np.float32),
             didt_scale=np.ones(n, np.float32) if didt_scale is None else np.asarray(didt_scale, np.float32),
         )
+
+    def stops(self) -> np.ndarray:
+        """(n,) bool: rows that end at rest, by a dwell or as a zero-length stop row."""
+        return (self.dwell > 0) | np.all(self.end == self.start, axis=1)
 
     def xyz_length(self) -> np.ndarray:
         return np.linalg.norm(self.end[:, :3] - self.start[:, :3], axis=1)

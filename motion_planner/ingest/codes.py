@@ -1,0 +1,112 @@
+"""The G- and M-codes the ingest knows, keyed by tenths (G90.1 -> 901, M204 -> 2040).
+
+G-codes map to (modal group, value); a code in UNSUPPORTED_G is refused with its reason, any other
+unknown one too. M-codes not listed are skipped (they do not move the machine) and counted.
+"""
+from __future__ import annotations
+
+INCH_M = 0.0254
+MM_M = 0.001
+
+G_CODES = {
+    0: ("motion", 0), 10: ("motion", 1), 20: ("motion", 2), 30: ("motion", 3), 800: ("motion", None),
+    170: ("plane", 17), 180: ("plane", 18), 190: ("plane", 19),
+    200: ("units", INCH_M), 210: ("units", MM_M),
+    900: ("distance", True), 910: ("distance", False),
+    901: ("arc_distance", True), 911: ("arc_distance", False),
+    940: ("feed_mode", None),
+    400: ("cutter", None),
+    430: ("tool_length", None), 490: ("tool_length", None),
+    540: ("coordinates", None),
+    610: ("path", None), 611: ("path", None), 640: ("path", None),
+    960: ("spindle_mode", None), 970: ("spindle_mode", None),
+    980: ("retract", None), 990: ("retract", None),
+    40: ("non_modal", "dwell"), 920: ("non_modal", "offset"),
+    921: ("non_modal", "clear_offset"), 922: ("non_modal", "clear_offset"),
+    280: ("non_modal", "home"), 290: ("non_modal", "probe"),
+}
+# Accepted codes that change nothing here, counted in the check summary ("ignored"):
+# tool length (no tool table: length 0), path blending (the planner's junction deviation
+# blends), canned-cycle retract modes (no cycles).
+IGNORED_GROUPS = ("tool_length", "path", "retract")
+SKIPPED_GROUPS = ("spindle_mode",)
+
+_CYCLES = "canned cycles are unsupported"
+UNSUPPORTED_G = {
+    410: "cutter radius compensation (G41) is unsupported",
+    420: "cutter radius compensation (G42) is unsupported",
+    411: "dynamic cutter compensation (G41.1) is unsupported",
+    421: "dynamic cutter compensation (G42.1) is unsupported",
+    **{key: "work coordinate systems other than G54 are unsupported"
+       for key in (550, 560, 570, 580, 590, 591, 592, 593)},
+    300: "G30 (go to a stored position) is unsupported",
+    281: "G28.1 (store a position) is unsupported",
+    301: "G30.1 (store a position) is unsupported",
+    530: "G53 (moves in machine coordinates) is unsupported",
+    100: "G10 (tables, offsets, firmware retract) is unsupported",
+    110: "G11 (firmware unretract) is unsupported",
+    50: "splines (G5) are unsupported", 51: "splines (G5.1) are unsupported",
+    52: "NURBS (G5.2) are unsupported",
+    70: "lathe diameter mode (G7) is unsupported", 80: "lathe radius mode (G8) is unsupported",
+    330: "spindle-synchronised motion (G33) is unsupported",
+    331: "rigid tapping (G33.1) is unsupported",
+    **{key: "probing (G38) is unsupported" for key in (382, 383, 384, 385)},
+    **{key: _CYCLES for key in (730, 740, 760, 810, 820, 830, 840, 841, 850, 860, 870, 880, 890)},
+    930: "inverse-time feed (G93) is unsupported",
+    950: "feed per revolution (G95) is unsupported",
+    431: "dynamic tool length offset (G43.1) is unsupported",
+    432: "tool length offset from a table (G43.2) is unsupported",
+    171: "the UV plane (G17.1) is unsupported", 181: "the WU plane (G18.1) is unsupported",
+    191: "the VW plane (G19.1) is unsupported",
+    923: "restoring G92 offsets (G92.3) is unsupported",
+}
+HOMING_REFUSED = {
+    280: "G28 (home) is refused: the home position is not known here; homing='start' "
+         "(check --homing start) takes it as a rapid to the machine's start position",
+    290: "G29 (bed probing) is refused; homing='start' (check --homing start) skips it",
+}
+
+M_PAUSE = {0, 10, 4000}          # M0, M1, M400: come to rest
+M_END = {20, 300}                # M2, M30
+M_E_MODE = {820: True, 830: False}
+M_LIMITS = {2010, 2030, 2040, 2050}   # M201/M203/M204/M205: ignored, the machine's own limits rule
+# LinuxCNC-style M-codes that share a line with other words; every other M-code takes the
+# rest of its line as its parameters (RepRap style: M104 S200, M117 text, M862.3 P "MINI").
+M_SHARE_LINE = {0, 10, 20, 300, 600, 30, 40, 50, 60, 70, 80, 90, 480, 490, 820, 830, 4000}
+UNSUPPORTED_M = {
+    600: "pallet change (M60) is unsupported",
+    6000: "filament change (M600) moves the head: unsupported",
+    1250: "parking (M125) moves the head: unsupported",
+    7010: "filament load (M701) moves the extruder: unsupported",
+    7020: "filament unload (M702) moves the extruder: unsupported",
+    4010: "probe deploy (M401) may move: unsupported", 4020: "probe stow (M402) may move: unsupported",
+    980: "subprogram calls (M98) are unsupported", 990: "subprogram return (M99) is unsupported",
+    240: "starting another file (M24) is unsupported", 320: "starting another file (M32) is unsupported",
+    280: "writing to SD (M28): the lines after it would not run; unsupported",
+    8080: "repeat markers (M808) are unsupported",
+    **{key: "G-code macros (M810-M819) are unsupported" for key in range(8100, 8200, 10)},
+    2900: "babystepping (M290) moves Z: unsupported",
+    2060: "home offsets (M206) shift coordinates: unsupported",
+    4280: "home offsets (M428) shift coordinates: unsupported",
+    **{key: "modal state save/restore (M70-M72) is unsupported" for key in (700, 710, 720)},
+}
+
+
+def code_key(value: float) -> int | None:
+    """G/M number -> tenths key; None for negative or finer-than-tenths numbers."""
+    key = round(value * 10)
+    if value < 0 or abs(value * 10 - key) > 1e-6:
+        return None
+    return key
+
+
+def code_name(letter: str, key: int) -> str:
+    whole, tenth = divmod(key, 10)
+    return f"{letter}{whole}.{tenth}" if tenth else f"{letter}{whole}"
+
+
+def m_owns_rest(value: float) -> bool:
+    key = code_key(value)
+    return key is not None and key not in M_SHARE_LINE
+# RepRap firmware gives some LinuxCNC M-codes a moving meaning.
+UNSUPPORTED_M_REPRAP = {480: "probe repeatability test (M48) moves the machine: unsupported"}

@@ -1,0 +1,520 @@
+"""G-code interpreter: the modal state machine turning words into straight moves (m, m/s).
+
+Supported: G0 (rapid: feed inf), G1, G2/G3 (I/J/K centre or R radius, R < 0 the long arc, full
+circles, P turns, helices; linearised by arcs.py), G4 dwell, G17/G18/G19, G20/G21, G90/G91,
+G90.1/G91.1, G92 (with E), G92.1/G92.2, M82/M83, F (modal, program units per minute), E (the
+4th column, metres of filament), N line numbers and `*` checksums (words.py), modal motion (a
+line of axis words continues the last G0-G3).
+
+Policy:
+- Coordinates: machine = offset + unit * program value. G92 changes the offset only, so moves
+  stay contiguous in machine coordinates; a G92 E0 resets the E count, not the extruder.
+  E is relative under M83 or G91 (as Klipper), absolute otherwise.
+- Ignored (accepted, counted, no effect): M201/M203/M204/M205, because the machine's limits
+  come from its configuration and models; G61/G61.1/G64 (the planner's junction deviation
+  blends corners); G43 Hn/G49 (no tool table, so tool length 0); G98/G99.
+- Skipped (counted): M-codes that do not move (temperatures, fans, M3/M5 spindle, M6, M73
+  progress, ...), S and T words, G96/G97, and G29 under homing="start". Accepted as the only
+  state there is: G17-G19, G40, G54, G80, G94.
+- Stops: M0/M1 (pause) and M400 come to rest; G4 comes to rest and waits (P in ms and S in s
+  for the RepRap flavour, P in s for LinuxCNC). Each is a stop row (see moves.py).
+- M2/M30 end the program; a second `%` line does too. Nothing after them is read.
+- Homing: G28/G29 are refused by default, since the home position is not known here. With
+  homing="start", G28 is a rapid to the machine's start position on the named axes (all of
+  x, y, z when none) followed by a stop, clearing their G92 offsets (as Klipper); G29 is skipped.
+- Refused with a located error: G41/G42, G54.1-G59.3 other than G54, G53, G10, G28/G30 (see
+  above), canned cycles, probing, G93/G95, splines; O-words, `#` parameters, `[ ]` expressions;
+  A/B/C/U/V/W axes, D and L words; M-codes that move on their own (M600, M125, M701, ...).
+- Any error refuses the whole job; the line holding it does nothing, parsing goes on so that
+  every error is found.
+
+Speed: a `G0`/`G1` line in the slicer's canonical form (upper case, single spaces, X Y Z E F in
+that order) is matched by one compiled regex and applied directly (`_fast`); anything unusual
+falls back to the general path, which alone reports errors, so both agree by construction.
+"""
+from __future__ import annotations
+
+import re
+from collections import Counter
+from typing import Iterable, Iterator
+
+from motion_planner.ingest import codes
+from motion_planner.ingest.arcs import (CENTRE_WORDS, MAX_SEGMENTS, OFF_PLANE_WORD, PLANES, Arc,
+                                        ArcError, centre_from_radius, check_radii)
+from motion_planner.ingest.buffer import INF, MoveBuffer
+from motion_planner.ingest.errors import ErrorLog
+from motion_planner.ingest.machine_view import MachineView
+from motion_planner.ingest.moves import MoveBatch
+from motion_planner.ingest.options import IngestOptions
+from motion_planner.ingest.source import MAX_LINE, TOO_LONG, too_long_message
+from motion_planner.ingest.words import CONTROL, Tokenizer, Word
+
+# Possessive quantifiers: no backtracking. A number that is empty or malformed ("", ".", "1.2.")
+# fails float() and goes to the general path, as does anything of 10 digits or more (> 1e9).
+_NUM = r"(-?\d{0,9}+(?:\.\d*+)?+)"
+FAST = re.compile(rf"G([01])(?: X{_NUM})?+(?: Y{_NUM})?+(?: Z{_NUM})?+(?: E{_NUM})?+(?: F{_NUM})?+"
+                  r"[ \t]*+(?:;[ -~]*+)?$")
+# An M-code alone on its line with printable parameters holding no '*' (checksum) and no G.
+FAST_M = re.compile(r"M(\d{1,4}+(?:\.\d)?+)(?:[ \t][ -)+-FH-fh-~]*+)?$")
+AXES = "XYZE"
+BAD_LETTERS = {
+    **{letter: f"axis {letter} is unsupported (x, y, z and e only)" for letter in "ABCUVW"},
+    "D": "D word (cutter compensation) is unsupported",
+    "L": "L word (G10, canned cycles) is unsupported",
+}
+
+
+class Block:
+    """One line's words, sorted: G-codes by modal group, M-codes, and the other words."""
+    __slots__ = ("g", "m", "p")
+
+    def __init__(self):
+        self.g: dict[str, tuple[int, object, Word]] = {}
+        self.m: list[tuple[int, Word]] = []
+        self.p: dict[str, Word] = {}
+
+    def group_value(self, group: str):
+        entry = self.g.get(group)
+        return None if entry is None else entry[1]
+
+    def has_code(self, key: int) -> bool:
+        return any(entry[0] == key for entry in self.g.values())
+
+    def axis_words(self) -> list[Word]:
+        return [self.p[a] for a in AXES if a in self.p]
+
+
+class GcodeInterpreter:
+    def __init__(self, view: MachineView, options: IngestOptions, flavor: str, log: ErrorLog):
+        self.view, self.options, self.log = view, options, log
+        self.has_e, self.lower, self.upper = view.has_e, view.lower, view.upper
+        self.reprap = flavor == "reprap"
+        self.tokenizer = Tokenizer(log, codes.m_owns_rest)
+        self.buffer = MoveBuffer(view.start, options.batch_size, options.current_scale, options.didt_scale)
+        self.append = self.buffer.rows.append
+        self.pos = list(view.start)
+        self.offset = [0.0, 0.0, 0.0, 0.0]
+        self.unit = codes.MM_M
+        self.absolute = True
+        self.e_absolute = True
+        self.arc_centre_absolute = False
+        self.plane = 17
+        self.motion: int | None = None
+        self.feed: float | None = None   # program units per minute
+        self.feed_m_s = 0.0
+        self.ended = False
+        self.percent_seen = False
+        self.line_count = 0
+        self.ignored: Counter = Counter()
+        self.skipped: Counter = Counter()
+
+    # --- driver ----------------------------------------------------------------------------
+    def batches(self, lines: Iterable[str], strict: bool) -> Iterator[MoveBatch]:
+        """MoveBatch of batch_size moves as the lines are read; strict raises JobError before
+        handing out anything once an error is logged."""
+        fast, fast_m, general, buffer = FAST.match, FAST_M.match, self.line, self.buffer
+        rows, size, control = buffer.rows, buffer.batch_size, CONTROL.search
+        for lineno, text in enumerate(lines, 1):
+            self.line_count = lineno
+            first = text[:1]
+            if first == "G":
+                match = fast(text)
+                if match is not None and self._fast(match, lineno):
+                    if len(rows) >= size:
+                        yield from self._ready(strict)
+                    continue
+            elif first == "M":
+                match = fast_m(text)
+                if match is not None and self._fast_m(match):
+                    continue
+            elif (first == ";" or first == "\n") and control(text) is None:
+                continue
+            general(text, lineno)
+            if buffer.full():
+                yield from self._ready(strict)
+            if self.ended:
+                break
+        yield from self._ready(strict)
+        if strict:
+            self.log.raise_if_any()
+        rest = buffer.rest()
+        if rest is not None:
+            yield rest
+
+    def _ready(self, strict: bool) -> Iterator[MoveBatch]:
+        while self.buffer.full():
+            batch = self.buffer.take()
+            if batch is None:
+                return
+            if strict:
+                self.log.raise_if_any()
+            yield batch
+
+    def _fast(self, match: re.Match, lineno: int) -> bool:
+        """Apply a canonical G0/G1 line; False (nothing changed) sends it to the general path."""
+        code, xs, ys, zs, es, fs = match.groups()
+        p, unit = self.pos, self.unit
+        base = self.offset if self.absolute else p
+        try:
+            feed = float(fs) if fs is not None else self.feed
+            x = p[0] if xs is None else base[0] + float(xs) * unit
+            y = p[1] if ys is None else base[1] + float(ys) * unit
+            z = p[2] if zs is None else base[2] + float(zs) * unit
+            if es is None:
+                e = p[3]
+            elif self.has_e:
+                e = (self.offset[3] if self.absolute and self.e_absolute else p[3]) + float(es) * unit
+            else:
+                return False
+        except ValueError:
+            return False
+        if feed is not None and feed <= 0.0 or code == "1" and feed is None:
+            return False
+        low, high = self.lower, self.upper
+        if low is not None and not (low[0] <= x <= high[0] and low[1] <= y <= high[1]
+                                    and low[2] <= z <= high[2]):
+            return False
+        if fs is not None:
+            self.feed = feed
+            self.feed_m_s = feed * unit / 60.0
+        rapid = code == "0"
+        self.motion = 0 if rapid else 1
+        if x != p[0] or y != p[1] or z != p[2] or e != p[3]:
+            self.append((x, y, z, e, INF if rapid else self.feed_m_s, 0.0, lineno, 1.0 if rapid else 0.0))
+            self.pos = [x, y, z, e]
+        return True
+
+    def _fast_m(self, match: re.Match) -> bool:
+        """Count an M-code line that only skips or ignores; False sends it to the general path."""
+        key = codes.code_key(float(match.group(1)))
+        if key in codes.M_SHARE_LINE or key in codes.UNSUPPORTED_M or (
+                self.reprap and key in codes.UNSUPPORTED_M_REPRAP):
+            return False
+        self._count_m(key)
+        return True
+
+    def _count_m(self, key: int) -> None:
+        counter = self.ignored if key in codes.M_LIMITS else self.skipped
+        counter[codes.code_name("M", key)] += 1
+
+    # --- general path ----------------------------------------------------------------------
+    def line(self, text: str, lineno: int) -> None:
+        if text is TOO_LONG:
+            self.log.add(lineno, MAX_LINE, "", too_long_message())
+            return
+        text = text.rstrip("\n")
+        stripped = text.strip(" \t")
+        if not stripped:
+            return
+        if stripped == "%":
+            self.ended = self.percent_seen
+            self.percent_seen = True
+            return
+        if stripped[0] == "/":
+            self.log.add(lineno, text.index("/") + 1, "/", "block delete ('/') is unsupported")
+            return
+        words = self.tokenizer.words(text, lineno)
+        if words:
+            block = self._block(words, lineno)
+            if block is not None and self._check_words(block, lineno):
+                self._execute(block, lineno)
+
+    def _error(self, lineno: int, word: Word, message: str) -> None:
+        self.log.add(lineno, word.column, word.text, message)
+
+    def _block(self, words: list[Word], lineno: int) -> Block | None:
+        errors_before = self.log.total
+        block = Block()
+        for index, word in enumerate(words):
+            letter = word.letter
+            if letter == "N":
+                if word.value is None:
+                    self._error(lineno, word, "N without a number")
+                elif index:
+                    self._error(lineno, word, "N (line number) must begin the line")
+            elif letter in "GM":
+                self._add_code(block, word, lineno)
+            elif letter in block.p:
+                self._error(lineno, word, f"{letter} word repeated ({block.p[letter].text} and {word.text})")
+            else:
+                block.p[letter] = word
+        return block if self.log.total == errors_before else None
+
+    def _add_code(self, block: Block, word: Word, lineno: int) -> None:
+        if word.value is None:
+            self._error(lineno, word, f"{word.letter} without a number")
+            return
+        key = codes.code_key(word.value)
+        if word.letter == "M":
+            self._add_m(block, key, word, lineno)
+            return
+        entry = codes.G_CODES.get(key)
+        if entry is None:
+            self._error(lineno, word, codes.UNSUPPORTED_G.get(key) or f"unknown G-code {word.text}")
+        elif key in codes.HOMING_REFUSED and self.options.homing == "error":
+            self._error(lineno, word, codes.HOMING_REFUSED[key])
+        elif entry[0] in block.g:
+            self._error(lineno, word, f"{block.g[entry[0]][2].text} and {word.text} are in one modal group")
+        else:
+            block.g[entry[0]] = (key, entry[1], word)
+
+    def _add_m(self, block: Block, key: int | None, word: Word, lineno: int) -> None:
+        reason = codes.UNSUPPORTED_M.get(key)
+        if reason is None and self.reprap:
+            reason = codes.UNSUPPORTED_M_REPRAP.get(key)
+        if key is None:
+            reason = f"unknown M-code {word.text}"
+        if reason:
+            self._error(lineno, word, reason)
+        else:
+            block.m.append((key, word))
+
+    # --- which words are used by what ------------------------------------------------------
+    def _check_words(self, block: Block, lineno: int) -> bool:
+        errors_before = self.log.total
+        non_modal = block.group_value("non_modal")
+        for letter, word in block.p.items():
+            if letter in BAD_LETTERS:
+                self._error(lineno, word, BAD_LETTERS[letter])
+            elif word.value is None and not (letter in "XYZ" and non_modal == "home"):
+                self._error(lineno, word, f"{letter} word without a number")
+        if "E" in block.p and not self.view.has_e:
+            self._error(lineno, block.p["E"], f"E word on a machine without an e axis ({self.view.name})")
+        motion = self._check_motion(block, non_modal, lineno)
+        self._check_parameters(block, non_modal, motion, lineno)
+        return self.log.total == errors_before
+
+    def _check_motion(self, block: Block, non_modal, lineno: int) -> int | None:
+        """The motion this line makes (None: none), logging axis words nothing can use."""
+        axis_words = block.axis_words()
+        claimed = non_modal in ("offset", "home")
+        explicit = block.g.get("motion")
+        if claimed and explicit and axis_words:
+            self._error(lineno, explicit[2], f"{explicit[2].text} and {block.g['non_modal'][2].text} "
+                                            "both claim the axis words")
+        if claimed or not axis_words:
+            return None
+        motion = explicit[1] if explicit else self.motion
+        if motion is None:
+            first = min(axis_words, key=lambda w: w.column)
+            self._error(lineno, first, "axis words without a motion mode (G0, G1, G2 or G3)")
+        if non_modal == "home" and "E" in block.p:
+            self._error(lineno, block.p["E"], "G28 homes x, y and z; E cannot be homed")
+        return motion
+
+    def _check_parameters(self, block: Block, non_modal, motion, lineno: int) -> None:
+        arc = motion in (2, 3)
+        g64 = block.has_code(640)
+        users = {"I": arc, "J": arc, "K": arc, "R": arc, "P": arc or non_modal == "dwell" or g64,
+                 "Q": g64, "H": block.has_code(430)}
+        for letter, used in users.items():
+            if letter in block.p and not used:
+                self._error(lineno, block.p[letter], f"{letter} word with nothing on the line to use it")
+        if non_modal == "dwell" and not self.reprap and "P" not in block.p:
+            self._error(lineno, block.g["non_modal"][2], "G4 needs P (seconds)")
+        if non_modal == "offset" and not block.axis_words():
+            self._error(lineno, block.g["non_modal"][2], "G92 needs at least one axis word")
+
+    # --- execution, in LinuxCNC's order ----------------------------------------------------
+    def _execute(self, block: Block, lineno: int) -> None:
+        self._set_modes(block, lineno)
+        self._count_words(block)
+        non_modal = block.group_value("non_modal")
+        if non_modal == "dwell":
+            self._dwell(block, lineno)
+        elif non_modal == "offset":
+            self._set_offset(block)
+        elif non_modal == "clear_offset":
+            self.offset = [0.0, 0.0, 0.0, 0.0]
+        elif non_modal == "home":
+            self._home(block, lineno)
+        elif non_modal == "probe":
+            self.skipped["G29"] += 1
+        explicit = block.g.get("motion")
+        if explicit:
+            self.motion = explicit[1]
+        if non_modal not in ("offset", "home") and block.axis_words():
+            self._move(block, lineno)
+        self._stops(block, lineno)
+
+    def _set_modes(self, block: Block, lineno: int) -> None:
+        for group, (key, value, word) in block.g.items():
+            if group == "plane":
+                self.plane = value
+            elif group == "units":
+                self.unit = value
+            elif group == "distance":
+                self.absolute = value
+            elif group == "arc_distance":
+                self.arc_centre_absolute = value
+            elif group in codes.IGNORED_GROUPS:
+                self.ignored[codes.code_name("G", key)] += 1
+            elif group in codes.SKIPPED_GROUPS:
+                self.skipped[codes.code_name("G", key)] += 1
+        feed = block.p.get("F")
+        if feed is not None:
+            if feed.value <= 0:
+                self._error(lineno, feed, f"feed {feed.text} must be > 0")
+            else:
+                self.feed = feed.value
+        if self.feed is not None:
+            self.feed_m_s = self.feed * self.unit / 60.0
+        for key, word in block.m:
+            if key in codes.M_E_MODE:
+                self.e_absolute = codes.M_E_MODE[key]
+
+    def _count_words(self, block: Block) -> None:
+        for key, word in block.m:
+            if key not in codes.M_PAUSE and key not in codes.M_END and key not in codes.M_E_MODE:
+                self._count_m(key)
+        dwell_s = self.reprap and block.group_value("non_modal") == "dwell"
+        for letter in ("S", "T"):
+            if letter in block.p and not (letter == "S" and dwell_s):
+                self.skipped[letter] += 1
+
+    def _dwell(self, block: Block, lineno: int) -> None:
+        p, s = block.p.get("P"), block.p.get("S")
+        if self.reprap and p is not None and s is not None:
+            self._error(lineno, s, "G4 takes P (ms) or S (s), not both")
+            return
+        word = p if p is not None else s if self.reprap else None
+        seconds = 0.0 if word is None else word.value * (0.001 if self.reprap and word is p else 1.0)
+        if seconds < 0:
+            self._error(lineno, word, f"dwell {word.text} must be >= 0")
+            return
+        self._stop(seconds, lineno)
+
+    def _set_offset(self, block: Block) -> None:
+        for axis, letter in enumerate(AXES):
+            word = block.p.get(letter)
+            if word is not None:
+                self.offset[axis] = self.pos[axis] - word.value * self.unit
+
+    def _home(self, block: Block, lineno: int) -> None:
+        axes = [axis for axis, letter in enumerate("XYZ") if letter in block.p] or [0, 1, 2]
+        target = list(self.pos)
+        for axis in axes:
+            target[axis] = self.view.start[axis]
+            self.offset[axis] = 0.0
+        self._linear(target, True, block, block.g["non_modal"][2], lineno)
+        self._stop(0.0, lineno)
+
+    def _stops(self, block: Block, lineno: int) -> None:
+        for key, word in block.m:
+            if key in codes.M_PAUSE:
+                self._stop(0.0, lineno)
+            elif key in codes.M_END:
+                self.ended = True
+
+    def _stop(self, dwell: float, lineno: int) -> None:
+        """A stop row: zero length, come to rest, wait dwell s (moves.py)."""
+        self.buffer.settle()   # an arc earlier on this line comes first
+        p = self.pos
+        self.append((p[0], p[1], p[2], p[3], INF, dwell, lineno, 0.0))
+
+    # --- motion ----------------------------------------------------------------------------
+    def _move(self, block: Block, lineno: int) -> None:
+        explicit = block.g.get("motion")
+        word = explicit[2] if explicit else min(block.axis_words(), key=lambda w: w.column)
+        target = self._target(block)
+        if self.motion in (0, 1):
+            self._linear(target, self.motion == 0, block, word, lineno)
+        else:
+            self._arc(target, self.motion == 2, block, word, lineno)
+
+    def _target(self, block: Block) -> list[float]:
+        target = list(self.pos)
+        for axis, letter in enumerate(AXES):
+            word = block.p.get(letter)
+            if word is None:
+                continue
+            absolute = self.absolute and (axis < 3 or self.e_absolute)
+            base = self.offset if absolute else self.pos
+            target[axis] = base[axis] + word.value * self.unit
+        return target
+
+    def _has_feed(self, word: Word, lineno: int) -> bool:
+        if self.feed is None:
+            self._error(lineno, word, f"{word.text} with no feed rate: set F before the first G1/G2/G3")
+        return self.feed is not None
+
+    def _linear(self, target: list[float], rapid: bool, block: Block, word: Word, lineno: int) -> None:
+        if not rapid and not self._has_feed(word, lineno):
+            return
+        axis = self.view.outside(target[0], target[1], target[2])
+        if axis >= 0:
+            self._outside_error(target, axis, block.p.get("XYZ"[axis], word), lineno)
+            return
+        if target != self.pos:
+            feed = INF if rapid else self.feed_m_s
+            self.append((target[0], target[1], target[2], target[3], feed, 0.0, lineno, float(rapid)))
+            self.pos = target
+
+    def _outside_error(self, point, axis: int, word: Word, lineno: int) -> None:
+        low, high = self.view.lower[axis], self.view.upper[axis]
+        self._error(lineno, word, f"outside the work volume of {self.view.name}: "
+                                  f"{'xyz'[axis]} = {point[axis]:.6g} m, not in [{low:.6g}, {high:.6g}] m")
+
+    def _arc(self, target: list[float], clockwise: bool, block: Block, word: Word, lineno: int) -> None:
+        if not self._has_feed(word, lineno) or not self._arc_words(block, word, lineno):
+            return
+        turns = self._turns(block, lineno)
+        if turns is None:
+            return
+        located = block.p.get("R") or next((block.p[l] for l in CENTRE_WORDS[self.plane] if l in block.p), word)
+        try:
+            arc = Arc(tuple(self.pos), tuple(target), self.plane, self._centre(block, target, clockwise),
+                      clockwise, turns)
+            if "R" not in block.p:
+                check_radii(*arc.radii(), self.unit)
+            count = arc.segment_count(self.options.chordal_tolerance_m)
+            if count > MAX_SEGMENTS:
+                raise ArcError(f"arc needs {count} segments at this tolerance (at most {MAX_SEGMENTS})")
+        except ArcError as error:
+            self._error(lineno, located, str(error))
+            return
+        self.buffer.pending = self._arc_rows(arc, count, self.feed_m_s, word, lineno)
+        self.pos = target
+
+    def _arc_words(self, block: Block, word: Word, lineno: int) -> bool:
+        off_plane = OFF_PLANE_WORD[self.plane]
+        centre = [block.p[l] for l in CENTRE_WORDS[self.plane] if l in block.p]
+        if off_plane in block.p:
+            self._error(lineno, block.p[off_plane], f"{off_plane} word is not in the G{self.plane} plane")
+        elif "R" in block.p and centre:
+            self._error(lineno, block.p["R"], "R and I/J/K on one arc: give one of them")
+        elif "R" not in block.p and not centre:
+            self._error(lineno, word, "arc without a centre (I, J, K) or a radius (R)")
+        else:
+            return True
+        return False
+
+    def _turns(self, block: Block, lineno: int) -> int | None:
+        word = block.p.get("P")
+        if word is None:
+            return 1
+        if word.value < 1 or word.value != int(word.value):
+            self._error(lineno, word, f"arc turns {word.text} must be a whole number >= 1")
+            return None
+        return int(word.value)
+
+    def _centre(self, block: Block, target: list[float], clockwise: bool) -> tuple[float, float]:
+        a1, a2, _ = PLANES[self.plane]
+        if "R" in block.p:
+            return centre_from_radius((self.pos[a1], self.pos[a2]), (target[a1], target[a2]),
+                                      block.p["R"].value * self.unit, clockwise)
+        base = self.offset if self.arc_centre_absolute else self.pos
+        first, second = (block.p.get(letter) for letter in CENTRE_WORDS[self.plane])
+        return (base[a1] + (first.value * self.unit if first else 0.0),
+                base[a2] + (second.value * self.unit if second else 0.0))
+
+    def _arc_rows(self, arc: Arc, count: int, feed: float, word: Word, lineno: int) -> Iterator[list]:
+        """The arc's rows in chunks, drawn by the buffer; the work volume is checked per chunk."""
+        reported = False
+        for points in arc.chunks(count, self.buffer.batch_size):
+            outside = self.view.outside_rows(points)
+            if len(outside) and not reported:
+                point = points[outside[0]]
+                self._outside_error(point, self.view.outside(*point[:3]), word, lineno)
+                reported = True
+            yield [(x, y, z, e, feed, 0.0, lineno, 0.0) for x, y, z, e in points.tolist()]

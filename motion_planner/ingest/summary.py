@@ -1,0 +1,62 @@
+"""The check summary of a job: validity, located errors, and what the path amounts to."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from motion_planner.ingest.errors import ErrorLog, GcodeError
+from motion_planner.ingest.moves import MoveBatch
+
+
+@dataclass
+class CheckResult:
+    file: str
+    ok: bool
+    errors: list[GcodeError]        # at most IngestOptions.max_errors of them
+    error_count: int                # all of them
+    line_count: int
+    move_count: int                 # MoveBatch rows, stop rows included
+    path_length_m: float            # xyz, rapids included, arcs as linearised
+    end_position_m: list[float]     # x, y, z in machine coordinates
+    bounds_m: list[list[float]]     # [[xmin, ymin, zmin], [xmax, ymax, zmax]] over all vertices
+    ignored: dict[str, int] = field(default_factory=dict)   # accepted, no effect (M204, G64, ...)
+    skipped: dict[str, int] = field(default_factory=dict)   # do not move (M104, S, T, ...)
+
+    def to_json_dict(self) -> dict:
+        return {
+            "file": self.file, "ok": self.ok,
+            "errors": [e.to_json_dict() for e in self.errors], "error_count": self.error_count,
+            "line_count": self.line_count, "move_count": self.move_count,
+            "path_length_m": self.path_length_m, "end_position_m": self.end_position_m,
+            "bounds_m": self.bounds_m, "ignored": dict(self.ignored), "skipped": dict(self.skipped),
+        }
+
+
+class Summary:
+    """Accumulates path length, bounds and end point over a job's batches."""
+
+    def __init__(self, start):
+        start = np.asarray(start, dtype=float)[:3]
+        self.length = 0.0
+        self.moves = 0
+        self.low = start.copy()
+        self.high = start.copy()
+        self.end = start.copy()
+
+    def add(self, batch: MoveBatch) -> None:
+        if not len(batch):
+            return
+        ends = batch.end[:, :3]
+        self.length += float(np.sum(batch.xyz_length()))
+        self.moves += len(batch)
+        self.low = np.minimum(self.low, ends.min(axis=0))
+        self.high = np.maximum(self.high, ends.max(axis=0))
+        self.end = ends[-1].copy()
+
+    def result(self, log: ErrorLog, line_count: int, ignored=None, skipped=None) -> CheckResult:
+        return CheckResult(
+            file=log.file, ok=log.total == 0, errors=list(log.errors), error_count=log.total,
+            line_count=line_count, move_count=self.moves, path_length_m=self.length,
+            end_position_m=self.end.tolist(), bounds_m=[self.low.tolist(), self.high.tolist()],
+            ignored=dict(sorted((ignored or {}).items())), skipped=dict(sorted((skipped or {}).items())))
