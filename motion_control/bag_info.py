@@ -59,7 +59,8 @@ def format_info(info: BagInfo) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="motion-control bag-info", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="motion-control bag-info",
+                                     description="Describe a recording, like ros2 bag info.")
     parser.add_argument("bag", help="bag directory")
     parser.add_argument("--json", action="store_true", help="print the information as JSON")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)

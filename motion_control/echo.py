@@ -58,7 +58,8 @@ def message_to_yaml(message, no_arr: bool = False, flow_style: bool = False) -> 
 
 
 def parse_args(argv):
-    parser = argparse.ArgumentParser(prog="motion-control echo", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="motion-control echo",
+                                     description="Print a topic's messages as YAML, like ros2 topic echo.")
     parser.add_argument("topic", help="topic name, e.g. /job/status")
     parser.add_argument("--count", type=int, help="exit after this many messages")
     parser.add_argument("--timeout", type=float,

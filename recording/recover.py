@@ -1,4 +1,4 @@
-"""Rescue an interrupted recording (SIGKILL, power cut) into a new, finished bag.
+"""Rescue an interrupted recording (SIGKILL, a crash) into a new, finished bag.
 
 A recorder killed before close leaves its storage file without metadata.yaml, and an MCAP
 file without its summary and footer. Everything the recorder flushed (BagWriter.flush,
@@ -135,7 +135,7 @@ def recover(damaged: str | Path, output: str | Path) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m recording.recover", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m recording.recover", description="Rescue an interrupted recording into a new, finished bag.")
     parser.add_argument("damaged", help="bag directory left by an interrupted recording")
     parser.add_argument("output", help="new bag directory to write (must not exist)")
     args = parser.parse_args(argv)

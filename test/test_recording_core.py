@@ -7,7 +7,8 @@ from rclpy.serialization import serialize_message
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from motion_control.paths import config_dir
-from recording import BagReader, BagWriter, NotABagError, TopicFilter, recover
+from recording import BagReader, BagWriter, NotABagError, TopicFilter
+from recording.recover import recover
 from recording.writer import MACHINE_TOPIC
 
 MACHINE_FILE = f"{config_dir()}/machines/corexy_printer.yaml"

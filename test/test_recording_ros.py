@@ -10,7 +10,8 @@ from rclpy.serialization import deserialize_message
 
 from motion_control.echo import message_to_plain
 from motion_control.ros import qos
-from recording import BagReader, recover
+from recording import BagReader
+from recording.recover import recover
 from ros_helpers import (RosNode, diagnostic_values, fresh_domain_id, run_module, start_module, start_node,
                          stop_process)
 from test_recording_core import MACHINE_FILE
