@@ -47,17 +47,24 @@ def sliding_min(values: np.ndarray, width: int) -> np.ndarray:
 
 
 def reverse_pass(cap2: np.ndarray, prefix: np.ndarray, window: int) -> np.ndarray:
-    """Entry speed squared bound at junctions 0..n from decelerating to the junction caps and
-    to rest `window` blocks ahead (or at the last junction n, whichever comes first)."""
+    """Speed squared bound at junctions 0..n from decelerating to the caps of the next
+    window - 1 junctions and to rest `window` junctions ahead (or at the last junction n).
+
+    A junction's own cap is left out (the caller takes the min), so a cap that binds is
+    kept exactly rather than through prefix sums."""
     n = len(prefix) - 1
     reach = cap2 + prefix
+    later = np.append(sliding_min(reach[1:], window - 1), np.inf)
     rest_at = np.minimum(np.arange(n + 1) + window, n)
-    return np.minimum(sliding_min(reach, window), prefix[rest_at]) - prefix
+    return np.minimum(later, prefix[rest_at]) - prefix
 
 
 def forward_pass(bound2: np.ndarray, prefix: np.ndarray) -> np.ndarray:
-    """Speed squared at junctions 0..n: accelerate from junction 0 within the bounds."""
-    return np.maximum(np.minimum.accumulate(bound2 - prefix) + prefix, 0.0)
+    """Speed squared at junctions 0..n: accelerate from junction 0 within the bounds; where a
+    junction's own bound binds it is returned exactly."""
+    own = bound2 - prefix
+    running = np.minimum.accumulate(own)
+    return np.where(running == own, bound2, np.maximum(running + prefix, 0.0))
 
 
 class TrapezoidPlanner:
@@ -176,9 +183,9 @@ class TrapezoidPlanner:
         prefix = np.concatenate([[0.0], np.cumsum(2.0 * moves.accel * moves.length)])
         cap2 = np.append(moves.max_entry2, 0.0)  # the tail ends at rest
         cap2[0] = self._entry2
-        back2 = reverse_pass(cap2, prefix, self.buffer_size - 1)
-        speed2 = forward_pass(np.minimum(cap2, back2), prefix)
-        released = n if self._finished else self._final_blocks(cap2, back2, speed2)
+        later2 = reverse_pass(cap2, prefix, self.buffer_size - 1)
+        speed2 = forward_pass(np.minimum(cap2, later2), prefix)
+        released = n if self._finished else self._final_blocks(cap2, later2, speed2)
         if released:
             self._final.append(Blocks.plan(moves.slice(0, released), speed2[:released],
                                            speed2[1:released + 1]))
@@ -186,11 +193,12 @@ class TrapezoidPlanner:
             self._pending = moves.slice(released)
             self._entry2 = float(speed2[released])
 
-    def _final_blocks(self, cap2, back2, speed2) -> int:
-        """How many leading blocks have both junctions final."""
+    def _final_blocks(self, cap2, later2, speed2) -> int:
+        """How many leading blocks have both junctions final: the look-ahead window is
+        complete, or the reverse pass does not bind (at the cap, or below the later bound)."""
         n = len(speed2) - 1
         junction = np.arange(n + 1)
-        final = (junction + self.buffer_size - 1 <= n) | (back2 > speed2) | (cap2 <= speed2)
+        final = (junction + self.buffer_size - 1 <= n) | (speed2 < later2) | (speed2 == cap2)
         final[0], final[n] = True, False  # the first is fixed; the tail's rest is provisional
         return int(np.argmin(final)) - 1
 

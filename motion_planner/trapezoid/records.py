@@ -10,7 +10,7 @@ import numpy as np
 class Records:
     """Base for dataclasses whose array fields all have one row per item.
 
-    Non-array fields (flags) are carried over from the first record on concatenation."""
+    Non-array fields (flags) are taken from the last record on concatenation: the latest state."""
 
     def __len__(self) -> int:
         return len(self._arrays()[0][1])
@@ -26,6 +26,5 @@ class Records:
     def concatenate(cls, parts: list):
         if len(parts) == 1:
             return parts[0]
-        first = parts[0]
-        arrays = {name: np.concatenate([getattr(p, name) for p in parts]) for name, _ in first._arrays()}
-        return dataclasses.replace(first, **arrays)
+        arrays = {name: np.concatenate([getattr(p, name) for p in parts]) for name, _ in parts[0]._arrays()}
+        return dataclasses.replace(parts[-1], **arrays)

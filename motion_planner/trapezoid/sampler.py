@@ -37,6 +37,11 @@ class SampleChunk:
     def times(self) -> np.ndarray:
         return self.start_time_s + self.interval_s * np.arange(len(self))
 
+    @property
+    def end_time_s(self) -> float:
+        """The chunk covers [start_time_s, end_time_s): one interval past its last sample."""
+        return self.start_time_s + self.interval_s * len(self)
+
 
 class SetpointSampler:
     def __init__(self, machine: MachineConfig, interval_s: float = 0.001):
@@ -50,6 +55,7 @@ class SetpointSampler:
         self._next = 0                       # index of the next sample
         self._last: int | None = None        # index of the final sample, once the job end is known
         self._rest = np.asarray(machine.start_position_m, float)[:machine.n_axes]
+        self._started = False                # anything (blocks or the job end) received
 
     @property
     def planned_time_s(self) -> float:
@@ -57,8 +63,9 @@ class SetpointSampler:
         return self._time_end
 
     @property
-    def next_time_s(self) -> float:
-        return self._next * self.interval_s
+    def next_time_s(self) -> float | None:
+        """Time of the next sample to take; None until the first blocks (or the job end) arrive."""
+        return self._next * self.interval_s if self._started else None
 
     @property
     def done(self) -> bool:
@@ -68,6 +75,7 @@ class SetpointSampler:
     def add(self, blocks: Blocks) -> None:
         if self._last is not None and len(blocks):
             raise RuntimeError("add() after the end of the job")
+        self._started = self._started or bool(len(blocks)) or blocks.end_of_job
         if len(blocks):
             duration = blocks.duration
             begin = self._time_end + np.concatenate([[0.0], np.cumsum(duration[:-1])])
