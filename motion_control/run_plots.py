@@ -28,19 +28,25 @@ def plot_speed(series: SetpointSeries, machine, path: str) -> str:
 
 
 def plot_actuators(series: SetpointSeries, path: str) -> str:
-    figure, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
-    rows = ((series.positions, "position (rad)"), (series.velocities, "velocity (rad/s)"),
-            (series.accelerations, "acceleration (rad/s^2)"))
-    for axis, (values, label) in zip(axes, rows):
-        for i, name in enumerate(series.actuator_names):
-            axis.plot(series.time_s, values[:, i], linewidth=0.8, label=name)
-        axis.set_ylabel(label)
-        axis.grid(alpha=0.3)
-    axes[0].legend(loc="upper right", ncol=len(series.actuator_names))
-    axes[-1].set_xlabel("time (s)")
+    """One row per actuator, columns position / velocity / acceleration: each on its own scale."""
+    names = series.actuator_names
+    figure, axes = plt.subplots(len(names), 3, figsize=(14, 2.2 * len(names)), sharex=True, squeeze=False)
+    columns = ((series.positions, "position (rad)"), (series.velocities, "velocity (rad/s)"),
+               (series.accelerations, "acceleration (rad/s^2)"))
+    for row, name in enumerate(names):
+        for column, (values, label) in enumerate(columns):
+            axis = axes[row][column]
+            axis.plot(series.time_s, values[:, row], linewidth=0.7, color=f"C{row}")
+            axis.grid(alpha=0.3)
+            if row == 0:
+                axis.set_title(label)
+            if column == 0:
+                axis.set_ylabel(name)
+    for axis in axes[-1]:
+        axis.set_xlabel("time (s)")
     figure.suptitle("actuator setpoints")
     figure.tight_layout()
-    figure.savefig(path, dpi=120)
+    figure.savefig(path, dpi=110)
     plt.close(figure)
     return path
 

@@ -179,6 +179,8 @@ class GcodeIngestNode(Node):
             self._publish_status()
 
     def _send_window(self) -> None:
+        if self.trajectory_publisher.get_subscription_count() == 0:
+            return  # nobody listens yet: a chunk sent now would be lost (volatile QoS)
         while self.sent_sequence < self.acked_sequence + self.values["window_chunks"]:
             try:
                 chunk = next(self.stream)

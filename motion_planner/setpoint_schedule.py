@@ -58,10 +58,11 @@ class SetpointSchedule:
         if chunk is None:
             return None
         self.progress.published_chunks += 1
-        self._released.append((chunk.start_time_s, self.sampler.interval_s, chunk.line))
-        self.progress.planned_time_s = chunk.end_time_s
+        self._released.append((chunk.start_time_s, chunk.interval_s, chunk.line))
+        end_time_s = chunk.start_time_s + (len(chunk) - 1) * chunk.interval_s
+        self.progress.planned_time_s = end_time_s
         if chunk.end_of_job:
-            self.progress.end_time_s = chunk.end_time_s
+            self.progress.end_time_s = end_time_s
         return chunk
 
     def line_at(self, job_time_s: float) -> int:
@@ -75,5 +76,6 @@ class SetpointSchedule:
         return int(lines[min(max(index, 0), len(lines) - 1)]) if index >= 0 else 0
 
     @property
-    def finished_planning(self) -> bool:
-        return self.progress.end_time_s is not None
+    def ready(self) -> bool:
+        """Setpoints can be taken: the job clock may start."""
+        return self.sampler.available() > 0

@@ -107,7 +107,7 @@ class TrapezoidPlannerNode(Node):
         lead = self.values["lead_s"]
         while True:
             if self.job_start is None:
-                if self.schedule.sampler.next_time_s is None:
+                if not self.schedule.ready:
                     return
                 self.job_start = self.get_clock().now() + Duration(seconds=lead)
             job_time = self._job_time()

@@ -1,0 +1,141 @@
+"""The ROS graph: real node processes over Fast DDS in a domain of the test's own."""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import subprocess
+
+import pytest
+from motion_control_msgs.msg import JobStatus, PlannerStatus, TargetTrajectory
+from motion_control_msgs.srv import LoadJob
+
+from machine_models.config import load_machine
+from motion_control import paths
+from motion_control.ros import qos
+from motion_planner import ingest
+from recording.reader import BagReader
+from ros_helpers import (RosNode, fresh_domain_id, ros_env, run_module, start_node, stop_process)
+
+INGEST = "motion_planner.gcode_ingest_node"
+PLANNER = "motion_planner.trapezoid_planner_node"
+
+
+@pytest.fixture(scope="module")
+def main_job(tmp_path_factory):
+    """`motion-control run` on the built-in defaults, once for the module's assertions."""
+    out = tmp_path_factory.mktemp("run")
+    completed = subprocess.run([sys.executable, "-m", "motion_control.cli", "run", "--out", str(out)],
+                               env=ros_env(fresh_domain_id()), capture_output=True, text=True, timeout=240)
+    return out, completed
+
+
+def test_main_job_finishes_and_prints_the_summary(main_job):
+    out, completed = main_job
+    assert completed.returncode == 0, completed.stdout + completed.stderr
+    for figure in ("job time", "path length", "peak speed", "peak per axis", "peak per motor",
+                   "setpoints", "bag"):
+        assert figure in completed.stdout
+
+
+def test_main_job_summary_matches_the_job(main_job):
+    out, _ = main_job
+    summary = json.loads((out / "summary.json").read_text())
+    machine = load_machine("corexy_printer")
+    check = ingest.validate_job(paths.builtin_job(), machine)
+    assert 10.0 <= summary["job_time_s"] <= 30.0
+    assert summary["path_length_m"] == pytest.approx(check.path_length_m, rel=1e-9)
+    assert summary["setpoint_sequence_gaps"] == 0
+    assert summary["setpoint_samples"] == pytest.approx(summary["job_time_s"] / 0.001 + 1, abs=1)
+    for i, name in enumerate(machine.axis_names):
+        assert summary["peak_axis_accel_m_s2"][name] <= machine.limits.max_accel_m_s2[i] * (1 + 1e-6)
+        assert summary["peak_axis_velocity_m_s"][name] <= machine.limits.max_velocity_m_s[i] * (1 + 1e-6)
+    assert summary["bag"] == str(out / "bag")
+    assert all(os.path.getsize(p) > 10_000 for p in summary["plots"])
+
+
+def test_main_job_recording_holds_the_job(main_job):
+    out, _ = main_job
+    with BagReader(out / "bag") as reader:
+        topics = reader.topics()
+        for topic in ("/job/trajectory", "/planner/setpoints", "/job/status", "/planner/status"):
+            assert topics[topic].count > 0
+        states = [m.message.state for m in reader.messages(["/job/status"])]
+        assert states[-1] == JobStatus.DONE
+        assert reader.machine()[0] == "corexy_printer"
+
+
+def test_planner_refuses_a_bad_parameter_with_the_reason():
+    completed = run_module(PLANNER, ["--ros-args", "-p", "lead_s:=-1.0"], fresh_domain_id())
+    assert completed.returncode == 2
+    assert "lead_s" in completed.stderr and "> 0" in completed.stderr
+
+
+def test_ingest_refuses_an_unknown_machine():
+    completed = run_module(INGEST, ["--ros-args", "-p", "machine:=no_such_machine"], fresh_domain_id())
+    assert completed.returncode == 2
+    assert "no_such_machine" in completed.stderr
+
+
+def long_job(path, moves=3000):
+    lines = ["G21", "G90", "G1 F6000"]
+    lines += [f"G1 X{10 + (i % 2) * 50} Y{10 + i * 0.01:.3f}" for i in range(moves)]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_ingest_keeps_a_bounded_window_ahead_of_the_planner(tmp_path):
+    """With a planner that takes nothing in, the ingest sends window_chunks chunks and stops;
+    each acknowledgement releases exactly as many more, up to the end of the job."""
+    domain = fresh_domain_id()
+    job = long_job(tmp_path / "long.gcode")  # 3000 moves = 15 chunks of 200
+    process = start_node(INGEST, {"job": str(job), "window_chunks": 3}, domain, tmp_path / "ingest.log")
+    try:
+        with RosNode(domain) as ros:
+            received: list[TargetTrajectory] = []
+            statuses: list[JobStatus] = []
+            ros.node.create_subscription(TargetTrajectory, "/job/trajectory", received.append, qos.TRAJECTORY)
+            ros.node.create_subscription(JobStatus, "/job/status", statuses.append, qos.LATCHED)
+            planner = ros.node.create_publisher(PlannerStatus, "/planner/status", qos.STATUS)
+            ros.spin_until(lambda: len(received) >= 3, "the first window (sent once we subscribe)")
+            for _ in range(20):
+                ros.executor.spin_once(timeout_sec=0.05)
+            assert [m.sequence for m in received] == [0, 1, 2]
+            job_id = received[0].job_id
+            acked = -1
+            while not received[-1].end_of_job:
+                acked = received[-1].sequence - 1
+                planner.publish(PlannerStatus(job_id=job_id, last_trajectory_sequence=acked))
+                ros.spin_until(lambda: received[-1].sequence >= min(acked + 3, 14), "the next chunks")
+                assert received[-1].sequence <= acked + 3
+            assert [m.sequence for m in received] == list(range(15))
+            assert sum(len(m.feed_limit) for m in received) == 3000
+            planner.publish(PlannerStatus(job_id=job_id, last_trajectory_sequence=14, job_finished=True))
+            ros.spin_until(lambda: statuses and statuses[-1].state == JobStatus.DONE, "job done")
+    finally:
+        assert stop_process(process) == 0
+
+
+def test_load_job_service_lists_located_errors_and_runs_nothing(tmp_path):
+    domain = fresh_domain_id()
+    bad = tmp_path / "bad.gcode"
+    bad.write_text("G21\nG1 X10 Y10 F600\nG1 X1.2.3\nG5 X1\n")
+    process = start_node(INGEST, {}, domain, tmp_path / "ingest.log")
+    try:
+        with RosNode(domain) as ros:
+            received = []
+            ros.node.create_subscription(TargetTrajectory, "/job/trajectory", received.append, qos.TRAJECTORY)
+            client = ros.node.create_client(LoadJob, "/gcode_ingest/load_job")
+            ros.spin_until(client.service_is_ready, "the load_job service")
+            future = client.call_async(LoadJob.Request(path=str(bad), start=True))
+            ros.spin_until(future.done, "the load_job answer")
+            response = future.result()
+            assert not response.accepted
+            assert len(response.errors) == 2
+            assert response.errors[0].startswith(f"{bad}:3:")
+            assert response.errors[1].startswith(f"{bad}:4:")
+            for _ in range(10):
+                ros.executor.spin_once(timeout_sec=0.05)
+            assert received == []
+    finally:
+        assert stop_process(process) == 0
