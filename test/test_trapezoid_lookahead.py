@@ -5,7 +5,7 @@ import pytest
 
 from machine_models.config import load_machine
 from motion_planner.ingest.moves import MoveBatch
-from motion_planner.trapezoid import Blocks, PlannerSettings, TrapezoidPlanner, plan_moves
+from motion_planner.trapezoid import Blocks, PlannerSettings, TrapezoidPlanner, plan_moves, sample_blocks
 from motion_planner.trapezoid.limits import to_actuators
 
 ACCEL = 3.0  # x acceleration of corexy_printer
@@ -117,6 +117,21 @@ def test_any_buffer_ends_at_rest_within_limits(machine, buffer_size):
     assert len(blocks) == len(batch) and blocks.end_of_job
     assert blocks.v_entry[0] == 0.0 and blocks.v_exit[-1] == 0.0
     assert_within_limits(machine, blocks, batch)
+
+
+def test_sampled_mixed_job_keeps_axis_and_actuator_limits(machine):
+    """Analytic per-axis velocities and accelerations of every 1 ms sample, and actuator
+    velocities (CoreXY motors), stay within their limits."""
+    batch = mixed_job(np.random.default_rng(5), 1500)
+    chunks = list(sample_blocks(machine, plan_moves(machine, [batch], PlannerSettings(buffer_size=4))))
+    inverse = np.linalg.inv(machine.kinematic_params.matrix).T
+    velocity = np.concatenate([c.velocities for c in chunks])
+    accel = np.concatenate([c.accelerations for c in chunks]) @ inverse
+    limits, tol = machine.limits, 1 + 1e-9
+    assert np.all(np.abs(velocity @ inverse) <= limits.max_velocity_m_s * tol)
+    assert np.all(np.abs(accel) <= limits.max_accel_m_s2 * tol)
+    assert np.all(np.abs(velocity) <= limits.actuator_max_velocity_rad_s * tol)
+    assert np.abs(accel).max(axis=0)[:2] == pytest.approx(limits.max_accel_m_s2[:2], rel=1e-9)
 
 
 def stream(machine, batch, cuts, buffer_size, rng):

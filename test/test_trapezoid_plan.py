@@ -58,3 +58,16 @@ def test_refused_job_and_bad_machine(tmp_path, capsys):
     assert "outside the work volume" in capsys.readouterr().err
     assert main_plan([str(job), "--machine", "no_such_machine"]) == 2
     assert "no_such_machine" in capsys.readouterr().err
+
+
+def test_three_axis_mill_job(tmp_path, capsys):
+    """A machine without an e axis: xyz columns only, G0 at the rapid rate, arcs, a dwell."""
+    job = tmp_path / "pocket.nc"
+    job.write_text("G21 G90\nG0 X10 Y10 Z5\nG1 Z-1 F300\nG1 X40 F600\nG2 X40 Y30 I0 J10\nG4 P0.5\n"
+                   "G1 X10 Y10\nG0 Z5\nM2\n")
+    report = run_json(capsys, [str(job), "--machine", "cartesian_mill", "--out", str(tmp_path)])
+    assert report["machine"] == "cartesian_mill"
+    assert report["peak_speed_m_s"] == pytest.approx(0.04)   # rapids and axis limits of the mill
+    archive = np.load(tmp_path / "setpoints.npz")
+    assert archive["positions"].shape[1] == 3
+    assert report["job_time_s"] > 0.5

@@ -149,14 +149,3 @@ def test_junction_overshoot_of_differenced_accelerations_is_measured(machine, re
     predicted = corner_speed / DT / limit.min()
     assert 0.5 * predicted <= ratio <= predicted + 1.0
     assert ratio > 1.0 and analytic_ratio == pytest.approx(1.0, rel=1e-9)
-
-
-def test_analytic_accelerations_keep_the_axis_limits(machine):
-    square = replace_limits(machine, actuator_max_velocity_rad_s=np.zeros(4))
-    blocks = plan_moves(square, [zigzag_job()])
-    chunks = list(sample_blocks(square, blocks, DT))
-    matrix_inv = np.linalg.inv(square.kinematic_params.matrix)
-    axis_acc = np.concatenate([c.accelerations for c in chunks]) @ matrix_inv.T
-    axis_vel = np.concatenate([c.velocities for c in chunks]) @ matrix_inv.T
-    assert np.all(np.abs(axis_acc) <= square.limits.max_accel_m_s2 * (1 + 1e-9))
-    assert np.all(np.abs(axis_vel) <= square.limits.max_velocity_m_s * (1 + 1e-9))
