@@ -105,6 +105,6 @@ def declare(node, specs: Iterable[ParamSpec], extra_check: Callable[[dict], str 
 
 
 def _refusal_reason(error: Exception, name: str) -> str:
-    text = str(error)
+    text = str(error.args[0]) if error.args else str(error)
     marker = "Reason: "
     return text[text.index(marker) + len(marker):] if marker in text else f"{name}: {text}"
