@@ -39,8 +39,11 @@ def main(argv=None) -> int:
     if not _job_is_valid(args.job, machine):
         return 1
     run_dir = os.path.abspath(args.out or os.path.join("runs", time.strftime("%Y%m%d-%H%M%S")))
-    os.makedirs(run_dir, exist_ok=True)
     bag = os.path.join(run_dir, "bag")
+    if os.path.exists(bag):
+        print(f"motion-control run: {bag} exists already; choose another --out", file=sys.stderr)
+        return 2
+    os.makedirs(run_dir, exist_ok=True)
     graph_file = args.graph or os.path.join(paths.config_dir(), "graphs", f"printer_{args.planner}.yaml")
     try:
         specs = load_graph(graph_file)
@@ -57,8 +60,8 @@ def main(argv=None) -> int:
     with RunSession(RunningGraph(os.path.join(run_dir, "logs"))) as session:
         outcome = session.execute(specs, os.path.abspath(args.job), args.timeout)
     print(outcome.message)
-    if not os.path.isdir(bag):
-        print("no recording was written", file=sys.stderr)
+    if not outcome.job_id or not os.path.isdir(bag):
+        print("the job did not run; no summary", file=sys.stderr)
         return 1
     from motion_control.run_report import write_report
     write_report(run_dir, bag, machine, args, outcome)
