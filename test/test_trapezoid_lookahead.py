@@ -178,6 +178,12 @@ def test_blocks_become_final_before_the_buffer_fills(machine):
         planner.add(MoveBatch.from_arrays(points[:1], points[1:2], [0.1]))
 
 
+def test_a_move_without_feed_is_refused(machine):
+    batch = MoveBatch.from_arrays([[0, 0, 0, 0]], [[0.01, 0, 0, 0]], [0.0], line=[7])
+    with pytest.raises(ValueError, match="line 7"):
+        TrapezoidPlanner(machine).add(batch)
+
+
 def test_unpopped_blocks_use_up_free_slots(machine):
     batch = collinear_job(np.random.default_rng(3), 100)
     planner = TrapezoidPlanner(machine, PlannerSettings(buffer_size=16))

@@ -145,6 +145,10 @@ class TrapezoidPlanner:
         speed, accel = self.limits.speed_and_accel(unit)
         feed = np.where(batch.rapid | np.isinf(batch.feed), self.machine.limits.rapid_velocity_m_s,
                         batch.feed)
+        stalled = moving & ~(feed > 0.0)
+        if stalled.any():
+            line = int(batch.line[np.argmax(stalled)])
+            raise ValueError(f"line {line}: a move needs a feed > 0, got {feed[np.argmax(stalled)]!r}")
         nominal = np.where(moving, np.minimum(feed, speed), 0.0)
         moves = Moves(start=start, unit=unit, length=length, nominal2=nominal ** 2,
                       accel=np.where(moving, accel, 0.0), max_entry2=np.zeros(len(length)),
