@@ -59,10 +59,9 @@ class SetpointSchedule:
             return None
         self.progress.published_chunks += 1
         self._released.append((chunk.start_time_s, chunk.interval_s, chunk.line))
-        end_time_s = chunk.start_time_s + (len(chunk) - 1) * chunk.interval_s
-        self.progress.planned_time_s = end_time_s
+        self.progress.planned_time_s = chunk.end_time_s
         if chunk.end_of_job:
-            self.progress.end_time_s = end_time_s
+            self.progress.end_time_s = chunk.end_time_s
         return chunk
 
     def line_at(self, job_time_s: float) -> int:
