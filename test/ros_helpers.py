@@ -20,7 +20,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from motion_control.graph import parameter_argument
 
-WAIT_S = 10.0  # bound on any single wait
+WAIT_S = 30.0  # bound on any single wait (the machine may be busy: only a hang should hit it)
 _domains = itertools.count(1)
 
 

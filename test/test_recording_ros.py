@@ -1,5 +1,9 @@
-"""bag_recorder and echo as separate processes over Fast DDS, each test in a domain of its own."""
+"""bag_recorder and echo as separate processes over Fast DDS, each test in a domain of its own.
+
+Domains are few (1..100) and other test runs may share the machine, so the recording tests tag
+their messages with a job id of their own and look only at those."""
 import signal
+import uuid
 
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
@@ -19,15 +23,15 @@ from test_recording_core import MACHINE_FILE
 RECORDER = "recording.bag_recorder_node"
 
 
-def job_status():
-    status = JobStatus(job_id="job-1", source="part.gcode", state=JobStatus.RUNNING, progress=0.5,
+def job_status(job_id="job-1"):
+    status = JobStatus(job_id=job_id, source="part.gcode", state=JobStatus.RUNNING, progress=0.5,
                        current_line=7, total_lines=20, errors=["part.gcode:2:1: unknown word"])
     status.header.frame_id = "machine"
     return status
 
 
-def setpoint_chunk(sequence):
-    chunk = SetpointChunk(job_id="job-1", sequence=sequence, sample_interval_s=0.001,
+def setpoint_chunk(sequence, job_id="job-1"):
+    chunk = SetpointChunk(job_id=job_id, sequence=sequence, sample_interval_s=0.001,
                           actuator_names=["a", "b"], positions=[0.1 * sequence, 0.2, 0.3, 0.4],
                           velocities=[1.0, 2.0, 3.0, 4.0], accelerations=[0.5] * 4, source_line=[7, 7])
     chunk.start_time.sec = sequence
@@ -41,9 +45,10 @@ class Recording:
         self.ros = ros
         self.bag = tmp_path / "bag"
         self.report = {}
+        self.job_id = f"job-{uuid.uuid4().hex[:8]}"
         node = ros.node
         self.status_publisher = node.create_publisher(JobStatus, "/job/status", qos.LATCHED)
-        self.status = job_status()
+        self.status = job_status(self.job_id)
         self.status_publisher.publish(self.status)  # before the recorder is up: only latching delivers it
         self.setpoint_publisher = node.create_publisher(SetpointChunk, "/planner/setpoints", qos.SETPOINTS)
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
@@ -53,7 +58,7 @@ class Recording:
 
     def _on_diagnostics(self, array):
         values = diagnostic_values(array, "bag_recorder")
-        if values is not None:
+        if values is not None and values.get("output") == str(self.bag):
             self.report = values
 
     def written(self, topic: str) -> int:
@@ -61,25 +66,29 @@ class Recording:
 
     def publish_setpoints(self, count: int):
         self.ros.wait_for_subscriber(self.setpoint_publisher)
-        chunks = [setpoint_chunk(i) for i in range(count)]
+        chunks = [setpoint_chunk(i, self.job_id) for i in range(count)]
         for chunk in chunks:
             self.setpoint_publisher.publish(chunk)
         # the recorder's diagnostics count what it wrote (and flushed) before publishing them
-        self.ros.spin_until(lambda: self.written("/planner/setpoints") == count
-                            and self.written("/job/status") == 1, "the recorder's report of all messages")
+        self.ros.spin_until(lambda: self.written("/planner/setpoints") >= count
+                            and self.written("/job/status") >= 1, "the recorder's report of all messages")
         return chunks
 
 
-def assert_recorded(bag, status, chunks):
+def recorded(bag, topic, msg_class, job_id):
+    """The topic's messages of this job in the bag, deserialised by rclpy."""
     with BagReader(bag) as reader:
-        raw = {}
-        for topic, _, _, data in reader.raw_messages(["/job/status", "/planner/setpoints"]):
-            raw.setdefault(topic, []).append(data)
+        messages = [deserialize_message(data, msg_class) for _, _, _, data in reader.raw_messages([topic])]
+    return [message for message in messages if message.job_id == job_id]
+
+
+def assert_recorded(bag, status, chunks):
+    assert recorded(bag, "/job/status", JobStatus, status.job_id) == [status]
+    assert recorded(bag, "/planner/setpoints", SetpointChunk, status.job_id) == chunks
+    with BagReader(bag) as reader:
         machine_text = reader.machine_yaml()
-        decoded = next(reader.messages(["/planner/setpoints"])).message
-    assert [deserialize_message(data, JobStatus) for data in raw["/job/status"]] == [status]
-    assert [deserialize_message(data, SetpointChunk) for data in raw["/planner/setpoints"]] == chunks
-    assert decoded.positions.tolist() == list(chunks[0].positions)  # rosbags decodes it too
+        decoded = [m.message for m in reader.messages(["/planner/setpoints"]) if m.message.job_id == status.job_id]
+    assert [m.positions.tolist() for m in decoded] == [list(c.positions) for c in chunks]  # rosbags too
     with open(MACHINE_FILE, encoding="utf-8") as stream:
         assert machine_text == stream.read()
 
@@ -128,18 +137,18 @@ def test_recorder_follows_a_publisher_that_offers_less(tmp_path):
     with RosNode(domain_id) as ros:
         recording = Recording(ros, tmp_path, "mcap", domain_id)
         try:
-            ros.spin_until(lambda: recording.written("/job/status") == 1, "the latched status recorded")
+            ros.spin_until(lambda: recording.written("/job/status") >= 1, "the latched status recorded")
             volatile = ros.node.create_publisher(JobStatus, "/job/status", qos.STATUS)
             ros.wait_for_subscriber(volatile)
-            later = job_status()
+            later = job_status(recording.job_id)
             later.state = JobStatus.DONE
+            before = recording.written("/job/status")
             volatile.publish(later)
-            ros.spin_until(lambda: recording.written("/job/status") == 2, "the volatile publisher's status")
+            ros.spin_until(lambda: recording.written("/job/status") > before, "the volatile publisher's status")
         finally:
             code = stop_process(recording.process, signal.SIGINT)
     assert code == 0
-    with BagReader(recording.bag) as reader:
-        states = [m.message.state for m in reader.messages(["/job/status"])]
+    states = [m.state for m in recorded(recording.bag, "/job/status", JobStatus, recording.job_id)]
     assert states == [JobStatus.RUNNING, JobStatus.DONE]
     assert "/job/status: a publisher offers less; now reliable, volatile" in (tmp_path / "recorder.log").read_text()
 
@@ -178,7 +187,7 @@ def test_echo_prints_a_latched_message_as_yaml(tmp_path):
         status = job_status()
         publisher = ros.node.create_publisher(JobStatus, "/job/status", qos.LATCHED)
         publisher.publish(status)
-        finished = run_module("motion_control.echo", ["/job/status", "--count", "1"], domain_id, timeout_s=15)
+        finished = run_module("motion_control.echo", ["/job/status", "--count", "1"], domain_id)
     assert finished.returncode == 0, finished.stderr
     documents = list(yaml.safe_load_all(finished.stdout))
     assert documents == [message_to_plain(status), None]  # one message, then the closing ---
