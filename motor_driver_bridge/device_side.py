@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 import tty
 from collections import deque
-from typing import NamedTuple
+from typing import Iterator, NamedTuple
 
 from motor_driver_bridge import framing
 from motor_driver_bridge.protocol import (
@@ -95,21 +95,22 @@ class DeviceEndpoint:
         """Frames dropped so far (bad COBS, CRC, length, type): Status.bad_frames."""
         return self.decoder.rejected
 
-    def feed(self, data: bytes) -> list[Command]:
-        commands = []
+    def feed(self, data: bytes) -> Iterator[Command]:
+        """The commands in data, in order. A generator: each one's duplicate flag is decided
+        when it is reached, after the previous one was acked, so two copies of a command in
+        one read are told apart. Consume it to the end."""
         for frame in self.decoder.feed(data):
             if frame.message is None:
                 nack = (Result.UNKNOWN_TYPE if frame.problem == framing.UNKNOWN_TYPE
                         else Result.BAD_LENGTH)
-                commands.append(Command(frame.seq, frame.flags, None, False, nack))
+                yield Command(frame.seq, frame.flags, None, False, nack)
                 continue
             if isinstance(frame.message, GetVersion):
                 self.window.reset(frame.seq)   # a new session; never a duplicate
                 duplicate = False
             else:
                 duplicate = self.window.seen(frame.seq)
-            commands.append(Command(frame.seq, frame.flags, frame.message, duplicate))
-        return commands
+            yield Command(frame.seq, frame.flags, frame.message, duplicate)
 
     def send(self, message: Message, ack: int = 0) -> bytes:
         """Wire bytes of a driver frame; ack is the host seq it answers (0 for none)."""
@@ -262,6 +263,13 @@ class PtyPair(NamedTuple):
     def close(self) -> None:
         for fd in (self.master_fd, self.slave_fd):
             os.close(fd)
+
+
+def write_all(fd: int, data: bytes) -> None:
+    """os.write may take only part of the data when the pty buffer is nearly full."""
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
 
 
 def open_pty() -> PtyPair:

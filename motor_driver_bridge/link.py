@@ -300,9 +300,10 @@ class Link:
                        positions, velocities, accelerations,
                        end_of_stream: bool = False) -> list[Future]:
         """Queue samples start_index.. of the stream (sample k due at start_time_us +
-        (k - start_index) * interval_us, driver clock), split into blocks. Each Future gives
-        the Ack that covered its block; a block not acknowledged before its first sample is
-        due is a SETPOINT_FAULT event (the link then halts the driver)."""
+        (k - start_index) * interval_us, driver clock), split into blocks. Each block's Future
+        gives the driver's next_sample when the block was confirmed held (by its own ACK or a
+        later one); a block not confirmed before its first sample is due is a SETPOINT_FAULT
+        event (the link then halts the driver) and fails its Future and all later ones."""
         positions = np.asarray(positions, dtype=np.float64)
         futures = []
         with self._lock:
@@ -459,19 +460,25 @@ class Link:
         elif entry.kind == "measure":
             entry.deadline = now + self.settings.measure_timeout_s
             self._measurements[entry.seq] = entry
+        elif entry.kind == "block":
+            entry.future.set_result(ack.next_sample)
         elif entry.future is not None:
             entry.future.set_result(ack)
 
     def _repair(self, entry: _Pending, ack: Ack) -> None:
-        """SETPOINT_GAP: resend the block holding next_sample if it was last sent before this
-        one (so it was lost), then this one; BUFFER_FULL: the normal timer resends it."""
+        """SETPOINT_GAP: the driver dropped everything after the gap. If the block holding
+        next_sample went out before the nacked one, it was lost: go back and resend it and all
+        pending blocks after it, in order. Nacks of frames sent together with it prove
+        nothing; those blocks wait for their retransmit timer."""
         if ack.result != Result.SETPOINT_GAP:
             return
-        missing = next((e for e in self._pending.values() if e.kind == "block"
-                        and e.message.start_index <= ack.next_sample < e.message.end_index), None)
-        if missing is not None and missing.last_sent <= entry.last_sent:
-            self._transmit(missing, self.clock())
-        entry.last_sent = -math.inf
+        behind = [e for e in self._pending.values()
+                  if e.kind == "block" and e.message.end_index > ack.next_sample]
+        if not behind or behind[0].last_sent >= entry.last_sent:
+            return
+        now = self.clock()
+        for pending in behind:
+            self._transmit(pending, now)
 
     def _confirm_blocks(self, seq: int, ack: Ack) -> None:
         """Cumulative: next_sample covers every block below it, if the ACK answers a frame sent
@@ -482,7 +489,7 @@ class Link:
         for entry in [e for e in self._pending.values() if e.kind == "block"]:
             if entry.message.end_index <= ack.next_sample:
                 del self._pending[entry.seq]
-                entry.future.set_result(ack)
+                entry.future.set_result(ack.next_sample)
 
     def _on_version(self, seq: int, version: Version, now: float) -> None:
         entry = self._pending.get(seq)
@@ -511,8 +518,8 @@ class Link:
             self._stats.telemetry_overflow += batch.count
 
     def _on_status(self, seq: int, status: Status, now: float) -> None:
-        self._note_driver(status.state, status.faults, status.buffer_fill, now)
         self.events.put(Event(STATUS, now, status))
+        self._note_driver(status.state, status.faults, status.buffer_fill, now)
 
     def _on_measure_result(self, seq: int, result: MeasureResult, now: float) -> None:
         entry = self._measurements.pop(seq, None)

@@ -77,6 +77,17 @@ def test_endpoint_flags_duplicates_only_after_a_success():
     assert third.duplicate
 
 
+def test_two_copies_in_one_read_run_once():
+    endpoint = DeviceEndpoint()
+    wire = to_wire(Enable(), 5) + to_wire(Enable(), 5, flags=protocol.HeaderFlag.RETRANSMIT)
+    flags = []
+    for command in endpoint.feed(wire):
+        flags.append(command.duplicate)
+        result = Result.DUPLICATE if command.duplicate else Result.OK
+        endpoint.ack(command, result, state=1, faults=0, driver_time_us=0)
+    assert flags == [False, True]
+
+
 def test_get_version_starts_a_new_session():
     endpoint = DeviceEndpoint()
     for seq in (100, 101):
@@ -193,7 +204,7 @@ def test_pty_pair_is_raw_in_both_directions():
     try:
         port = serial.Serial(pair.path, timeout=1)
         every_byte = bytes(range(256))
-        os.write(pair.master_fd, every_byte)
+        device_side.write_all(pair.master_fd, every_byte)
         assert port.read(256) == every_byte
         port.write(every_byte)
         received = b""
