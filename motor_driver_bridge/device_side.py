@@ -137,7 +137,7 @@ ALLOWED_STATES = {
     MsgType.ENABLE: {State.DISABLED, State.IDLE},
     MsgType.SETPOINTS: {State.IDLE, State.STREAMING},
     MsgType.CURRENT: {State.IDLE, State.CURRENT},
-    MsgType.MEASURE_RL: {State.DISABLED, State.IDLE},
+    MsgType.MEASURE_RL: {State.DISABLED},
 }
 
 

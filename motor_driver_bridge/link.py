@@ -19,11 +19,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import serial
 
+from motor_driver_bridge import framing
 from motor_driver_bridge.protocol import (
-    DRIVER_TO_HOST, MAX_SETPOINTS, PROTOCOL_MAJOR, RETRYABLE, SEQ_WINDOW, SUCCESS, Ack,
-    ClearFaults, Configure, CurrentCommand, Disable, Enable, GetVersion, Halt, HeaderFlag,
-    Heartbeat, MeasureResult, MeasureRL, Message, MessageDecoder, Result, SetpointBlock,
-    SetTelemetry, State, Status, Telemetry, Version, to_wire)
+    DRIVER_TO_HOST, HEADER, MAX_SETPOINTS, PROTOCOL_MAJOR, RETRYABLE, SEQ_WINDOW, SETPOINT_DTYPE,
+    SETPOINT_HEAD, SUCCESS, Ack, ClearFaults, Configure, CurrentCommand, Disable, Enable,
+    GetVersion, Halt, HeaderFlag, Heartbeat, MeasureResult, MeasureRL, Message, MessageDecoder,
+    Result, SetpointBlock, SetTelemetry, State, Status, Telemetry, Version, to_wire)
 
 # Event kinds (Event.kind)
 LINK_UP = "link_up"                  # first valid frame, or frames again after LINK_LOST
@@ -308,15 +309,22 @@ class Link:
         futures = []
         with self._lock:
             self._require_session()
-            for first in range(0, len(positions), MAX_SETPOINTS):
-                part = slice(first, first + MAX_SETPOINTS)
-                last = first + MAX_SETPOINTS >= len(positions)
+            size = self.block_samples
+            for first in range(0, len(positions), size):
+                part = slice(first, first + size)
+                last = first + size >= len(positions)
                 block = SetpointBlock(start_index + first, start_time_us + first * interval_us,
                                       interval_us, positions[part], np.asarray(velocities)[part],
                                       np.asarray(accelerations)[part], end_of_stream and last)
                 futures.append(self._queue_block(block))
             self._send_queued(self.clock())
         return futures
+
+    @property
+    def block_samples(self) -> int:
+        """Samples per SETPOINTS block: as many as the driver's max_frame allows."""
+        room = self.version.max_frame - HEADER.size - SETPOINT_HEAD.size - framing.CRC_SIZE
+        return max(1, min(MAX_SETPOINTS, room // SETPOINT_DTYPE.itemsize))
 
     @property
     def next_sample(self) -> int:

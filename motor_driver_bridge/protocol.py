@@ -95,7 +95,8 @@ class Fault(IntFlag):
 
 
 # Hardware faults disable the bridges at once; communication faults hold position first.
-DISABLE_AT_ONCE = Fault.OVER_CURRENT | Fault.ENCODER_ERROR | Fault.UNDER_VOLTAGE | Fault.OVER_VOLTAGE
+DISABLE_AT_ONCE = (Fault.OVER_CURRENT | Fault.ENCODER_ERROR | Fault.UNDER_VOLTAGE
+                   | Fault.OVER_VOLTAGE)
 HOLD_THEN_DISABLE = Fault.WATCHDOG_TIMEOUT | Fault.SETPOINT_GAP | Fault.CRC_BURST
 
 
@@ -346,7 +347,8 @@ class Heartbeat(FixedMessage):
 
 @fixed(MsgType.MEASURE_RL, pad=1)
 class MeasureRL(FixedMessage):
-    """R from a voltage ramp up to target_current_a, L from +-step_voltage_v steps."""
+    """From DISABLED: R from a voltage ramp up to target_current_a, L from +-step_voltage_v
+    steps, phase by phase; then MEASURE_RESULT, back in DISABLED."""
     target_current_a: float = f32()
     max_voltage_v: float = f32()
     step_voltage_v: float = f32()
@@ -512,7 +514,8 @@ TELEMETRY_DTYPE = np.dtype([
     ("cur_d", "<f4"),            # A
     ("cur_q", "<f4"),            # A
 ])
-MAX_TELEMETRY = (framing.MAX_PAYLOAD - HEADER.size - TELEMETRY_HEAD.size) // TELEMETRY_DTYPE.itemsize
+MAX_TELEMETRY = ((framing.MAX_PAYLOAD - HEADER.size - TELEMETRY_HEAD.size)
+                 // TELEMETRY_DTYPE.itemsize)
 
 
 @register

@@ -180,6 +180,7 @@ def test_admit_follows_the_state_table():
     assert admit(Enable(), State.MEASURING, 0) == (Result.BUSY, 0)
     measure = MeasureRL(1.0, 5.0, 2.0, 10, 3)
     assert admit(measure, State.DISABLED, 0) == (Result.OK, 0)
+    assert admit(measure, State.IDLE, 0) == (Result.WRONG_STATE, 0)
 
 
 def test_admit_names_the_bad_field_by_offset():
