@@ -78,7 +78,15 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 def read_parameters_file(path: str) -> dict[str, Any]:
     """All ros__parameters of a params file, flattened, merged over every node section."""
     with open(path, encoding="utf-8") as stream:
-        document = yaml.safe_load(stream) or {}
+        return parameters_from_yaml(stream.read(), path)
+
+
+def parameters_from_yaml(text: str, path: str = "<text>") -> dict[str, Any]:
+    """The flattened ros__parameters of a params file's text (e.g. one stored in a recording)."""
+    try:
+        document = yaml.safe_load(text) or {}
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{path}: not YAML: {error}") from None
     if not isinstance(document, Mapping):
         raise ConfigError(f"{path}: not a ros__parameters YAML file")
     merged: dict[str, Any] = {}
@@ -105,6 +113,11 @@ def machine_path(name_or_path: str) -> str:
 def load_machine(name_or_path: str) -> MachineConfig:
     path = machine_path(name_or_path)
     return machine_from_parameters(read_parameters_file(path), source=path)
+
+
+def machine_from_yaml(text: str, source: str = "<text>") -> MachineConfig:
+    """A machine from the text of its YAML file, e.g. the copy a recording holds."""
+    return machine_from_parameters(parameters_from_yaml(text, source), source=source)
 
 
 class _Reader:

@@ -12,6 +12,7 @@ COMMANDS = {
     "plan": ("motion_planner.plan", "main_plan", "plan a job offline, without ROS"),
     "echo": ("motion_control.echo", "main", "print a topic's messages as YAML (ros2 topic echo)"),
     "bag-info": ("motion_control.bag_info", "main", "describe a recording (ros2 bag info)"),
+    "bag-recover": ("recording.recover", "main", "rescue the data of a recording cut short (SIGKILL)"),
     "models": ("machine_models.cli", "main_models",
                "plot the machine models; print model-derived trapezoid limits"),
 }

@@ -106,7 +106,9 @@ class _Echo:
 
 
 def _echo(node, args, echo: _Echo) -> int:
-    from recording.bag_recorder_node import message_class, spin_until, subscription_qos
+    from motion_control.ros.message_types import message_class
+    from motion_control.ros.qos import subscription_qos
+    from motion_control.ros.spin import spin_until
 
     offers = []
 
@@ -144,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from recording.bag_recorder_node import stop_on_signals
+    from motion_control.ros.spin import stop_on_signals
 
     echo = _Echo(args, stop_on_signals())
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)

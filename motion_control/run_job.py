@@ -4,7 +4,6 @@ the graph cleanly, and summarises the recording (summary.json and PNG plots in t
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time

@@ -11,29 +11,23 @@ SIGKILL `python -m recording.recover` rescues everything up to the last second.
 from __future__ import annotations
 
 import functools
-import importlib
 import os
-import signal
 import sys
-import threading
-from typing import Callable
 
-import rclpy
-from rclpy.exceptions import InvalidParameterTypeException
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
+from rclpy.qos import QoSProfile
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from machine_models.config import ConfigError, load_machine
 from motion_control.ros.diagnostics import OK, DiagnosticsPublisher
-from motion_control.ros.parameters import ParameterError, ParamSpec, declare, non_empty, one_of, within
+from motion_control.ros.message_types import message_class
+from motion_control.ros.parameters import ParamSpec, declare, non_empty, one_of, within
+from motion_control.ros.qos import served_by_all, subscription_qos
+from motion_control.ros.spin import run
 from recording.topics import DEFAULT_TOPICS, TopicFilter
 from recording.writer import DESCRIPTION_KEY, MACHINE_TOPIC, STORAGES, BagWriter
 
 NODE_NAME = "bag_recorder"
-QUEUE_DEPTH = 100  # deep enough for a burst of setpoint chunks between two executor turns
 REPORT_PERIOD_S = 1.0  # diagnostics and flush to disk
 
 
@@ -78,33 +72,6 @@ SPECS = (
     ParamSpec("discovery_period_s", 0.5, "how often the graph is searched for new topics, s",
               within(0.05, 60.0)),
 )
-
-
-def message_class(msgtype: str):
-    """The generated Python class of 'pkg/msg/Name'; ImportError or AttributeError if absent."""
-    package, kind, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{package}.{kind}"), name)
-
-
-def subscription_qos(offers: list[QoSProfile], depth: int = QUEUE_DEPTH) -> QoSProfile:
-    """The strongest QoS every publisher can serve: reliable only if all are, transient_local
-    (latched: receive the last values on joining) only if all are."""
-    reliable = all(offer.reliability == ReliabilityPolicy.RELIABLE for offer in offers)
-    latched = all(offer.durability == DurabilityPolicy.TRANSIENT_LOCAL for offer in offers)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-
-
-def served_by_all(requested: QoSProfile, offers: list[QoSProfile]) -> bool:
-    """Whether every publisher is compatible with a subscription of `requested`."""
-    strongest = subscription_qos(offers)
-    reliability_ok = (requested.reliability != ReliabilityPolicy.RELIABLE
-                      or strongest.reliability == ReliabilityPolicy.RELIABLE)
-    durability_ok = (requested.durability != DurabilityPolicy.TRANSIENT_LOCAL
-                     or strongest.durability == DurabilityPolicy.TRANSIENT_LOCAL)
-    return reliability_ok and durability_ok
 
 
 def describe_qos(profile: QoSProfile) -> str:
@@ -237,44 +204,8 @@ class BagRecorder(Node):
                                f"on {len(self.writer.stats)} topics")
 
 
-def stop_on_signals() -> threading.Event:
-    """An event set by SIGINT or SIGTERM. The handlers only set it, so a signal never cuts a
-    callback short (rclpy's own SIGINT handling raises KeyboardInterrupt wherever it lands,
-    which could leave a half-written record)."""
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    return stop
-
-
-def spin_until(node: Node, done: Callable[[], bool], poll_s: float = 0.1) -> None:
-    """Spin node until done() is true; polls so that signal handlers get to run."""
-    executor = SingleThreadedExecutor(context=node.context)
-    executor.add_node(node)
-    try:
-        while not done() and node.context.ok():
-            executor.spin_once(timeout_sec=poll_s)
-    finally:
-        executor.remove_node(node)
-        executor.shutdown()
-
-
 def main(argv: list[str] | None = None) -> int:
-    stop = stop_on_signals()
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    try:
-        node = BagRecorder()
-        spin_until(node, stop.is_set)
-    except (ParameterError, InvalidParameterTypeException) as error:
-        print(f"{NODE_NAME}: refused parameter: {error}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run(BagRecorder, argv)
 
 
 if __name__ == "__main__":

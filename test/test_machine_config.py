@@ -73,3 +73,14 @@ def test_missing_value_is_named(printer):
 def test_unknown_machine_lists_known_ones():
     with pytest.raises(ConfigError, match="corexy_printer"):
         load_machine("no_such_machine")
+
+
+def test_machine_from_the_yaml_text_a_recording_holds():
+    from machine_models.config import machine_from_yaml
+    original = load_machine("cartesian_mill")
+    with open(original.source, encoding="utf-8") as stream:
+        copy = machine_from_yaml(stream.read(), source="bag")
+    assert copy.name == original.name and copy.source == "bag"
+    assert np.array_equal(copy.kinematic_params.matrix, original.kinematic_params.matrix)
+    with pytest.raises(ConfigError, match="not YAML"):
+        machine_from_yaml("machine: [unclosed", source="bag")

@@ -11,7 +11,8 @@ from rosbags.interfaces import QosDurability, QosReliability
 from motion_control import bag_info
 from motion_control.echo import element_type, message_to_plain, message_to_yaml
 from motion_control.ros import qos
-from recording.bag_recorder_node import SPECS, rosbags_qos, served_by_all, subscription_qos
+from motion_control.ros.qos import served_by_all, subscription_qos
+from recording.bag_recorder_node import SPECS, rosbags_qos
 from recording.writer import INFINITE
 from test_recording_core import MACHINE_FILE, write_sample_bag
 

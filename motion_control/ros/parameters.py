@@ -82,10 +82,16 @@ def declare(node, specs: Iterable[ParamSpec], extra_check: Callable[[dict], str 
             spec = by_name.get(parameter.name)
             if spec is None:
                 continue
-            reason = spec.validate(parameter.value) if spec.validate else None
+            value = parameter.value
+            if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)  # `lead_s:=1` means 1.0; refusing it would only annoy
+            if isinstance(spec.default, float) and not isinstance(value, float):
+                return SetParametersResult(successful=False,
+                                           reason=f"{parameter.name}: must be a number, got {value!r}")
+            reason = spec.validate(value) if spec.validate else None
             if reason:
                 return SetParametersResult(successful=False, reason=f"{parameter.name}: {reason}")
-            proposed[parameter.name] = parameter.value
+            proposed[parameter.name] = value
         if extra_check and len(proposed) == len(specs):
             reason = extra_check(proposed)
             if reason:
@@ -96,7 +102,9 @@ def declare(node, specs: Iterable[ParamSpec], extra_check: Callable[[dict], str 
     node.add_on_set_parameters_callback(on_set)
     from rclpy.exceptions import InvalidParameterValueException
     for spec in specs:
-        descriptor = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+        # Floats are dynamically typed so that an integer literal is accepted (and checked above).
+        descriptor = ParameterDescriptor(description=spec.description, read_only=spec.read_only,
+                                         dynamic_typing=isinstance(spec.default, float))
         try:
             node.declare_parameter(spec.name, spec.default, descriptor)
         except InvalidParameterValueException as error:

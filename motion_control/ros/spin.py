@@ -1,31 +1,59 @@
 """Run a node until SIGINT or SIGTERM, then shut down cleanly (exit code 0).
 
-rclpy installs its own SIGINT handler; SIGTERM (what process managers and `motion-control run`
-send) is routed to the same path so that nodes close files and stop timers either way.
+The signal handlers only set a flag and the executor polls it, so a signal never cuts a callback
+short (rclpy's own SIGINT handling raises KeyboardInterrupt wherever it lands, which could leave
+a half-written record), and SIGTERM works on a node whose executor would otherwise block.
 """
 from __future__ import annotations
 
 import signal
 import sys
+import threading
+from typing import Callable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.exceptions import InvalidParameterTypeException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 
 from motion_control.ros.parameters import ParameterError
 
+POLL_S = 0.1
+
+
+def stop_on_signals() -> threading.Event:
+    """An event set by SIGINT or SIGTERM."""
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    return stop
+
+
+def spin_until(node, done: Callable[[], bool], poll_s: float = POLL_S) -> None:
+    """Spin node until done() is true, polling so that signal handlers get to run."""
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while not done() and node.context.ok():
+            executor.spin_once(timeout_sec=poll_s)
+    finally:
+        executor.remove_node(node)
+        executor.shutdown()
+
 
 def run(node_factory, args=None) -> int:
-    rclpy.init(args=args)
-    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+    """Create the node, spin it until a signal, then close() it (if it has one) and exit.
+
+    A refused start-up parameter exits with code 2 and the reason on stderr."""
+    stop = stop_on_signals()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         node = node_factory()
-        rclpy.spin(node)
-    except ParameterError as error:
+        spin_until(node, stop.is_set)
+    except (ParameterError, InvalidParameterTypeException) as error:
         print(f"refused parameter: {error}", file=sys.stderr)
         return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
     finally:
         if node is not None:
             close = getattr(node, "close", None)

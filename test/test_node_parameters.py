@@ -1,0 +1,57 @@
+"""Validated parameters on a real rclpy node (in-process, no DDS traffic needed)."""
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+
+from motion_control.ros.parameters import ParameterError, ParamSpec, above, declare, one_of
+
+SPECS = [ParamSpec("lead_s", 0.3, "lead", above(0.0)),
+         ParamSpec("storage", "mcap", "storage", one_of("mcap", "sqlite3")),
+         ParamSpec("count", 4, "count")]
+
+
+@pytest.fixture
+def context():
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+def make_node(context, overrides):
+    return rclpy.create_node("param_test", context=context,
+                             parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+
+
+def test_defaults_and_integer_literal_for_a_float(context):
+    node = make_node(context, {"lead_s": 2})
+    values = declare(node, SPECS)
+    assert values == {"lead_s": 2.0, "storage": "mcap", "count": 4}
+    node.destroy_node()
+
+
+def test_bad_start_up_value_is_refused_with_the_reason(context):
+    node = make_node(context, {"lead_s": -1.0})
+    with pytest.raises(ParameterError, match=r"lead_s: must be a finite number > 0"):
+        declare(node, SPECS)
+    node.destroy_node()
+
+
+def test_later_set_is_refused_and_the_old_value_kept(context):
+    node = make_node(context, {})
+    values = declare(node, SPECS)
+    result = node.set_parameters([Parameter("storage", value="tape")])[0]
+    assert not result.successful and "must be one of mcap, sqlite3" in result.reason
+    result = node.set_parameters([Parameter("lead_s", value="soon")])[0]
+    assert not result.successful and "must be a number" in result.reason
+    assert values["storage"] == "mcap" and values["lead_s"] == 0.3
+    assert node.set_parameters([Parameter("lead_s", value=0.5)])[0].successful
+    assert values["lead_s"] == 0.5
+    node.destroy_node()
+
+
+def test_cross_parameter_check_runs_on_the_whole_set(context):
+    node = make_node(context, {"count": 1})
+    with pytest.raises(ParameterError, match="count too small"):
+        declare(node, SPECS, extra_check=lambda v: "count too small" if v["count"] < 2 else None)
+    node.destroy_node()
