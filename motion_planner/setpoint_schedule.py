@@ -51,10 +51,19 @@ class SetpointSchedule:
             self.sampler.add(blocks)
 
     def next_chunk(self, job_time_s: float, lead_s: float):
-        """The next setpoint chunk if it is due for release (starts within lead_s of job_time_s)."""
-        if self.sampler.next_time_s - job_time_s > lead_s:
+        """The next setpoint chunk if it is due for release (starts within lead_s of job_time_s).
+
+        When the path has not arrived and the next sample is due within half the lead, the
+        planner releases its buffer to rest (an underrun: the machine stops, then goes on)."""
+        due_in = self.sampler.next_time_s - job_time_s
+        if due_in > lead_s:
             return None
         chunk = self.sampler.take(self.chunk_samples)
+        if chunk is None and due_in < lead_s / 2 and not self.planner.finished and self.planner.pending:
+            self.planner.flush()
+            self.sampler.add(self.planner.pop_final())
+            self.progress.underruns += 1
+            chunk = self.sampler.take(self.chunk_samples)
         if chunk is None:
             return None
         self.progress.published_chunks += 1

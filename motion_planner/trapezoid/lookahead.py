@@ -126,6 +126,11 @@ class TrapezoidPlanner:
         self._finished = True
         self._plan()
 
+    def flush(self) -> None:
+        """Release every buffered block now, the last one ending at rest; the next move starts
+        from rest. What a starved GRBL buffer does: a stop in the path, never a limit exceeded."""
+        self._plan(release_all=True)
+
     def pop_final(self) -> Blocks:
         """All blocks final since the last call (possibly none), in order."""
         blocks = Blocks.concatenate(self._final) if self._final else Blocks.empty(self.n_axes)
@@ -178,7 +183,7 @@ class TrapezoidPlanner:
         return Moves(np.zeros((n, self.n_axes)), np.zeros((n, self.n_axes)), zero, zero.copy(),
                      zero.copy(), zero.copy(), np.zeros(n, bool), zero.copy(), np.zeros(n, np.int64))
 
-    def _plan(self) -> None:
+    def _plan(self, release_all: bool = False) -> None:
         """Replan the buffer and release the blocks whose entry and exit are final."""
         moves = self._pending
         n = len(moves)
@@ -189,7 +194,7 @@ class TrapezoidPlanner:
         cap2[0] = self._entry2
         later2 = reverse_pass(cap2, prefix, self.buffer_size - 1)
         speed2 = forward_pass(np.minimum(cap2, later2), prefix)
-        released = n if self._finished else self._final_blocks(cap2, later2, speed2)
+        released = n if self._finished or release_all else self._final_blocks(cap2, later2, speed2)
         if released:
             self._final.append(Blocks.plan(moves.slice(0, released), speed2[:released],
                                            speed2[1:released + 1]))
