@@ -8,12 +8,13 @@ and events arrive in thread-safe queues. Rules: docs/driver-protocol.md sections
 """
 from __future__ import annotations
 
+import logging
 import math
 import queue
 import threading
 import time
 from collections import deque
-from concurrent.futures import Future
+from concurrent.futures import Future, InvalidStateError
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -25,6 +26,8 @@ from motor_driver_bridge.protocol import (
     SETPOINT_HEAD, SUCCESS, Ack, ClearFaults, Configure, CurrentCommand, Disable, Enable,
     GetVersion, Halt, HeaderFlag, Heartbeat, MeasureResult, MeasureRL, Message, MessageDecoder,
     Result, SetpointBlock, SetTelemetry, State, Status, Telemetry, Version, to_wire)
+
+LOG = logging.getLogger(__name__)
 
 # Event kinds (Event.kind)
 LINK_UP = "link_up"                  # first valid frame, or frames again after LINK_LOST
@@ -84,6 +87,7 @@ class LinkStats:
     deadline_misses: int = 0
     heartbeats_missed: int = 0
     port_errors: int = 0
+    internal_errors: int = 0          # exceptions in the reader thread (logged): bugs
     telemetry_samples: int = 0
     telemetry_lost: int = 0           # gaps in the driver's telemetry sample counter
     telemetry_overflow: int = 0       # samples dropped because the queue was full
@@ -176,6 +180,8 @@ class Link:
         self._measurements: dict[int, _Pending] = {}
         self._stream_first_seq: int | None = None
         self._stream_epoch_us: int | None = None
+        self._stream_next = 0
+        self._stream_ended = False
         self._driver_seq: int | None = None
         self._telemetry_next: int | None = None
         self._last_rx = -math.inf
@@ -309,6 +315,7 @@ class Link:
         futures = []
         with self._lock:
             self._require_session()
+            self._check_continuation(start_index, start_time_us, interval_us)
             size = self.block_samples
             for first in range(0, len(positions), size):
                 part = slice(first, first + size)
@@ -317,8 +324,27 @@ class Link:
                                       interval_us, positions[part], np.asarray(velocities)[part],
                                       np.asarray(accelerations)[part], end_of_stream and last)
                 futures.append(self._queue_block(block))
+            self._stream_next = start_index + len(positions)
+            self._stream_ended = end_of_stream
             self._send_queued(self.clock())
         return futures
+
+    def _check_continuation(self, start_index: int, start_time_us: int, interval_us: int):
+        """Samples leave contiguous and in order: anything else is refused before it is sent.
+        A new stream starts at index 0 once the previous one is confirmed or dropped."""
+        if start_index == 0:
+            if self._blocks or any(e.kind == "block" for e in self._pending.values()):
+                raise LinkError("the previous stream is still being sent; halt it first")
+            self._stream_epoch_us = start_time_us
+            self._stream_first_seq = None
+            self._stream_next, self._stream_ended = 0, False
+        elif self._stream_epoch_us is None or self._stream_ended:
+            raise LinkError("no stream to continue: a stream starts at index 0")
+        elif start_index != self._stream_next:
+            raise LinkError(f"the stream continues at index {self._stream_next}, "
+                            f"not {start_index}")
+        elif start_time_us != self._stream_epoch_us + start_index * interval_us:
+            raise LinkError("start_time_us disagrees with the stream's first sample time")
 
     @property
     def block_samples(self) -> int:
@@ -348,9 +374,6 @@ class Link:
         return entry.future
 
     def _queue_block(self, block: SetpointBlock) -> Future:
-        if block.start_index == 0 or self._stream_epoch_us is None:
-            self._stream_epoch_us = block.start_time_us - block.start_index * block.interval_us
-            self._stream_first_seq = None
         deadline = self.host_time(block.start_time_us)
         entry = _Pending(0, block, "block", Future(), deadline)
         self._blocks.append(entry)
@@ -396,6 +419,8 @@ class Link:
     def _room_for(self, entry: _Pending, now: float) -> bool:
         """Whether the driver's buffer can take the block, counting the samples it executed
         since the stream epoch on the (synchronised) driver clock."""
+        if not self._sync.known:
+            return False
         capacity = self.version.setpoint_capacity
         block = entry.message
         due = math.floor((self.driver_time_us(now) - self._stream_epoch_us) / block.interval_us)
@@ -414,9 +439,13 @@ class Link:
                 data = b""
             now = self.clock()
             with self._lock:
-                if data:
-                    self._receive(data, now)
-                self._service(now)
+                try:
+                    if data:
+                        self._receive(data, now)
+                    self._service(now)
+                except Exception:   # a dead reader thread would leave the node blind
+                    self._stats.internal_errors += 1
+                    LOG.exception("driver link: error while handling driver frames")
 
     def _receive(self, data: bytes, now: float) -> None:
         self._stats.bytes_received += len(data)
@@ -469,9 +498,9 @@ class Link:
             entry.deadline = now + self.settings.measure_timeout_s
             self._measurements[entry.seq] = entry
         elif entry.kind == "block":
-            entry.future.set_result(ack.next_sample)
+            settle(entry.future, ack.next_sample)
         elif entry.future is not None:
-            entry.future.set_result(ack)
+            settle(entry.future, ack)
 
     def _repair(self, entry: _Pending, ack: Ack) -> None:
         """SETPOINT_GAP: the driver dropped everything after the gap. If the block holding
@@ -497,7 +526,7 @@ class Link:
         for entry in [e for e in self._pending.values() if e.kind == "block"]:
             if entry.message.end_index <= ack.next_sample:
                 del self._pending[entry.seq]
-                entry.future.set_result(ack.next_sample)
+                settle(entry.future, ack.next_sample)
 
     def _on_version(self, seq: int, version: Version, now: float) -> None:
         entry = self._pending.get(seq)
@@ -511,7 +540,7 @@ class Link:
             return
         self.version = version
         self._stats.buffer_capacity = version.setpoint_capacity
-        entry.future.set_result(version)
+        settle(entry.future, version)
 
     def _on_telemetry(self, seq: int, batch: Telemetry, now: float) -> None:
         if self._telemetry_next is not None:
@@ -534,7 +563,7 @@ class Link:
         if entry is None and getattr(self._pending.get(seq), "kind", None) == "measure":
             entry = self._pending.pop(seq)   # its ACK was lost; the result says it all
         if entry is not None:
-            entry.future.set_result(result)
+            settle(entry.future, result)
 
     _HANDLERS = {Ack: _on_ack, Version: _on_version, Telemetry: _on_telemetry,
                  Status: _on_status, MeasureResult: _on_measure_result}
@@ -606,6 +635,18 @@ class Link:
         self._stream_epoch_us = None
 
 
+def settle(future: Future | None, value) -> None:
+    """Resolve a Future unless the caller cancelled it."""
+    try:
+        if future is not None and not future.done():
+            future.set_result(value)
+    except InvalidStateError:
+        pass
+
+
 def fail(future: Future | None, error: Exception) -> None:
-    if future is not None and not future.done():
-        future.set_exception(error)
+    try:
+        if future is not None and not future.done():
+            future.set_exception(error)
+    except InvalidStateError:
+        pass

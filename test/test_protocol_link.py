@@ -22,7 +22,7 @@ from motor_driver_bridge.link import (
     DRIVER_FAULT, LINK_LOST, LINK_UP, SETPOINT_FAULT, STATUS, CommandFailed, Link, LinkError,
     LinkSettings)
 from motor_driver_bridge.protocol import (
-    PROTOCOL_MAJOR, PROTOCOL_MINOR, TELEMETRY_DTYPE, Configure, Disable, Enable, Fault,
+    PROTOCOL_MAJOR, PROTOCOL_MINOR, SEQ_WINDOW, TELEMETRY_DTYPE, Configure, Disable, Enable, Fault,
     GetVersion, Halt, HeaderFlag, MeasureResult, MeasureRL, MeasureStatus, Result,
     SetpointBlock, State, Status, StatusReason, Telemetry, Version, pack)
 
@@ -166,9 +166,11 @@ def rig():
 
     yield make
     for link, responder, pair in made:
+        errors = link.stats().internal_errors
         link.close()
         responder.stop()
         pair.close()
+        assert errors == 0, "the reader thread raised (see the log)"
 
 
 def wait_for(condition, timeout=WAIT) -> bool:
@@ -357,3 +359,33 @@ def test_status_reports_and_new_faults_become_events(rig):
     assert next_event(link, STATUS).detail == status
     assert next_event(link, DRIVER_FAULT).detail == Fault.OVER_CURRENT
     assert link.stats().driver_state == State.HOLDING
+
+
+def test_the_stream_must_be_contiguous(rig):
+    link, responder = rig(QUIET)
+    start_streaming(link)
+    start = link.driver_time_us() + 2_000_000
+    link.send_setpoints(0, start, INTERVAL, np.zeros(10), np.zeros(10), np.zeros(10))
+    with pytest.raises(LinkError):
+        link.send_setpoints(11, start + 11 * INTERVAL, INTERVAL, [0.0], [0.0], [0.0])
+    with pytest.raises(LinkError):
+        link.send_setpoints(10, start + 10 * INTERVAL + 1, INTERVAL, [0.0], [0.0], [0.0])
+    with pytest.raises(LinkError):
+        link.send_setpoints(0, start, INTERVAL, [0.0], [0.0], [0.0])
+    [future] = link.send_setpoints(10, start + 10 * INTERVAL, INTERVAL, [0.0], [0.0], [0.0],
+                                   end_of_stream=True)
+    assert future.result(WAIT) == 11
+    with pytest.raises(LinkError):
+        link.send_setpoints(11, start + 11 * INTERVAL, INTERVAL, [0.0], [0.0], [0.0])
+
+
+def test_unacknowledged_frames_hold_the_sequence_window(rig):
+    link, responder = rig(QUIET)
+    responder.lose_incoming = lambda command: True
+    futures = [link.set_telemetry(1000 + k, 5) for k in range(SEQ_WINDOW + 8)]
+    assert wait_for(lambda: link.stats().retransmissions >= 2 * SEQ_WINDOW)
+    sent = {seq for seq, _, name in responder.seen if name == "SetTelemetry"}
+    assert len(sent) == SEQ_WINDOW
+    responder.lose_incoming = never
+    assert all(f.result(WAIT).result in (Result.OK, Result.DUPLICATE) for f in futures)
+    assert responder.executed["SetTelemetry"] == SEQ_WINDOW + 8
