@@ -178,7 +178,7 @@ class Link:
         self._commands: deque[_Pending] = deque()  # waiting for the sequence window
         self._blocks: deque[_Pending] = deque()    # waiting for the window or driver buffer
         self._measurements: dict[int, _Pending] = {}
-        self._stream_first_seq: int | None = None
+        self._stream_seq: int | None = None      # ACKs of this seq or newer speak of the stream
         self._stream_epoch_us: int | None = None
         self._stream_next = 0
         self._stream_ended = False
@@ -199,7 +199,8 @@ class Link:
         return cls(port, settings, owns_port=True, **kwargs).start()
 
     def start(self) -> Link:
-        self._write(b"\x00")  # ends any partial frame the driver holds
+        with self._write_lock:
+            self.port.write(b"\x00")  # ends any partial frame the driver holds
         self._thread.start()
         return self
 
@@ -251,8 +252,8 @@ class Link:
     def request_version(self) -> Future:
         """GET_VERSION: starts the session; the Future gives the Version (stop-and-wait)."""
         with self._lock:
-            if self._pending or self._commands:
-                raise LinkError("GET_VERSION must be the only frame in flight")
+            if self._commands or any(e.retransmit for e in self._pending.values()):
+                raise LinkError("GET_VERSION must be the only command in flight")
             return self._submit(GetVersion(), "version")
 
     def handshake(self, timeout_s: float = 2.0) -> Version:
@@ -311,23 +312,35 @@ class Link:
         gives the driver's next_sample when the block was confirmed held (by its own ACK or a
         later one); a block not confirmed before its first sample is due is a SETPOINT_FAULT
         event (the link then halts the driver) and fails its Future and all later ones."""
-        positions = np.asarray(positions, dtype=np.float64)
-        futures = []
+        columns = [np.asarray(c, dtype=np.float64).ravel()
+                   for c in (positions, velocities, accelerations)]
+        if len({len(c) for c in columns}) != 1:
+            raise ValueError("positions, velocities and accelerations differ in length")
         with self._lock:
             self._require_session()
+            self._sync.offset_s()    # raises LinkError while the driver clock is unknown
+            blocks = self._split(start_index, start_time_us, interval_us, columns, end_of_stream)
             self._check_continuation(start_index, start_time_us, interval_us)
-            size = self.block_samples
-            for first in range(0, len(positions), size):
-                part = slice(first, first + size)
-                last = first + size >= len(positions)
-                block = SetpointBlock(start_index + first, start_time_us + first * interval_us,
-                                      interval_us, positions[part], np.asarray(velocities)[part],
-                                      np.asarray(accelerations)[part], end_of_stream and last)
-                futures.append(self._queue_block(block))
-            self._stream_next = start_index + len(positions)
+            futures = [self._queue_block(block) for block in blocks]
+            self._stream_next = start_index + len(columns[0])
             self._stream_ended = end_of_stream
             self._send_queued(self.clock())
         return futures
+
+    def _split(self, start_index: int, start_time_us: int, interval_us: int, columns,
+               end_of_stream: bool) -> list[SetpointBlock]:
+        """Blocks of at most block_samples; refuses values the driver would nack."""
+        size, total = self.block_samples, len(columns[0])
+        blocks = []
+        for first in range(0, total, size):
+            part = slice(first, first + size)
+            blocks.append(SetpointBlock(
+                start_index + first, start_time_us + first * interval_us, interval_us,
+                *(c[part] for c in columns), end_of_stream and first + size >= total))
+            bad = blocks[-1].problem()
+            if bad is not None:
+                raise ValueError(f"setpoints: {bad} invalid near sample {start_index + first}")
+        return blocks
 
     def _check_continuation(self, start_index: int, start_time_us: int, interval_us: int):
         """Samples leave contiguous and in order: anything else is refused before it is sent.
@@ -336,7 +349,7 @@ class Link:
             if self._blocks or any(e.kind == "block" for e in self._pending.values()):
                 raise LinkError("the previous stream is still being sent; halt it first")
             self._stream_epoch_us = start_time_us
-            self._stream_first_seq = None
+            self._stream_seq = None
             self._stream_next, self._stream_ended = 0, False
         elif self._stream_epoch_us is None or self._stream_ended:
             raise LinkError("no stream to continue: a stream starts at index 0")
@@ -388,8 +401,8 @@ class Link:
         entry.seq = self._seq
         self._seq = (self._seq + 1) & 0xFFFF
         self._pending[entry.seq] = entry
-        if entry.kind == "block" and self._stream_first_seq is None:
-            self._stream_first_seq = entry.seq
+        if entry.kind == "block" and self._stream_seq is None:
+            self._stream_seq = entry.seq
         entry.first_sent = now
         self._transmit(entry, now)
 
@@ -519,9 +532,11 @@ class Link:
 
     def _confirm_blocks(self, seq: int, ack: Ack) -> None:
         """Cumulative: next_sample covers every block below it, if the ACK answers a frame sent
-        after this stream began (earlier ACKs speak of an older stream)."""
-        if self._stream_first_seq is None or not newer_or_same(seq, self._stream_first_seq):
+        after this stream began (earlier ACKs speak of an older stream). The reference seq
+        follows the newest such ACK, so that it never falls half the seq space behind."""
+        if self._stream_seq is None or not newer_or_same(seq, self._stream_seq):
             return
+        self._stream_seq = seq
         self._stats.next_sample = ack.next_sample
         for entry in [e for e in self._pending.values() if e.kind == "block"]:
             if entry.message.end_index <= ack.next_sample:
@@ -631,7 +646,7 @@ class Link:
             fail(entry.future, error)
         while self._blocks:
             fail(self._blocks.popleft().future, error)
-        self._stream_first_seq = None
+        self._stream_seq = None
         self._stream_epoch_us = None
 
 

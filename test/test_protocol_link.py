@@ -156,10 +156,12 @@ def rig():
     """rig(settings) -> (link, responder): a handshaken link to a fresh responder."""
     made = []
 
-    def make(settings=FAST, capacity=1000):
+    def make(settings=FAST, capacity=1000, first_seq=None):
         pair = open_pty()
         responder = Responder(pair.master_fd, capacity)
         link = Link.open(pair.path, settings=settings)
+        if first_seq is not None:
+            link._seq = first_seq       # nothing is sent before the handshake
         made.append((link, responder, pair))
         link.handshake(WAIT)
         return link, responder
@@ -287,6 +289,18 @@ def test_a_lost_block_is_resent_and_the_stream_stays_in_order(rig):
     assert stats.retransmissions >= 1 and stats.nacks.get("SETPOINT_GAP", 0) >= 1
 
 
+def test_sequence_numbers_wrap_in_the_middle_of_a_repair(rig):
+    link, responder = rig(first_seq=0xFFF8)
+    start_streaming(link)
+    responder.lose_incoming = once(
+        lambda c: isinstance(c.message, SetpointBlock) and c.message.start_index == 62)
+    futures = send_ramp(link, 5 * 62)
+    assert [f.result(WAIT) >= 62 * (k + 1) for k, f in enumerate(futures)] == [True] * 5
+    assert [s.index for s in responder.held()] == list(range(310))
+    seqs = [seq for seq, _, _ in responder.seen]
+    assert max(seqs) >= 0xFFF8 and min(seqs) < 0x20
+
+
 def test_a_gap_that_cannot_be_repaired_in_time_is_a_fault(rig):
     link, responder = rig()
     start_streaming(link)
@@ -359,6 +373,19 @@ def test_status_reports_and_new_faults_become_events(rig):
     assert next_event(link, STATUS).detail == status
     assert next_event(link, DRIVER_FAULT).detail == Fault.OVER_CURRENT
     assert link.stats().driver_state == State.HOLDING
+
+
+def test_setpoints_the_driver_would_refuse_are_refused_before_sending(rig):
+    link, responder = rig(QUIET)
+    start_streaming(link)
+    start = link.driver_time_us() + 2_000_000
+    with pytest.raises(ValueError):
+        link.send_setpoints(0, start, INTERVAL, [0.0, np.nan], [0.0, 0.0], [0.0, 0.0])
+    with pytest.raises(ValueError):
+        link.send_setpoints(0, start, INTERVAL, [0.0, 1.0], [0.0], [0.0, 0.0])
+    with pytest.raises(LinkError):
+        link.send_setpoints(5, start + 5 * INTERVAL, INTERVAL, [0.0], [0.0], [0.0])
+    assert "SetpointBlock" not in {name for _, _, name in responder.seen}
 
 
 def test_the_stream_must_be_contiguous(rig):
