@@ -102,10 +102,11 @@ class Arc:
         return -delta if self.clockwise else delta
 
     def segment_count(self, chordal_tolerance: float) -> int:
-        """Fewest chords whose sagitta r (1 - cos(step / 2)) stays within the tolerance."""
+        """Fewest chords whose sagitta r (1 - cos(step / 2)) = 2 r sin^2(step / 4) stays within the
+        tolerance (this form keeps its precision when the tolerance is tiny against r)."""
         radius = max(self.radii())
-        cosine = max(1.0 - chordal_tolerance / radius, -1.0)
-        step = min(2 * math.acos(cosine), MAX_SEGMENT_ANGLE)
+        step = 4 * math.asin(math.sqrt(min(chordal_tolerance / (2 * radius), 1.0)))
+        step = min(step, MAX_SEGMENT_ANGLE)
         return max(1, math.ceil(abs(self.sweep()) / step - 1e-9))
 
     def chunks(self, count: int, chunk: int) -> Iterator[np.ndarray]:

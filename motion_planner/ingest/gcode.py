@@ -280,6 +280,8 @@ class GcodeInterpreter:
                 self._error(lineno, word, f"{letter} word without a number")
         if "E" in block.p and not self.view.has_e:
             self._error(lineno, block.p["E"], f"E word on a machine without an e axis ({self.view.name})")
+        if self.log.total != errors_before:
+            return False
         motion = self._check_motion(block, non_modal, lineno)
         self._check_parameters(block, non_modal, motion, lineno)
         return self.log.total == errors_before
@@ -292,7 +294,11 @@ class GcodeInterpreter:
         if claimed and explicit and axis_words:
             self._error(lineno, explicit[2], f"{explicit[2].text} and {block.g['non_modal'][2].text} "
                                             "both claim the axis words")
-        if claimed or not axis_words:
+        if claimed:
+            return None
+        if not axis_words:
+            if explicit and explicit[1] in (2, 3):
+                self._error(lineno, explicit[2], f"{explicit[2].text} without axis words (its end point)")
             return None
         motion = explicit[1] if explicit else self.motion
         if motion is None:
@@ -303,7 +309,7 @@ class GcodeInterpreter:
         return motion
 
     def _check_parameters(self, block: Block, non_modal, motion, lineno: int) -> None:
-        arc = motion in (2, 3)
+        arc = motion in (2, 3) or block.group_value("motion") in (2, 3)
         g64 = block.has_code(640)
         users = {"I": arc, "J": arc, "K": arc, "R": arc, "P": arc or non_modal == "dwell" or g64,
                  "Q": g64, "H": block.has_code(430)}
@@ -317,7 +323,10 @@ class GcodeInterpreter:
 
     # --- execution, in LinuxCNC's order ----------------------------------------------------
     def _execute(self, block: Block, lineno: int) -> None:
+        errors_before = self.log.total
         self._set_modes(block, lineno)
+        if self.log.total != errors_before:
+            return
         self._count_words(block)
         non_modal = block.group_value("non_modal")
         if non_modal == "dwell":

@@ -44,7 +44,7 @@ def point_batch(previous, xyz: np.ndarray, feeds: np.ndarray, lines: np.ndarray,
     before = np.vstack([previous[None, :], ends[:-1]])
     keep = np.any(ends != before, axis=1)
     ends = ends[keep]
-    starts = np.vstack([previous[None, :], ends[:-1]])
+    starts = np.vstack([previous[None, :], ends])[:-1]
     n = len(ends)
     return MoveBatch.from_arrays(starts, ends, feeds[keep], line=lines[keep],
                                  current_scale=np.full(n, options.current_scale),
@@ -227,7 +227,8 @@ class JsonReader(PointReader):
         try:
             document = json.loads(text)
         except json.JSONDecodeError as error:
-            self.log.add(error.lineno, error.colno, "", f"JSON: {error.msg}")
+            # at the end of the text json points past the final newline: keep to the last line
+            self.log.add(*_Locator(text)(min(error.pos, len(text.rstrip("\n")))), "", f"JSON: {error.msg}")
             return []
         if not isinstance(document, dict) or not isinstance(document.get("points"), list):
             self.log.add(1, 1, "", 'a point file holds an object {"points": [[x, y, z], ...]}')

@@ -93,6 +93,8 @@ class Tokenizer:
         if letter == "O":
             self.log.add(lineno, column, word_text, "O-words (subroutines, control flow) are unsupported")
             return len(text)
+        if number is None and after in UNSUPPORTED_CHARS:
+            return self._bad_char(text, end, lineno)
         if number is None and after and after not in FLAG_END:
             chunk = _chunk(text, match.start())
             command = not words and COMMAND.fullmatch(chunk)
@@ -138,6 +140,7 @@ class Tokenizer:
             return len(text)
         if 0 <= nested < close:
             self.log.add(lineno, nested + 1, "(", "nested comment '(' inside '( )'")
+            return len(text)
         return close + 1
 
     def _checksum(self, text: str, pos: int, lineno: int) -> None:
