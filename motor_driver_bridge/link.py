@@ -344,13 +344,15 @@ class Link:
 
     def _check_continuation(self, start_index: int, start_time_us: int, interval_us: int):
         """Samples leave contiguous and in order: anything else is refused before it is sent.
-        A new stream starts at index 0 once the previous one is confirmed or dropped."""
+        A new stream starts at index 0 once the driver has finished the previous one or the
+        previous one was dropped (HALT, DISABLE, a stream fault)."""
         if start_index == 0:
-            if self._blocks or any(e.kind == "block" for e in self._pending.values()):
-                raise LinkError("the previous stream is still being sent; halt it first")
+            if self._stream_running():
+                raise LinkError("the previous stream is still running; end or halt it first")
             self._stream_epoch_us = start_time_us
             self._stream_seq = None
             self._stream_next, self._stream_ended = 0, False
+            self._stats.next_sample = 0
         elif self._stream_epoch_us is None or self._stream_ended:
             raise LinkError("no stream to continue: a stream starts at index 0")
         elif start_index != self._stream_next:
@@ -358,6 +360,12 @@ class Link:
                             f"not {start_index}")
         elif start_time_us != self._stream_epoch_us + start_index * interval_us:
             raise LinkError("start_time_us disagrees with the stream's first sample time")
+
+    def _stream_running(self) -> bool:
+        if self._stream_epoch_us is None:
+            return False
+        sending = self._blocks or any(e.kind == "block" for e in self._pending.values())
+        return not self._stream_ended or sending or self._stats.driver_state == State.STREAMING
 
     @property
     def block_samples(self) -> int:
@@ -532,16 +540,22 @@ class Link:
 
     def _confirm_blocks(self, seq: int, ack: Ack) -> None:
         """Cumulative: next_sample covers every block below it, if the ACK answers a frame sent
-        after this stream began (earlier ACKs speak of an older stream). The reference seq
-        follows the newest such ACK, so that it never falls half the seq space behind."""
+        after this stream began (earlier ACKs speak of an older stream)."""
         if self._stream_seq is None or not newer_or_same(seq, self._stream_seq):
             return
-        self._stream_seq = seq
-        self._stats.next_sample = ack.next_sample
+        self._advance_stream_seq()
+        self._stats.next_sample = max(self._stats.next_sample, ack.next_sample)
         for entry in [e for e in self._pending.values() if e.kind == "block"]:
             if entry.message.end_index <= ack.next_sample:
                 del self._pending[entry.seq]
                 settle(entry.future, ack.next_sample)
+
+    def _advance_stream_seq(self) -> None:
+        """Move the reference up to the oldest frame in flight (ACKs of older ones no longer
+        matter), so that it never falls half the sequence space behind."""
+        oldest = next(iter(self._pending), self._seq)
+        if newer_or_same(oldest, self._stream_seq):
+            self._stream_seq = oldest
 
     def _on_version(self, seq: int, version: Version, now: float) -> None:
         entry = self._pending.get(seq)

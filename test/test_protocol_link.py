@@ -404,6 +404,12 @@ def test_the_stream_must_be_contiguous(rig):
     assert future.result(WAIT) == 11
     with pytest.raises(LinkError):
         link.send_setpoints(11, start + 11 * INTERVAL, INTERVAL, [0.0], [0.0], [0.0])
+    with pytest.raises(LinkError):      # the driver is still running it
+        link.send_setpoints(0, start + 50_000, INTERVAL, [0.0], [0.0], [0.0])
+    link.halt().result(WAIT)
+    [future] = link.send_setpoints(0, link.driver_time_us() + 2_000_000, INTERVAL,
+                                   [1.0], [0.0], [0.0])
+    assert future.result(WAIT) == 1
 
 
 def test_unacknowledged_frames_hold_the_sequence_window(rig):
