@@ -14,6 +14,7 @@ from motion_control.graph import RunningGraph
 from motion_control.ros import qos
 
 READY_TIMEOUT_S = 60.0
+RESPONSE_MATCH_S = 1.0
 
 
 @dataclass
@@ -91,6 +92,9 @@ class RunSession:
         client = self.node.create_client(LoadJob, "/gcode_ingest/load_job")
         if not self._spin_until(client.service_is_ready, READY_TIMEOUT_S):
             raise RuntimeError("gcode_ingest's load_job service did not appear")
+        # Ready means the request topic matched; the response topic may match a moment later,
+        # and a response sent before that is lost (a DDS discovery race). Give it that moment.
+        self._spin_until(lambda: False, RESPONSE_MATCH_S)
         future = client.call_async(LoadJob.Request(path=job_path, start=True))
         self._spin_until(future.done, READY_TIMEOUT_S)
         response = future.result()

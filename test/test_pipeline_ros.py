@@ -127,6 +127,8 @@ def test_load_job_service_lists_located_errors_and_runs_nothing(tmp_path):
             ros.node.create_subscription(TargetTrajectory, "/job/trajectory", received.append, qos.TRAJECTORY)
             client = ros.node.create_client(LoadJob, "/gcode_ingest/load_job")
             ros.spin_until(client.service_is_ready, "the load_job service")
+            for _ in range(20):  # let the response topic match too (see run_session.py)
+                ros.executor.spin_once(timeout_sec=0.05)
             future = client.call_async(LoadJob.Request(path=str(bad), start=True))
             ros.spin_until(future.done, "the load_job answer")
             response = future.result()
