@@ -7,15 +7,19 @@ delimited segment is counted once, by reason, and dropped.
 """
 from __future__ import annotations
 
+import binascii
 from collections import Counter
 
 from cobs import cobs
-from crc import Calculator, Crc16
+from crc import Crc16
 
 # CRC-16/CCITT-FALSE (catalogue name CRC-16/IBM-3740): poly 0x1021, init 0xFFFF,
 # no reflection, xorout 0x0000; check value over b"123456789" is 0x29B1.
+# The crc package names the parameters (and the tests check against its Calculator); the
+# checksum itself is the standard library's C implementation of the same CRC, about 60x faster
+# than the pure-Python package: 1 kHz telemetry from four drivers needs that.
 CRC16 = Crc16.IBM_3740
-_CALCULATOR = Calculator(CRC16, optimized=True)
+_INIT = 0xFFFF
 
 DELIMITER = b"\x00"
 CRC_SIZE = 2
@@ -39,7 +43,7 @@ REJECT_REASONS = (COBS_ERROR, CRC_ERROR, TOO_SHORT, OVERSIZE, UNKNOWN_TYPE, BAD_
 
 def crc16(data: bytes) -> int:
     """CRC-16/CCITT-FALSE of data."""
-    return _CALCULATOR.checksum(bytes(data))
+    return binascii.crc_hqx(bytes(data), _INIT)
 
 
 def encode_frame(payload: bytes) -> bytes:

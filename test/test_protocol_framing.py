@@ -1,9 +1,9 @@
 """Framing of the driver link: the CRC, COBS frames, and the streaming decoder under abuse."""
-import binascii
 import random
 from itertools import accumulate
 
 import pytest
+from crc import Calculator
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -46,8 +46,8 @@ def test_crc_check_value():
 @FUZZ
 @given(st.binary(max_size=200))
 def test_crc_agrees_with_an_independent_implementation(data):
-    # binascii.crc_hqx is the same polynomial, unreflected; init 0xFFFF makes it CCITT-FALSE
-    assert crc16(data) == binascii.crc_hqx(data, 0xFFFF)
+    # the crc package's catalogue implementation is the reference
+    assert crc16(data) == Calculator(framing.CRC16).checksum(data)
 
 
 def test_frame_layout():
