@@ -141,3 +141,37 @@ def test_load_job_service_lists_located_errors_and_runs_nothing(tmp_path):
             assert received == []
     finally:
         assert stop_process(process) == 0
+
+
+def test_a_nav_msgs_path_becomes_a_job(tmp_path):
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path
+    import numpy as np
+    domain = fresh_domain_id()
+    process = start_node(INGEST, {"path_feed_m_s": 0.02}, domain, tmp_path / "ingest.log")
+    try:
+        with RosNode(domain) as ros:
+            received, statuses = [], []
+            ros.node.create_subscription(TargetTrajectory, "/job/trajectory", received.append, qos.TRAJECTORY)
+            ros.node.create_subscription(JobStatus, "/job/status", statuses.append, qos.LATCHED)
+            publisher = ros.node.create_publisher(Path, "/job/path", qos.TRAJECTORY)
+            ros.wait_for_subscriber(publisher)
+            corners = [(0.01, 0.01, 0.0), (0.05, 0.01, 0.0), (0.05, 0.04, 0.0), (0.01, 0.04, 0.001)]
+            path = Path()
+            for x, y, z in corners:
+                pose = PoseStamped()
+                pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x, y, z
+                path.poses.append(pose)
+            publisher.publish(path)
+            ros.spin_until(lambda: received and received[-1].end_of_job, "the path's trajectory")
+            points = np.concatenate([np.reshape(m.points, (-1, len(m.axis_names))) for m in received])
+            xyz = points[:, :3]
+            for corner in corners:
+                assert np.min(np.linalg.norm(xyz - corner, axis=1)) < 1e-12
+            assert all(f == pytest.approx(0.02) for m in received for f in m.feed_limit if f > 0)
+            ros.spin_until(lambda: statuses and statuses[-1].source == "/job/path", "the job status")
+            assert statuses[-1].state == JobStatus.RUNNING
+            approach = np.hypot(0.01, 0.01)  # from the machine's start position to the first pose
+            assert statuses[-1].path_length_m == pytest.approx(approach + 0.04 + 0.03 + np.hypot(0.04, 0.001))
+    finally:
+        assert stop_process(process) == 0
