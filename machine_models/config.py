@@ -23,9 +23,17 @@ class ConfigError(ValueError):
     """A configuration value is missing or invalid; the message names the key and the reason."""
 
 
+LIMIT_SOURCES = ("config", "models")
+
+
 @dataclass(frozen=True)
 class Limits:
-    """Trapezoid-planner limits: per axis, per actuator (0 = none) and for corners."""
+    """Trapezoid-planner limits: per axis, per actuator (0 = none) and for corners.
+
+    source "models": max_velocity_m_s and max_accel_m_s2 are derived from the motor and axis
+    models so that required current stays within model_margin of what is available."""
+    source: str
+    model_margin: float
     max_velocity_m_s: np.ndarray
     max_accel_m_s2: np.ndarray
     actuator_max_velocity_rad_s: np.ndarray
@@ -201,6 +209,19 @@ def _axes(read: _Reader, section: str, n: int) -> AxisParams:
     )
 
 
+@dataclass(frozen=True)
+class _ModelView:
+    """What the model-derived limits depend on: the nominal models and the kinematics."""
+    motors: MotorParams
+    axes: AxisParams
+    kinematic_params: KinematicParams
+    name: str = ""
+
+    @property
+    def n_axes(self) -> int:
+        return self.kinematic_params.matrix.shape[1]
+
+
 def machine_from_parameters(parameters: Mapping[str, Any], source: str = "") -> MachineConfig:
     """Validate flattened `machine.*` parameters into a MachineConfig (raises ConfigError)."""
     read = _Reader(parameters)
@@ -225,9 +246,21 @@ def machine_from_parameters(parameters: Mapping[str, Any], source: str = "") -> 
         raise ConfigError(f"{PREFIX}workspace_max_m: must exceed workspace_min_m on every axis")
     start = read.numbers("start_position_m", n_axes)
 
+    limits_source = read.string("limits.source", LIMIT_SOURCES)
+    margin = read.number("limits.model_margin", above=0.0) if limits_source == "models" else 1.0
+    if margin > 1.0:
+        raise ConfigError(f"{PREFIX}limits.model_margin: must be <= 1, got {margin!r}")
+    motors, axes = _motors(read, "motors", n_act), _axes(read, "axes", n_axes)
+    if limits_source == "config":
+        max_velocity = read.numbers("limits.max_velocity_m_s", n_axes, above=0.0)
+        max_accel = read.numbers("limits.max_accel_m_s2", n_axes, above=0.0)
+    else:
+        from machine_models.model_limits import model_limits  # late: JAX work, cached
+        max_velocity, max_accel = model_limits(_ModelView(motors, axes, KinematicParams(matrix)), margin)
     limits = Limits(
-        max_velocity_m_s=read.numbers("limits.max_velocity_m_s", n_axes, above=0.0),
-        max_accel_m_s2=read.numbers("limits.max_accel_m_s2", n_axes, above=0.0),
+        source=limits_source, model_margin=margin,
+        max_velocity_m_s=max_velocity,
+        max_accel_m_s2=max_accel,
         actuator_max_velocity_rad_s=read.numbers("limits.actuator_max_velocity_rad_s", n_act, minimum=0.0),
         actuator_max_accel_rad_s2=read.numbers("limits.actuator_max_accel_rad_s2", n_act, minimum=0.0),
         rapid_velocity_m_s=read.number("limits.rapid_velocity_m_s", above=0.0),
@@ -240,7 +273,7 @@ def machine_from_parameters(parameters: Mapping[str, Any], source: str = "") -> 
         kinematic_params=KinematicParams(matrix=matrix),
         workspace_min_m=workspace_min, workspace_max_m=workspace_max, start_position_m=start,
         limits=limits,
-        motors=_motors(read, "motors", n_act), axes=_axes(read, "axes", n_axes),
+        motors=motors, axes=axes,
         true_motors=_motors(read, "true_motors", n_act), true_axes=_axes(read, "true_axes", n_axes),
         source=source,
         parameters={k: v for k, v in parameters.items() if k.startswith(PREFIX)},

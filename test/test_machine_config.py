@@ -2,7 +2,9 @@ import numpy as np
 import pytest
 
 from machine_models import kinematics
-from machine_models.config import ConfigError, load_machine, machine_from_parameters
+from machine_fixtures import hand_limits_parameters
+from machine_models.config import (ConfigError, load_machine, machine_from_parameters, machine_path,
+                                   read_parameters_file)
 
 
 @pytest.fixture(scope="module")
@@ -55,9 +57,10 @@ def test_power_balance_on_corexy(printer):
     ("machine.rads_per_m", [0.0, 1.0, 1.0, 1.0], "must be non-zero"),
     ("machine.limits.rapid_velocity_m_s", float("nan"), "must be finite"),
     ("machine.axis_names", ["x", "x", "z", "e"], "unique"),
+    ("machine.limits.source", "guess", "must be one of config, models"),
 ])
-def test_bad_values_are_refused_with_the_key_and_reason(printer, key, value, reason):
-    parameters = dict(printer.parameters)
+def test_bad_values_are_refused_with_the_key_and_reason(key, value, reason):
+    parameters = hand_limits_parameters("corexy_printer")
     parameters[key] = value
     with pytest.raises(ConfigError, match=reason):
         machine_from_parameters(parameters)
@@ -84,3 +87,19 @@ def test_machine_from_the_yaml_text_a_recording_holds():
     assert np.array_equal(copy.kinematic_params.matrix, original.kinematic_params.matrix)
     with pytest.raises(ConfigError, match="not YAML"):
         machine_from_yaml("machine: [unclosed", source="bag")
+
+
+def test_shipped_limits_come_from_the_models():
+    from machine_models.envelope import trapezoid_limits_from_models
+    machine = load_machine("cartesian_mill")
+    assert machine.limits.source == "models"
+    velocity, accel = trapezoid_limits_from_models(machine, margin=machine.limits.model_margin)
+    assert np.allclose(machine.limits.max_velocity_m_s, velocity)
+    assert np.allclose(machine.limits.max_accel_m_s2, accel)
+
+
+def test_model_margin_must_be_a_fraction():
+    parameters = read_parameters_file(machine_path("cartesian_mill"))
+    parameters["machine.limits.model_margin"] = 1.5
+    with pytest.raises(ConfigError, match="model_margin: must be <= 1"):
+        machine_from_parameters(parameters)

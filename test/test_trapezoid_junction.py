@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from machine_models.config import load_machine
+from machine_fixtures import hand_limits_machine
 from motion_planner.ingest.moves import MoveBatch
 from motion_planner.trapezoid import PlannerSettings, plan_moves
 from motion_planner.trapezoid.limits import replace_limits
@@ -15,7 +15,7 @@ LONG = 0.1       # m: long enough that no move limits its neighbours' corner spe
 
 
 def machine_with(accel=(3.0, 3.0, 0.3, 10.0), deviation=5e-5, scv=0.0):
-    base = load_machine("corexy_printer")
+    base = hand_limits_machine("corexy_printer")
     return replace_limits(base, max_velocity_m_s=np.array([5.0, 5.0, 5.0, 5.0]),
                           max_accel_m_s2=np.array(accel, float),
                           actuator_max_velocity_rad_s=np.zeros(4), actuator_max_accel_rad_s2=np.zeros(4),

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from machine_models.config import load_machine
+from machine_fixtures import hand_limits_machine
 from motion_planner.ingest.moves import MoveBatch
 from motion_planner.trapezoid import PlannerSettings, plan_moves, sample_blocks
 from motion_planner.trapezoid.limits import DirectionLimits, component_limit, replace_limits
@@ -16,7 +16,7 @@ MOTOR_MAX = 110.0             # rad/s, a and b
 
 @pytest.fixture(scope="module")
 def corexy():
-    return load_machine("corexy_printer")
+    return hand_limits_machine("corexy_printer")
 
 
 def test_component_limit_is_grbls_limit_value_by_axis_maximum():

@@ -3,7 +3,7 @@ any buffer size, keeps every limit, and does not depend on how the moves are bat
 import numpy as np
 import pytest
 
-from machine_models.config import load_machine
+from machine_fixtures import hand_limits_machine
 from motion_planner.ingest.moves import MoveBatch
 from motion_planner.trapezoid import Blocks, PlannerSettings, TrapezoidPlanner, plan_moves, sample_blocks
 from motion_planner.trapezoid.limits import to_actuators
@@ -13,7 +13,7 @@ ACCEL = 3.0  # x acceleration of corexy_printer
 
 @pytest.fixture(scope="module")
 def machine():
-    return load_machine("corexy_printer")
+    return hand_limits_machine("corexy_printer")
 
 
 def collinear_job(rng, n):

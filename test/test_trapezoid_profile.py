@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from machine_models.config import load_machine
+from machine_fixtures import hand_limits_machine
 from motion_planner.ingest.moves import MoveBatch
 from motion_planner.trapezoid import plan_moves
 from motion_planner.trapezoid.limits import replace_limits
@@ -16,7 +16,7 @@ FEED = 0.1
 
 @pytest.fixture(scope="module")
 def machine():
-    return replace_limits(load_machine("corexy_printer"), actuator_max_velocity_rad_s=np.zeros(4))
+    return replace_limits(hand_limits_machine("corexy_printer"), actuator_max_velocity_rad_s=np.zeros(4))
 
 
 def along_x(lengths, feed=FEED):

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from machine_models.config import load_machine
+from machine_fixtures import hand_limits_machine
 from motion_planner.ingest.moves import MoveBatch
 from motion_planner.trapezoid import (PlannerSettings, SetpointSampler, TrapezoidPlanner, plan_moves,
                                       sample_blocks)
@@ -16,7 +16,7 @@ DT = 0.001
 
 @pytest.fixture(scope="module")
 def machine():
-    return load_machine("corexy_printer")
+    return hand_limits_machine("corexy_printer")
 
 
 def polyline(points, feed, **extra):

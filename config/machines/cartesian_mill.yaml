@@ -19,8 +19,12 @@
       workspace_max_m: [0.15, 0.10, 0.10]
       start_position_m: [0.0, 0.0, 0.0]
       limits:
-        max_velocity_m_s: [0.04, 0.04, 0.02]
-        max_accel_m_s2: [0.5, 0.5, 0.3]
+        # models: per-axis max velocity and acceleration derived from the motor and axis models
+        # below, keeping required current within model_margin of what the motors can deliver
+        # (seed 7.3.1; `motion-control models limits` prints them). config: give them here as
+        # max_velocity_m_s: [0.04, 0.04, 0.02] and max_accel_m_s2: [0.5, 0.5, 0.3].
+        source: models
+        model_margin: 0.8
         actuator_max_velocity_rad_s: [0.0, 0.0, 0.0]
         actuator_max_accel_rad_s2: [0.0, 0.0, 0.0]
         rapid_velocity_m_s: 0.04

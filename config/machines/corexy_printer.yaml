@@ -11,7 +11,7 @@
 #   torque at 2.5 A gives kt about 0.17 N*m/A), 54 g*cm^2 rotor; ke = kt in SI units.
 # - Moving masses: X carries the toolhead (0.45 kg); Y carries the X gantry and toolhead (1.1 kg);
 #   the bed with its frame is 1.6 kg. Friction offsets are linear-rail class values.
-# - Trapezoid limits below are conservative hand-set values; issue 3 derives them from the models.
+# - Trapezoid limits come from the motor and axis models (limits.source: models).
 /**:
   ros__parameters:
     machine:
@@ -25,8 +25,12 @@
       workspace_max_m: [0.22, 0.22, 0.20]
       start_position_m: [0.0, 0.0, 0.0, 0.0]
       limits:
-        max_velocity_m_s: [0.30, 0.30, 0.015, 0.08]
-        max_accel_m_s2: [3.0, 3.0, 0.3, 10.0]
+        # models: per-axis max velocity and acceleration derived from the motor and axis models
+        # below, keeping required current within model_margin of what the motors can deliver
+        # (seed 7.3.1; `motion-control models limits` prints them). config: give them here as
+        # max_velocity_m_s: [0.30, 0.30, 0.015, 0.08] and max_accel_m_s2: [3.0, 3.0, 0.3, 10.0].
+        source: models
+        model_margin: 0.8
         actuator_max_velocity_rad_s: [110.0, 110.0, 60.0, 80.0]   # 0: no actuator limit
         actuator_max_accel_rad_s2: [0.0, 0.0, 0.0, 0.0]
         rapid_velocity_m_s: 0.30
