@@ -61,6 +61,10 @@ def test_bad_input_is_a_located_error(tmp_path, text, where, message):
     assert str(error) == f"{error.file}:{where[0]}:{where[1]}: {error.message}"
 
 
+def test_g28_cannot_home_e(tmp_path):
+    assert located(only_error(tmp_path, "G28 X E1\n", homing="start")) == (1, 7, "E1")
+
+
 def test_g4_without_p_is_an_error_in_linuxcnc_files(tmp_path):
     assert located(only_error(tmp_path, "G4\n", name="job.ngc")) == (1, 1, "G4")
 

@@ -57,6 +57,7 @@ FAST = re.compile(rf"G([01])(?: X{_NUM})?+(?: Y{_NUM})?+(?: Z{_NUM})?+(?: E{_NUM
 # An M-code alone on its line with printable parameters holding no '*' (checksum) and no G.
 FAST_M = re.compile(r"M(\d{1,4}+(?:\.\d)?+)(?:[ \t][ -)+-FH-fh-~]*+)?$")
 AXES = "XYZE"
+CLAIM_AXES = ("offset", "home", "probe")   # non-modal codes whose axis words are not a move
 BAD_LETTERS = {
     **{letter: f"axis {letter} is unsupported (x, y, z and e only)" for letter in "ABCUVW"},
     "D": "D word (cutter compensation) is unsupported",
@@ -259,11 +260,10 @@ class GcodeInterpreter:
             block.g[entry[0]] = (key, entry[1], word)
 
     def _add_m(self, block: Block, key: int | None, word: Word, lineno: int) -> None:
-        reason = codes.UNSUPPORTED_M.get(key)
-        if reason is None and self.reprap:
-            reason = codes.UNSUPPORTED_M_REPRAP.get(key)
         if key is None:
             reason = f"unknown M-code {word.text}"
+        else:
+            reason = codes.UNSUPPORTED_M.get(key) or (self.reprap and codes.UNSUPPORTED_M_REPRAP.get(key))
         if reason:
             self._error(lineno, word, reason)
         else:
@@ -289,11 +289,13 @@ class GcodeInterpreter:
     def _check_motion(self, block: Block, non_modal, lineno: int) -> int | None:
         """The motion this line makes (None: none), logging axis words nothing can use."""
         axis_words = block.axis_words()
-        claimed = non_modal in ("offset", "home")
+        claimed = non_modal in CLAIM_AXES
         explicit = block.g.get("motion")
         if claimed and explicit and axis_words:
             self._error(lineno, explicit[2], f"{explicit[2].text} and {block.g['non_modal'][2].text} "
                                             "both claim the axis words")
+        if non_modal == "home" and "E" in block.p:
+            self._error(lineno, block.p["E"], "G28 homes x, y and z; E cannot be homed")
         if claimed:
             return None
         if not axis_words:
@@ -304,8 +306,6 @@ class GcodeInterpreter:
         if motion is None:
             first = min(axis_words, key=lambda w: w.column)
             self._error(lineno, first, "axis words without a motion mode (G0, G1, G2 or G3)")
-        if non_modal == "home" and "E" in block.p:
-            self._error(lineno, block.p["E"], "G28 homes x, y and z; E cannot be homed")
         return motion
 
     def _check_parameters(self, block: Block, non_modal, motion, lineno: int) -> None:
@@ -342,7 +342,7 @@ class GcodeInterpreter:
         explicit = block.g.get("motion")
         if explicit:
             self.motion = explicit[1]
-        if non_modal not in ("offset", "home") and block.axis_words():
+        if non_modal not in CLAIM_AXES and block.axis_words():
             self._move(block, lineno)
         self._stops(block, lineno)
 
