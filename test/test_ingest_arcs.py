@@ -155,3 +155,9 @@ def test_an_arc_longer_than_a_batch_streams_contiguously(tmp_path):
 def test_an_arc_needing_too_many_segments_is_refused(tmp_path):
     result = check(tmp_path, "G1 X100 F600\nG2 X100 Y0 I-100 J0 P100000\n", name="job.ngc")
     assert not result.ok and "segments" in result.errors[0].message
+
+
+def test_absolute_arc_centres_with_g90_1(tmp_path):
+    relative = moves(tmp_path, "G1 X20 Y10 F600\nG3 X10 Y20 I-10 J0\n", name="job.ngc")
+    absolute = moves(tmp_path, "G1 X20 Y10 F600\nG90.1 G3 X10 Y20 I10 J10\n", name="job.ngc")
+    assert np.array_equal(relative.end, absolute.end)

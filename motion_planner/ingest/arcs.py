@@ -8,8 +8,9 @@ within tolerance becomes a spiral from one radius to the other, so the last segm
 at the programmed end point.
 
 Tolerances are LinuxCNC's (tests/interp/bad/README.arc-radius-tolerance, interp_arc.cc): radii
-under RADIUS_TOLERANCE are zero; a centre-form arc is refused when |r_end - r_start| exceeds
-100 times the absolute threshold, or exceeds it and is more than 0.1 % of the larger radius.
+under RADIUS_TOLERANCE are zero, and an R-form |R| may fall short of half the chord by at most
+that much; a centre-form arc is refused when |r_end - r_start| exceeds 100 times the absolute
+threshold, or exceeds it and is more than 0.1 % of the larger radius.
 """
 from __future__ import annotations
 
