@@ -25,6 +25,8 @@ def parse_args(argv):
     parser.add_argument("--out", help="run folder (default: runs/<date-time>)")
     parser.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))
     parser.add_argument("--timeout", type=float, default=600.0, help="give up after this many s")
+    parser.add_argument("--homing", default="start", choices=("start", "error"),
+                        help="G28: rapid to the start position (default) or refuse the job")
     return parser.parse_args(argv)
 
 
@@ -35,7 +37,7 @@ def main(argv=None) -> int:
     except ConfigError as error:
         print(f"motion-control run: {error}", file=sys.stderr)
         return 2
-    if not _job_is_valid(args.job, machine):
+    if not _job_is_valid(args.job, machine, args.homing):
         return 1
     run_dir = os.path.abspath(args.out or os.path.join("runs", time.strftime("%Y%m%d-%H%M%S")))
     bag = os.path.join(run_dir, "bag")
@@ -52,6 +54,8 @@ def main(argv=None) -> int:
     shared = {"machine": machine_path(args.machine)}
     for spec in specs:
         spec.parameters.update(shared)
+        if spec.executable == "gcode_ingest":
+            spec.parameters.update(homing=args.homing)
         if spec.executable == "bag_recorder":
             spec.parameters.update(output=bag, storage=args.storage)
     print(f"run folder {run_dir}")
@@ -67,11 +71,11 @@ def main(argv=None) -> int:
     return 0 if outcome.done else 1
 
 
-def _job_is_valid(job: str, machine) -> bool:
+def _job_is_valid(job: str, machine, homing: str) -> bool:
     """Validate before anything starts: a bad job gets its located errors, and no graph."""
     from motion_planner import ingest
     try:
-        result = ingest.validate_job(job, machine)
+        result = ingest.validate_job(job, machine, ingest.IngestOptions(homing=homing))
     except OSError as error:
         print(f"motion-control run: cannot read {job}: {error.strerror or error}", file=sys.stderr)
         return False

@@ -13,7 +13,6 @@ import os
 import time
 
 import numpy as np
-import rclpy
 from motion_control_msgs.msg import JobStatus, PlannerStatus, TargetTrajectory
 from motion_control_msgs.srv import LoadJob
 from nav_msgs.msg import Path
@@ -22,7 +21,7 @@ from rclpy.node import Node
 from machine_models.config import ConfigError, load_machine
 from motion_control.ros import qos
 from motion_control.ros.diagnostics import ERROR, OK, DiagnosticsPublisher
-from motion_control.ros.parameters import ParamSpec, above, at_least, declare, within
+from motion_control.ros.parameters import ParamSpec, above, at_least, declare, one_of, within
 from motion_control.ros.spin import run
 from motion_planner import ingest
 from motion_planner.job_stream import chunks
@@ -36,6 +35,8 @@ SPECS = [
     ParamSpec("window_chunks", 4, "chunks sent beyond the newest one the planner has taken in",
               at_least(1)),
     ParamSpec("chordal_tolerance_m", 2e-6, "arc linearisation tolerance, m", above(0.0)),
+    ParamSpec("homing", "start", "G28: 'start' = rapid to the machine's start position (closed-loop "
+              "drivers know where they are), 'error' = refuse jobs that home", one_of("start", "error")),
     ParamSpec("current_scale", 1.0, "fraction of available motor current the planner may use",
               within(0.0, 1.0)),
     ParamSpec("didt_scale", 1.0, "fraction of available dI/dt the planner may use", within(0.0, 1.0)),
@@ -76,6 +77,7 @@ class GcodeIngestNode(Node):
     # --- loading -------------------------------------------------------------------------
     def _options(self) -> ingest.IngestOptions:
         return ingest.IngestOptions(chordal_tolerance_m=self.values["chordal_tolerance_m"],
+                                    homing=self.values["homing"],
                                     current_scale=self.values["current_scale"],
                                     didt_scale=self.values["didt_scale"])
 
