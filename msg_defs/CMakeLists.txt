@@ -15,7 +15,9 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/PlannerStatus.msg"
   "msg/SetpointChunk.msg"
   "msg/TargetTrajectory.msg"
+  "srv/CommandCurrent.srv"
   "srv/LoadJob.srv"
+  "srv/MeasureMotor.srv"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 
