@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import time
 
-from motion_control_msgs.msg import PlannerStatus, SetpointChunk, TargetTrajectory
+from motion_control_msgs.msg import ModelParams, PlannerStatus, SetpointChunk, TargetTrajectory
 from rclpy.duration import Duration
 from rclpy.node import Node
 
 from machine_models.config import ConfigError, load_machine
 from motion_control.ros import qos
 from motion_control.ros.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
+from motion_control.ros.model_messages import nominal_model_message
 from motion_control.ros.parameters import ParamSpec, above, at_least, declare
 from motion_control.ros.spin import run
 from motion_planner.setpoint_schedule import SetpointSchedule
@@ -54,6 +55,11 @@ class TrapezoidPlannerNode(Node):
         self.status_publisher = self.create_publisher(PlannerStatus, "/planner/status", qos.STATUS)
         self.create_subscription(TargetTrajectory, "/job/trajectory", self._on_trajectory, qos.TRAJECTORY)
         self.diagnostics = DiagnosticsPublisher(self)
+        # The model the limits were derived from, latched on the exchange topic (and so recorded).
+        self.model_publisher = self.create_publisher(ModelParams, "/model/params", qos.LATCHED)
+        model = nominal_model_message(self.machine)
+        model.header.stamp = self.get_clock().now().to_msg()
+        self.model_publisher.publish(model)
         self.job_id = ""
         self.schedule = None
         self.job_start = None     # ROS time of job time 0

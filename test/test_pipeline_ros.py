@@ -63,6 +63,11 @@ def test_main_job_recording_holds_the_job(main_job):
         states = [m.message.state for m in reader.messages(["/job/status"])]
         assert states[-1] == JobStatus.DONE
         assert reader.machine()[0] == "corexy_printer"
+        models = [m.message for m in reader.messages(["/model/params"])]
+        assert models and models[0].origin.startswith("nominal: ") and models[0].version == 1
+        machine = load_machine("corexy_printer")
+        assert [m.kt_nm_per_a for m in models[0].motors] == list(machine.motors.kt_nm_per_a)
+        assert [a.name for a in models[0].axes] == list(machine.axis_names)
 
 
 def test_planner_refuses_a_bad_parameter_with_the_reason():
