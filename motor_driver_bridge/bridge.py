@@ -1,0 +1,461 @@
+"""One driver's host side, without ROS: connect, configure, stream a job's setpoints, watch for
+faults, reconnect. driver_bridge_node.py wraps it; the tests drive it directly.
+
+poll() runs everything that is not a reaction to a setpoint chunk: opening the port, the
+set-up sequence (GET_VERSION, DISABLE, CLEAR_FAULTS, CONFIGURE, ENABLE, one command after the
+other, each waiting for its ACK), the link's events, and the telemetry. Nothing here blocks.
+
+Chunks come with start times on the schedule clock (ROS time in the node) and are mapped to the
+driver clock once per stream: sample 0 at link.driver_time_us(its host time); every later sample
+by its index, so the samples stay on one grid whatever the clock estimates do afterwards.
+A chunk that would not continue the stream exactly (a missing chunk, a hole in time, another
+interval), one that comes too late to be repaired by retransmission (less than min_lead_s
+before it is due), a link that is lost and a driver fault are faults: reported once with the
+job they hit (FaultReport), the job's remaining chunks are ignored and the driver is left in
+its safe state (the link halts it; a faulted driver holds, then disables, by itself). Then the
+bridge sets the driver up again, reconnecting if the link was lost, and reports the recovery.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections import deque
+from concurrent.futures import Future
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import serial
+
+from motor_driver_bridge import link as link_events
+from motor_driver_bridge.link import Link, LinkError, LinkSettings, LinkStats
+from motor_driver_bridge.protocol import Configure, Fault, State, Status, StatusReason, Telemetry
+
+LOG = logging.getLogger(__name__)
+
+DISCONNECTED = "disconnected"   # no port, or waiting to open it again
+CONNECTING = "connecting"       # port open, set-up sequence running
+READY = "ready"                 # enabled: accepts setpoints
+FAULTED = "faulted"             # a fault was reported; set-up starts again after reconnect_period_s
+
+STATUS_HISTORY = 100            # the driver's recent STATUS reports, for diagnostics and tests
+BACKOFF_RESET_S = 5.0           # ready this long: the next fault retries without delay
+# Counters of LinkStats that add up over the links of successive connections.
+COUNTERS = ("frames_sent", "frames_received", "bytes_received", "retransmissions", "duplicates", "drops",
+            "deadline_misses", "heartbeats_missed", "port_errors", "internal_errors", "telemetry_samples",
+            "telemetry_lost", "telemetry_overflow")
+
+
+@dataclass(frozen=True)
+class BridgeSettings:
+    motor: str
+    baud: int = 921600
+    min_lead_s: float = 0.1            # a chunk due sooner cannot be repaired in time: fault
+    reconnect_period_s: float = 0.5
+    link: LinkSettings = LinkSettings(retransmit_timeout_s=0.03, heartbeat_interval_s=0.05,
+                                      link_timeout_s=0.5)
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """This motor's column of one SetpointChunk."""
+    job_id: str
+    sequence: int
+    start_time_s: float              # schedule clock (ROS time in the node)
+    interval_s: float
+    positions: np.ndarray            # rad
+    velocities: np.ndarray           # rad/s
+    accelerations: np.ndarray        # rad/s^2
+    end_of_job: bool = False
+
+
+@dataclass(frozen=True)
+class FaultReport:
+    motor: str
+    job_id: str                      # the job it hit ('' when none was streaming)
+    reason: str
+    time_s: float                    # host clock
+    recovered: bool = False          # a recovery notice: the driver is ready again
+    driver_faults: int = 0
+
+
+@dataclass
+class _Stream:
+    job_id: str
+    epoch_us: int                    # driver time of sample 0
+    start_time_s: float              # schedule time of sample 0
+    interval_us: int
+    next_index: int = 0
+    next_sequence: int = 0
+    ended: bool = False
+
+
+def fault_names(bits: int) -> str:
+    return "|".join(f.name for f in Fault if bits & f) or "none"
+
+
+def open_serial(url: str, baud: int, settings: LinkSettings) -> Link:
+    """A started link on a serial port or pty; bytes left in the port from before are dropped
+    (a previous session's ACKs would otherwise answer this one's sequence numbers)."""
+    port = serial.serial_for_url(url, baudrate=baud, timeout=settings.poll_s, write_timeout=1.0)
+    try:
+        port.reset_input_buffer()
+    except (serial.SerialException, OSError):
+        pass
+    return Link(port, settings, owns_port=True).start()
+
+
+class DriverBridge:
+    def __init__(self, settings: BridgeSettings, configure: Configure, port: Callable[[], str | None],
+                 clock=time.monotonic, opener=open_serial):
+        """port() gives the port to open, or None while there is none (sim mode waits for the
+        simulated machine to publish it)."""
+        self.settings = settings
+        self.configure = configure
+        self.port = port
+        self.clock = clock
+        self.opener = opener
+        self.link: Link | None = None
+        self.state = DISCONNECTED
+        self.reports: deque[FaultReport] = deque()
+        self.faults_reported = 0
+        self.connections = 0
+        self.port_name = ""
+        self.stream: _Stream | None = None
+        self._aborted: set[str] = set()
+        self._setup: deque[tuple[str, Callable[[], Future]]] = deque()
+        self._pending: tuple[str, Future] | None = None    # the set-up step waiting for its ACK
+        self._retry_at = -math.inf
+        self._recovering = False
+        self._episode_job = ""
+        self._totals = {name: 0 for name in COUNTERS}
+        self._rejected_total = 0
+        self._crc_total = 0
+        self._cleared = 0                       # faults found latched while setting up
+        self._clearing = True                   # until CLEAR_FAULTS is answered
+        self.statuses: deque[Status] = deque(maxlen=STATUS_HISTORY)
+        self._failures = 0                      # faults since the driver was last ready a while
+        self._ready_since = math.inf
+        self.min_lead_s = math.inf
+        self._mapping: tuple[int, float] | None = None    # (driver us, schedule s) of the last stream
+
+    # ---- polling -------------------------------------------------------------------------
+
+    def poll(self, clock_offset_s: float = 0.0) -> list[Telemetry]:
+        """Connect, set up, follow the link's events; the telemetry batches that arrived.
+        clock_offset_s: schedule clock minus host clock, now."""
+        now = self.clock()
+        if self.state == READY and now - self._ready_since > BACKOFF_RESET_S:
+            self._failures = 0
+        if self.link is None:
+            self._open(now)
+        if self.link is not None:
+            self._handle_events(now)
+        if self.link is not None:
+            self._run_setup(now)
+            self._follow_stream(now)
+        return self._drain_telemetry()
+
+    def _open(self, now: float) -> None:
+        if now < self._retry_at:
+            return
+        self._retry_at = now + self.settings.reconnect_period_s
+        url = self.port()
+        if not url:
+            return
+        try:
+            self.link = self.opener(url, self.settings.baud, self.settings.link)
+        except (serial.SerialException, OSError, ValueError) as error:
+            LOG.debug("%s: cannot open %s: %s", self.settings.motor, url, error)
+            return
+        self.port_name = url
+        self.state = CONNECTING
+        self._pending = None
+        self._setup = deque([("version", self.link.request_version), *self._arming()])
+
+    def _run_setup(self, now: float) -> None:
+        """One command of the set-up sequence at a time, each after the previous one's ACK."""
+        if self.state == FAULTED and now >= self._retry_at:
+            self._restart_setup()
+        if self.state != CONNECTING:
+            return
+        if self._pending is not None:
+            step, future = self._pending
+            if not future.done():
+                return
+            self._pending = None
+            if future.exception() is not None:
+                self._setup_failed(future.exception(), now)
+                return
+            if step == "clear_faults":
+                self._clearing = False
+        if self._setup:
+            step, command = self._setup.popleft()
+            try:
+                self._pending = (step, command())
+            except LinkError as error:
+                self._setup_failed(error, now)
+        elif self._clock_known():
+            self._become_ready(now)
+
+    def _restart_setup(self) -> None:
+        self.state = CONNECTING
+        self._pending = None
+        self._setup = deque(self._arming())
+
+    def _arming(self) -> list[tuple[str, Callable[[], Future]]]:
+        """DISABLE (CONFIGURE needs it), CLEAR_FAULTS, CONFIGURE, ENABLE."""
+        self._clearing = True
+        return [("disable", self.link.disable), ("clear_faults", self.link.clear_faults),
+                ("configure", lambda: self.link.configure(self.configure)), ("enable", self.link.enable)]
+
+    def _setup_failed(self, error: BaseException, now: float) -> None:
+        """A handshake nobody answers: try the port again later. A driver that answers but
+        refuses (a fault whose cause persists): report it and try again later."""
+        if self.link.version is None:
+            self._close_link()
+            return
+        self._fault(f"set-up failed: {error}", now)
+
+    def _clock_known(self) -> bool:
+        try:
+            self.link.driver_time_us()
+        except LinkError:
+            return False
+        return True
+
+    def _become_ready(self, now: float) -> None:
+        self.state = READY
+        self.connections += 1
+        self._ready_since = now
+        cleared = f" (cleared {fault_names(self._cleared)})" if self._cleared else ""
+        self._cleared = 0
+        if self._recovering:
+            self._recovering = False
+            self._report(FaultReport(self.settings.motor, "", f"ready again on {self.port_name}{cleared}", now,
+                                     recovered=True))
+
+    # ---- events --------------------------------------------------------------------------
+
+    def _handle_events(self, now: float) -> None:
+        while self.link is not None and not self.link.events.empty():
+            event = self.link.events.get_nowait()
+            if event.kind == link_events.LINK_LOST:
+                self._fault(f"link lost: no frame from the driver for "
+                            f"{self.settings.link.link_timeout_s:g} s", now)
+                self._close_link()
+            elif event.kind == link_events.DRIVER_FAULT:
+                self._on_driver_fault(int(event.detail) & ~Fault.NOT_CONFIGURED, now)
+            elif event.kind == link_events.SETPOINT_FAULT:
+                reason, index = event.detail
+                self._fault(f"setpoint stream broken at sample {index}: {reason}", now, halted=True)
+            elif event.kind == link_events.STATUS:
+                self._on_status(event.detail)
+
+    def _on_driver_fault(self, bits: int, now: float) -> None:
+        """Until CLEAR_FAULTS is answered, latched faults are what the set-up clears (a
+        reconnect finds the watchdog's, already reported as the lost link); later, a fault is a
+        fault."""
+        if not bits:
+            return
+        if self.state == CONNECTING and self._clearing:
+            self._cleared |= bits
+        else:
+            self._fault(f"driver fault {fault_names(bits)}", now, bits)
+
+    def _follow_stream(self, now: float) -> None:
+        """The stream is over once its last sample is past due and the driver no longer
+        streams (in case its STATUS STREAM_END was lost on the line)."""
+        stream = self.stream
+        if stream is None or not stream.ended or not self._clock_known():
+            return
+        last_due = self.link.host_time(stream.epoch_us + (stream.next_index - 1) * stream.interval_us)
+        if now > last_due and self.link.stats().driver_state != State.STREAMING:
+            self.stream = None
+
+    def _on_status(self, status: Status) -> None:
+        self.statuses.append(status)
+        if status.reason == StatusReason.STREAM_END and self.stream is not None and self.stream.ended:
+            self.stream = None
+
+    def _fault(self, reason: str, now: float, driver_faults: int = 0, halted: bool = False,
+               job: str | None = None) -> None:
+        """Report, for the job it hits (the one streaming; a fault that follows another before
+        the recovery hits the same job); that job's remaining chunks will be ignored. The link
+        halts the driver on a stream fault; otherwise halt it here, if it can hear."""
+        if job is None:
+            job = self.stream.job_id if self.stream is not None else ""
+        if self.state == FAULTED:
+            job = job or self._episode_job
+        else:
+            self._episode_job = job
+        if job:
+            self._aborted.add(job)
+        self.stream = None
+        if not halted and self.link is not None and self.link.version is not None and self.link.alive:
+            self._send_quietly(self.link.halt)
+        self._report(FaultReport(self.settings.motor, job, reason, now, driver_faults=driver_faults))
+        self.state = FAULTED
+        self._recovering = True
+        self._failures += 1
+        # a cause that persists faults again at once: back off, up to 64 periods
+        self._retry_at = now + self.settings.reconnect_period_s * 2 ** min(self._failures - 1, 6)
+
+    def _report(self, report: FaultReport) -> None:
+        if not report.recovered:
+            self.faults_reported += 1
+            LOG.error("%s: %s%s", report.motor, report.reason, f" (job {report.job_id})" if report.job_id else "")
+        self.reports.append(report)
+
+    def _close_link(self) -> None:
+        link, self.link = self.link, None
+        if link is None:
+            return
+        stats = link.stats()
+        for name in COUNTERS:
+            self._totals[name] += getattr(stats, name)
+        self._rejected_total += sum(stats.rejected.values())
+        self._crc_total += stats.crc_errors
+        link.close()
+        if self.state != FAULTED:
+            self.state = DISCONNECTED
+        self._pending = None
+        self._setup.clear()
+
+    @staticmethod
+    def _send_quietly(command: Callable[[], Future]) -> None:
+        try:
+            command()
+        except LinkError:
+            pass
+
+    def _drain_telemetry(self) -> list[Telemetry]:
+        batches = []
+        while self.link is not None and not self.link.telemetry.empty():
+            batches.append(self.link.telemetry.get_nowait())
+        return batches
+
+    # ---- streaming -----------------------------------------------------------------------
+
+    def stream_chunk(self, chunk: Chunk, clock_offset_s: float = 0.0) -> None:
+        """Send one chunk of this motor's setpoints; a chunk that cannot be streamed is a fault.
+        clock_offset_s: schedule clock minus host clock."""
+        if chunk.job_id in self._aborted:
+            return
+        now = self.clock()
+        problem = self._chunk_problem(chunk, now, clock_offset_s)
+        if self.link is not None:
+            self._handle_events(now)       # a fault the link found already aborts this job
+            if chunk.job_id in self._aborted:
+                return
+        problem = self._chunk_problem(chunk, now, clock_offset_s)
+        if problem:
+            self._fault(problem, now, job=chunk.job_id)
+            return
+        stream = self.stream
+        index = stream.next_index
+        try:
+            self.link.send_setpoints(index, stream.epoch_us + index * stream.interval_us, stream.interval_us,
+                                     chunk.positions, chunk.velocities, chunk.accelerations,
+                                     end_of_stream=chunk.end_of_job)
+        except (LinkError, ValueError) as error:
+            self._handle_events(now)       # the link may have dropped the stream a moment ago
+            if chunk.job_id not in self._aborted:
+                self._fault(f"chunk {chunk.sequence} not sent: {error}", now, job=chunk.job_id)
+            return
+        stream.next_index += len(chunk.positions)
+        stream.next_sequence = chunk.sequence + 1
+        stream.ended = chunk.end_of_job
+
+    def _chunk_problem(self, chunk: Chunk, now: float, clock_offset_s: float) -> str | None:
+        """Why this chunk cannot continue the stream, None when it can (a new job's first
+        chunk starts a stream)."""
+        if self.state != READY:
+            return f"chunk {chunk.sequence} arrived while the driver is {self.state}"
+        lead = chunk.start_time_s - clock_offset_s - now
+        self.min_lead_s = min(self.min_lead_s, lead)
+        if lead < self.settings.min_lead_s:
+            return (f"chunk {chunk.sequence} arrived {lead * 1e3:.1f} ms before it is due "
+                    f"(less than the {self.settings.min_lead_s * 1e3:.0f} ms needed to repair a loss)")
+        interval_us = round(chunk.interval_s * 1e6)
+        if interval_us != self.configure.setpoint_interval_us:
+            return (f"chunk {chunk.sequence}: sample interval {chunk.interval_s:g} s, the driver is "
+                    f"configured for {self.configure.setpoint_interval_us} us")
+        if self.stream is None or self.stream.job_id != chunk.job_id:
+            return self._start_stream(chunk, clock_offset_s, interval_us)
+        stream = self.stream
+        if chunk.sequence != stream.next_sequence:
+            return f"chunk {stream.next_sequence} of job {chunk.job_id} is missing (got {chunk.sequence})"
+        offset = (chunk.start_time_s - stream.start_time_s) / chunk.interval_s - stream.next_index
+        if abs(offset) > 0.25:
+            return f"chunk {chunk.sequence} starts {offset:+.2f} samples off the stream's grid"
+        return None
+
+    def _start_stream(self, chunk: Chunk, clock_offset_s: float, interval_us: int) -> str | None:
+        if chunk.sequence != 0:
+            return f"job {chunk.job_id} starts at chunk {chunk.sequence}: its first chunks are missing"
+        epoch_us = self.link.driver_time_us(chunk.start_time_s - clock_offset_s)
+        self.stream = _Stream(chunk.job_id, epoch_us, chunk.start_time_s, interval_us)
+        self._mapping = (epoch_us, chunk.start_time_s)
+        return None
+
+    def abort(self, job_id: str, reason: str) -> None:
+        """The job failed elsewhere: stop this driver's part of it (HALT: ramp to rest)."""
+        self._aborted.add(job_id)
+        if self.stream is None or self.stream.job_id != job_id:
+            return
+        self.stream = None
+        LOG.warning("%s: job %s aborted (%s): halting", self.settings.motor, job_id, reason)
+        if self.link is not None and self.link.version is not None:
+            self._send_quietly(self.link.halt)
+
+    # ---- clocks and figures --------------------------------------------------------------
+
+    def schedule_time(self, driver_time_us: int, clock_offset_s: float = 0.0) -> float:
+        """Schedule-clock time of a driver timestamp: through the mapping the last stream was
+        scheduled with (exact for its samples), else through the link's clock estimate."""
+        if self._mapping is not None:
+            epoch_us, start = self._mapping
+            return start + (int(driver_time_us) - epoch_us) * 1e-6
+        if self.link is not None and self._clock_known():
+            return self.link.host_time(int(driver_time_us)) + clock_offset_s
+        return math.nan
+
+    def clock_offset_ns(self) -> int | None:
+        """Schedule time minus driver time (ns) as the last stream was scheduled."""
+        if self._mapping is None:
+            return None
+        epoch_us, start = self._mapping
+        return int(round(start * 1e9)) - epoch_us * 1000
+
+    def link_stats(self) -> LinkStats:
+        return self.link.stats() if self.link is not None else LinkStats()
+
+    def figures(self) -> dict:
+        """Link quality over every connection so far (counters add up), plus the present link."""
+        stats = self.link_stats()
+        figures = {name: self._totals[name] + getattr(stats, name) for name in COUNTERS}
+        figures.update(
+            state=self.state, port=self.port_name, connections=self.connections, faults=self.faults_reported,
+            crc_errors=self._crc_total + stats.crc_errors, rejected_frames=self._rejected_total + sum(stats.rejected.values()),
+            nacks=sum(stats.nacks.values()), latency_last_ms=stats.latency_last_s * 1e3,
+            latency_mean_ms=stats.latency_mean_s * 1e3, latency_max_ms=stats.latency_max_s * 1e3,
+            buffer_fill=stats.buffer_fill, buffer_capacity=stats.buffer_capacity,
+            driver_state=State(stats.driver_state).name, driver_faults=fault_names(stats.driver_faults),
+            stream_job=self.stream.job_id if self.stream else "", min_lead_ms=self.min_lead_s * 1e3)
+        offset = self.clock_offset_ns()
+        if offset is not None:
+            figures["clock_offset_ns"] = offset
+        return figures
+
+    def close(self) -> None:
+        """Leave the motor safe: halt and disable (each waited for briefly), then close."""
+        link = self.link
+        if link is not None and link.version is not None and link.alive:
+            for command in (link.halt, link.disable):
+                try:
+                    command().result(timeout=0.5)
+                except (LinkError, TimeoutError):   # a driver that does not answer disables itself
+                    break
+        self._close_link()

@@ -1,0 +1,76 @@
+"""The CONFIGURE a bridge sends: one driver's settings from the machine's nominal model.
+
+Current PI (kp = wc L, ki = wc R: the zero cancels the winding's pole; the seed's section 5.4
+swaps the two), position PID by pole placement on the inertia the actuator feels, the motor's
+current limit and supply, and the host's timing (setpoint and telemetry intervals, watchdog).
+ROS-free: the driver_bridge node and the tests build the same message.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from machine_models.config import MachineConfig
+from machine_models.motor import current_loop_gains
+from motor_driver_bridge.protocol import Configure, LoopMode
+
+SUPPLY_MIN_FRACTION = 0.5    # brown-out below half the nominal supply
+SUPPLY_MAX_FRACTION = 1.25   # a 24 V rail above 30 V is a fault
+
+
+@dataclass(frozen=True)
+class DriverTuning:
+    """What the host chooses; the rest comes from the machine's nominal motor model."""
+    current_bandwidth_hz: float = 1000.0
+    position_bandwidth_hz: float = 40.0
+    setpoint_interval_us: int = 1000
+    telemetry_interval_us: int = 1000
+    telemetry_batch: int = 10
+    watchdog_timeout_ms: int = 250
+    hold_time_ms: int = 500
+
+
+def actuator_inertia(machine: MachineConfig) -> np.ndarray:
+    """Inertia each actuator feels alone (kg m^2): rotor plus the axis masses moved through
+    the kinematics, the diagonal of J_r + M+^T m M+ (theta = M x, so x = M+ theta)."""
+    inverse = np.linalg.pinv(np.asarray(machine.kinematic_params.matrix, dtype=float))
+    masses = np.asarray(machine.axes.moving_mass_kg, dtype=float)
+    reflected = np.einsum("j,jk,jk->k", masses, inverse, inverse)
+    return np.asarray(machine.motors.rotor_inertia_kg_m2, dtype=float) + reflected
+
+
+def halt_deceleration(machine: MachineConfig) -> np.ndarray:
+    """rad/s^2: the largest actuator acceleration the axis limits allow (HALT stops at it)."""
+    matrix = np.abs(np.asarray(machine.kinematic_params.matrix, dtype=float))
+    return matrix @ np.asarray(machine.limits.max_accel_m_s2, dtype=float)
+
+
+def configure_for(machine: MachineConfig, actuator: str, tuning: DriverTuning = DriverTuning()) -> Configure:
+    """The CONFIGURE of one actuator's driver; ValueError for an unknown actuator."""
+    if actuator not in machine.actuator_names:
+        raise ValueError(f"no actuator {actuator!r} in {machine.name} "
+                         f"(actuators: {', '.join(machine.actuator_names)})")
+    k = machine.actuator_names.index(actuator)
+    motor = type(machine.motors)(*(np.asarray(field, dtype=float)[k] for field in machine.motors))
+    current_kp, current_ki = (float(g) for g in current_loop_gains(motor, tuning.current_bandwidth_hz))
+    # Triple pole at w on J theta'' = kt i: kp = 3 w^2 J/kt, kd = 3 w J/kt, ki = w^3 J/kt.
+    w = 2.0 * math.pi * tuning.position_bandwidth_hz
+    per_amp = float(actuator_inertia(machine)[k]) / float(motor.kt_nm_per_a)
+    supply = float(motor.supply_voltage_v)
+    config = Configure(
+        resistance_ohm=float(motor.resistance_ohm), inductance_h=float(motor.inductance_h),
+        current_bandwidth_hz=tuning.current_bandwidth_hz, current_kp=current_kp, current_ki=current_ki,
+        position_kp=3 * w * w * per_amp, position_ki=w ** 3 * per_amp, position_kd=3 * w * per_amp,
+        velocity_kp=3 * w * per_amp, velocity_ki=3 * w * w * per_amp,
+        current_limit_a=float(motor.current_limit_a), supply_nominal_v=supply,
+        supply_min_v=SUPPLY_MIN_FRACTION * supply, supply_max_v=SUPPLY_MAX_FRACTION * supply,
+        halt_decel_rad_s2=max(float(halt_deceleration(machine)[k]), 1.0),
+        setpoint_interval_us=tuning.setpoint_interval_us, telemetry_interval_us=tuning.telemetry_interval_us,
+        watchdog_timeout_ms=tuning.watchdog_timeout_ms, hold_time_ms=tuning.hold_time_ms,
+        loop_mode=LoopMode.POSITION, telemetry_batch=tuning.telemetry_batch)
+    problem = config.problem()
+    if problem is not None:
+        raise ValueError(f"driver {actuator}: CONFIGURE.{problem} = {getattr(config, problem)!r} is invalid")
+    return config
