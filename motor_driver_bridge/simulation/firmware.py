@@ -1,0 +1,414 @@
+"""The closed-loop stepper driver's firmware (seed 5.4), one per motor, vectorised over drivers.
+
+Every position tick (1 kHz): read the encoder, run the Kalman observer, take the target from
+the setpoint interpolator (or hold, or the HALT ramp, or a direct current command), run the
+position PID (or velocity PI) with velocity, acceleration and friction feedforward into the q
+current target cur_cmd, and step the state machine (watchdog, setpoint gap, hold-then-disable).
+Every current tick (10 kHz): the d/q PI current loops write the PWM voltage.
+
+The firmware knows only its configured (nominal) R, L, ke and gains, never the true plant.
+States and fault bits are the protocol's (motor_driver_bridge.protocol.State, Fault).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from machine_models.friction import SMOOTH_RAD_S, coulomb_friction_force
+from machine_models.inverse_model import Plant, required_torques
+from machine_models.motor import current_loop_gains
+from motor_driver_bridge.protocol import DISABLE_AT_ONCE, HOLD_THEN_DISABLE, Fault, LoopMode, State
+from motor_driver_bridge.simulation.observer import ObserverState, observe, steady_state_gain
+from motor_driver_bridge.simulation.phasor import rotate_back
+from motor_driver_bridge.simulation.spline import Reference, interpolate
+
+
+@dataclass(frozen=True)
+class DriverSettings:
+    """What the host configures on one driver: the protocol's CONFIGURE fields, plus the
+    feedforward gains and observer bandwidth the firmware needs and the over-current trip."""
+    resistance_ohm: float
+    inductance_h: float
+    ke_v_s_per_rad: float
+    pole_pairs: int
+    current_bandwidth_hz: float = 1000.0
+    current_kp: float = 0.0            # V/A; 0 with current_ki 0: kp = wc L, ki = wc R
+    current_ki: float = 0.0            # V/(A s)
+    position_kp: float = 0.0           # A/rad
+    position_ki: float = 0.0           # A/(rad s)
+    position_kd: float = 0.0           # A/(rad/s)
+    velocity_kp: float = 0.0           # A/(rad/s)
+    velocity_ki: float = 0.0           # A/rad
+    ff_inertia_a_s2_per_rad: float = 0.0   # A per rad/s^2 of target acceleration
+    ff_viscous_a_s_per_rad: float = 0.0    # A per rad/s of target velocity
+    ff_coulomb_a: float = 0.0              # A against Coulomb friction, signed by target velocity
+    current_limit_a: float = 2.5
+    over_current_a: float = 0.0        # measured |i| beyond this: OVER_CURRENT; 0: off
+    supply_nominal_v: float = 24.0
+    supply_min_v: float = 10.0
+    supply_max_v: float = 30.0
+    halt_decel_rad_s2: float = 2000.0
+    setpoint_interval_us: int = 1000
+    watchdog_timeout_ms: int = 0       # no host contact for this long while enabled; 0: off
+    hold_time_ms: int = 500            # fault reaction: hold this long, then disable
+    loop_mode: int = LoopMode.POSITION
+    observer_bandwidth_hz: float = 250.0   # the Kalman filter's natural frequency (observer.py)
+    decoupling: bool = True            # feed forward -w_e L i_q, w_e L i_d + ke w
+
+    def current_gains(self) -> tuple[float, float]:
+        """(kp, ki) of the current PI: as set, or kp = wc L, ki = wc R from the nominal R, L.
+
+        The seed (5.4) writes kp = R, ki = wc L: swapped; machine_models.motor has it right."""
+        if self.current_kp == 0.0 and self.current_ki == 0.0:
+            kp, ki = current_loop_gains(self, self.current_bandwidth_hz)
+            return float(kp), float(ki)
+        return self.current_kp, self.current_ki
+
+    def problem(self) -> str | None:
+        """Name of the first invalid field, None when every value is usable."""
+        for item in fields(self):
+            value = getattr(self, item.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                return item.name
+        checks = {
+            "resistance_ohm": self.resistance_ohm > 0, "inductance_h": self.inductance_h > 0,
+            "pole_pairs": self.pole_pairs >= 1, "current_bandwidth_hz": self.current_bandwidth_hz > 0,
+            "current_limit_a": self.current_limit_a > 0, "over_current_a": self.over_current_a >= 0,
+            "supply_min_v": 0 <= self.supply_min_v < self.supply_max_v,
+            "halt_decel_rad_s2": self.halt_decel_rad_s2 > 0,
+            "setpoint_interval_us": self.setpoint_interval_us > 0,
+            "watchdog_timeout_ms": self.watchdog_timeout_ms >= 0, "hold_time_ms": self.hold_time_ms >= 0,
+            "loop_mode": self.loop_mode in set(LoopMode),
+            "observer_bandwidth_hz": self.observer_bandwidth_hz > 0,
+        }
+        return next((name for name, ok in checks.items() if not ok), None)
+
+
+def actuator_inertia(plant: Plant) -> np.ndarray:
+    """Inertia each actuator feels when it alone accelerates (kg m^2): J_r + (J^T m J)_kk.
+
+    Column k of the actuator-space inertia is the torque the inverse model asks for a unit
+    acceleration of actuator k alone, less what it asks at rest (gravity)."""
+    matrix = np.asarray(plant.kinematics.matrix)
+    unit_axis_accel = np.linalg.pinv(matrix).T            # row k: axis accelerations of theta_dd = e_k
+    zero = np.zeros_like(unit_axis_accel)
+    with jax.enable_x64(True):
+        wide = jax.tree.map(lambda a: jnp.asarray(np.asarray(a), dtype=jnp.float64), plant)
+        torques = np.asarray(required_torques(wide, zero, unit_axis_accel) - required_torques(wide, zero, zero))
+    return np.diag(torques).copy()
+
+
+def reflected_friction(plant: Plant) -> tuple[np.ndarray, np.ndarray]:
+    """(Coulomb N*m, viscous N*m s/rad) each actuator feels when it alone moves."""
+    jac = np.abs(np.linalg.pinv(np.asarray(plant.kinematics.matrix)))   # |dx / dtheta|
+    axes, motors = plant.axes, plant.motors
+    coulomb = np.asarray(motors.coulomb_friction_nm) + jac.T @ np.asarray(axes.coulomb_friction_n)
+    viscous = np.asarray(motors.kd_nm_s_per_rad) + (jac.T ** 2) @ np.asarray(axes.viscous_friction_n_s_per_m)
+    return coulomb, viscous
+
+
+def default_settings(nominal: Plant, position_bandwidth_hz: float, current_bandwidth_hz: float,
+                     setpoint_interval_us: int) -> list[DriverSettings]:
+    """Settings a host would derive from the nominal (planner's) model, one per driver.
+
+    Position PID by pole placement on J theta_dd = kt i, a triple pole at w: kp = 3 w^2 J / kt,
+    kd = 3 w J / kt, ki = w^3 J / kt; the velocity PI (velocity loop mode) is its PD part.
+    Feedforward: inertia J / kt, the actuator's own friction over kt."""
+    motors = nominal.motors
+    inertia = actuator_inertia(nominal)
+    coulomb, viscous = reflected_friction(nominal)
+    w = 2.0 * math.pi * position_bandwidth_hz
+    settings = []
+    for k in range(len(inertia)):
+        kt = float(motors.kt_nm_per_a[k])
+        per_amp = inertia[k] / kt
+        limit = float(motors.current_limit_a[k])
+        settings.append(DriverSettings(
+            resistance_ohm=float(motors.resistance_ohm[k]), inductance_h=float(motors.inductance_h[k]),
+            ke_v_s_per_rad=float(motors.ke_v_s_per_rad[k]), pole_pairs=int(motors.pole_pairs[k]),
+            current_bandwidth_hz=current_bandwidth_hz,
+            position_kp=3 * w * w * per_amp, position_ki=w ** 3 * per_amp, position_kd=3 * w * per_amp,
+            velocity_kp=3 * w * per_amp, velocity_ki=3 * w * w * per_amp,
+            ff_inertia_a_s2_per_rad=per_amp, ff_viscous_a_s_per_rad=viscous[k] / kt,
+            ff_coulomb_a=coulomb[k] / kt, current_limit_a=limit, over_current_a=1.2 * limit,
+            supply_nominal_v=float(motors.supply_voltage_v[k]),
+            supply_min_v=0.5 * float(motors.supply_voltage_v[k]),
+            supply_max_v=1.25 * float(motors.supply_voltage_v[k]),
+            setpoint_interval_us=setpoint_interval_us))
+    return settings
+
+
+def changed(settings: DriverSettings, **changes) -> DriverSettings:
+    """settings with changes applied; ValueError names an unknown or invalid field."""
+    known = {item.name for item in fields(DriverSettings)}
+    unknown = sorted(set(changes) - known)
+    if unknown:
+        raise ValueError(f"unknown driver setting(s): {', '.join(unknown)}")
+    updated = replace(settings, **changes)
+    problem = updated.problem()
+    if problem is not None:
+        raise ValueError(f"driver setting {problem}: invalid value {getattr(updated, problem)!r}")
+    return updated
+
+
+class FirmwareConfig(NamedTuple):
+    """Per-driver arrays (n_drivers,) the jitted loops read: DriverSettings, resolved."""
+    inductance_h: jnp.ndarray
+    ke_v_s_per_rad: jnp.ndarray
+    pole_pairs: jnp.ndarray
+    current_kp: jnp.ndarray
+    current_ki: jnp.ndarray
+    position_kp: jnp.ndarray
+    position_ki: jnp.ndarray
+    position_kd: jnp.ndarray
+    velocity_kp: jnp.ndarray
+    velocity_ki: jnp.ndarray
+    ff_inertia: jnp.ndarray
+    ff_viscous: jnp.ndarray
+    ff_coulomb: jnp.ndarray
+    current_limit_a: jnp.ndarray
+    over_current_a: jnp.ndarray
+    supply_min_v: jnp.ndarray
+    supply_max_v: jnp.ndarray
+    halt_decel: jnp.ndarray
+    watchdog_ticks: jnp.ndarray    # 0: off
+    hold_ticks: jnp.ndarray
+    velocity_loop: jnp.ndarray     # bool
+    decoupling: jnp.ndarray        # 1.0 or 0.0
+    observer_gain: jnp.ndarray     # (n_drivers, 3)
+
+
+def firmware_config(settings: list[DriverSettings], position_period_s: float) -> FirmwareConfig:
+    def column(name):
+        return jnp.asarray([float(getattr(s, name)) for s in settings])
+    gains = np.array([s.current_gains() for s in settings])
+    period_ms = position_period_s * 1e3
+    return FirmwareConfig(
+        inductance_h=column("inductance_h"), ke_v_s_per_rad=column("ke_v_s_per_rad"),
+        pole_pairs=column("pole_pairs"), current_kp=jnp.asarray(gains[:, 0]),
+        current_ki=jnp.asarray(gains[:, 1]), position_kp=column("position_kp"),
+        position_ki=column("position_ki"), position_kd=column("position_kd"),
+        velocity_kp=column("velocity_kp"), velocity_ki=column("velocity_ki"),
+        ff_inertia=column("ff_inertia_a_s2_per_rad"), ff_viscous=column("ff_viscous_a_s_per_rad"),
+        ff_coulomb=column("ff_coulomb_a"), current_limit_a=column("current_limit_a"),
+        over_current_a=column("over_current_a"), supply_min_v=column("supply_min_v"),
+        supply_max_v=column("supply_max_v"), halt_decel=column("halt_decel_rad_s2"),
+        watchdog_ticks=jnp.asarray([math.ceil(s.watchdog_timeout_ms / period_ms) for s in settings]),
+        hold_ticks=jnp.asarray([math.ceil(s.hold_time_ms / period_ms) for s in settings]),
+        velocity_loop=jnp.asarray([s.loop_mode == LoopMode.VELOCITY for s in settings]),
+        decoupling=jnp.asarray([1.0 if s.decoupling else 0.0 for s in settings]),
+        observer_gain=jnp.asarray(np.array([steady_state_gain(position_period_s, s.observer_bandwidth_hz)
+                                            for s in settings])))
+
+
+class FirmwareState(NamedTuple):
+    mode: jnp.ndarray              # int32 State
+    faults: jnp.ndarray            # int32 Fault bits, latched
+    observer: ObserverState
+    reference: Reference           # the targets of the last position tick
+    hold_position: jnp.ndarray     # rad: the target of IDLE and HOLDING
+    loop_integral: jnp.ndarray     # A: the position (or velocity) loop's integral term
+    since_contact: jnp.ndarray     # int32 position ticks since the host was last heard
+    hold_elapsed: jnp.ndarray      # int32 position ticks spent HOLDING
+    command_ticks: jnp.ndarray     # int32 position ticks left of a current or voltage command
+    command_d: jnp.ndarray         # CURRENT: id target, A; MEASURING: vd, V
+    command_q: jnp.ndarray         # CURRENT: iq target, A; MEASURING: vq, V
+    integral_d: jnp.ndarray        # current PI integrators, V
+    integral_q: jnp.ndarray
+    voltage_d: jnp.ndarray         # the last PWM voltage written, firmware frame, V
+    voltage_q: jnp.ndarray
+
+
+def initial_state(position) -> FirmwareState:
+    """All drivers DISABLED at rest at the given actuator positions (the machine starts homed)."""
+    zeros = jnp.zeros_like(position)
+    count = jnp.zeros(position.shape, dtype=jnp.int32)
+    return FirmwareState(mode=count + State.DISABLED, faults=count,
+                         observer=ObserverState(position, zeros, zeros),
+                         reference=Reference(position, zeros, zeros, zeros), hold_position=position,
+                         loop_integral=zeros, since_contact=count, hold_elapsed=count, command_ticks=count,
+                         command_d=zeros, command_q=zeros, integral_d=zeros, integral_q=zeros,
+                         voltage_d=zeros, voltage_q=zeros)
+
+
+class StreamWindow(NamedTuple):
+    """The streamed samples a chunk of ticks can reach, per driver (inputs of one jitted call)."""
+    positions: jnp.ndarray      # (window, n) rad
+    velocities: jnp.ndarray     # (window, n) rad/s
+    accelerations: jnp.ndarray  # (window, n) rad/s^2
+    valid: jnp.ndarray          # (n,) int: samples held from the window start
+    final: jnp.ndarray          # (n,) bool: the last held sample ends the stream
+    present: jnp.ndarray        # (n,) bool: a stream is active
+    first_t: jnp.ndarray        # (n,) the chunk's first tick in sample units from the window start
+    step: jnp.ndarray           # (n,) samples per position tick
+    interval: jnp.ndarray       # (n,) s between samples
+
+
+def holding(position) -> Reference:
+    zeros = jnp.zeros_like(position)
+    return Reference(position, zeros, zeros, zeros)
+
+
+def choose(mask, a: Reference, b: Reference) -> Reference:
+    return Reference(*(jnp.where(mask, x, y) for x, y in zip(a, b)))
+
+
+def stopping_ramp(reference: Reference, decel, period_s) -> tuple[Reference, jnp.ndarray]:
+    """HALT: the velocity target runs down to 0 at decel; returns (targets, stopped)."""
+    speed = reference.velocity
+    slower = speed - jnp.sign(speed) * jnp.minimum(jnp.abs(speed), decel * period_s)
+    position = reference.position + 0.5 * (speed + slower) * period_s
+    accel = (slower - speed) / period_s
+    return Reference(position, slower, accel, jnp.zeros_like(speed)), slower == 0.0
+
+
+def stream_targets(window: StreamWindow, tick):
+    """(targets, due, inside, at_end) of every driver's stream at the chunk's tick."""
+    u = window.first_t + tick * window.step
+    segment = jnp.floor(u)
+    inside_window = jnp.clip(segment, 0, window.positions.shape[0] - 2).astype(jnp.int32)
+    targets = interpolate(window.positions, window.velocities, window.accelerations, inside_window,
+                          u - segment, window.interval)
+    due = window.present & (u >= 0.0)
+    inside = due & (segment + 1 < window.valid)
+    last = jnp.take_along_axis(window.positions, jnp.maximum(window.valid - 1, 0)[None, :], axis=0)[0]
+    return targets, last, due, inside
+
+
+class TickPlan(NamedTuple):
+    """What the position tick hands to the current ticks that follow it."""
+    target_d: jnp.ndarray      # A
+    target_q: jnp.ndarray      # A (cur_cmd in the position modes)
+    bridges_on: jnp.ndarray    # 1.0 or 0.0
+    open_loop: jnp.ndarray     # 1.0 in MEASURING: the PI is off, open_d/q are written
+    open_d: jnp.ndarray        # V
+    open_q: jnp.ndarray        # V
+    speed_estimate: jnp.ndarray  # rad/s, the observer's, for the decoupling feedforward
+
+
+def new_faults(state: FirmwareState, config: FirmwareConfig, supply_v, since_contact):
+    """Fault bits raised this tick by the supply and the watchdog (latched with the old ones)."""
+    faults = state.faults | jnp.where(supply_v < config.supply_min_v, Fault.UNDER_VOLTAGE, 0)
+    faults = faults | jnp.where(supply_v > config.supply_max_v, Fault.OVER_VOLTAGE, 0)
+    silent = ((state.mode != State.DISABLED) & (config.watchdog_ticks > 0)
+              & (since_contact >= config.watchdog_ticks))
+    return faults | jnp.where(silent, Fault.WATCHDOG_TIMEOUT, 0)
+
+
+def follow_stream(mode, faults, hold_position, window: StreamWindow, tick):
+    """IDLE -> STREAMING when the first sample is due, -> IDLE on the final sample (holding it);
+    a due sample that is missing is a SETPOINT_GAP. Returns (mode, faults, hold, targets)."""
+    streamed, last, due, inside = stream_targets(window, tick)
+    starts = ((mode == State.IDLE) | (mode == State.STREAMING)) & due
+    ended = starts & ~inside & window.final
+    starved = (starts & ~inside & ~window.final) | ((mode == State.STREAMING) & ~window.present)
+    mode = jnp.where(starts & inside, State.STREAMING, jnp.where(ended, State.IDLE, mode))
+    faults = faults | jnp.where(starved, Fault.SETPOINT_GAP, 0)
+    return mode, faults, jnp.where(ended, last, hold_position), streamed
+
+
+def react_to_faults(mode, faults, hold_position, hold_elapsed, observed_position, hold_ticks):
+    """Hold-then-disable faults hold where the rotor is, then disable after hold_ticks;
+    hardware faults disable at once. Returns (mode, hold_position, hold_elapsed)."""
+    enter_hold = (((faults & HOLD_THEN_DISABLE) != 0) & (mode != State.DISABLED) & (mode != State.HOLDING))
+    hold_position = jnp.where(enter_hold, observed_position, hold_position)
+    hold_elapsed = jnp.where(enter_hold, 0, hold_elapsed + (mode == State.HOLDING))
+    mode = jnp.where(enter_hold, State.HOLDING, mode)
+    mode = jnp.where((mode == State.HOLDING) & (hold_elapsed >= hold_ticks), State.DISABLED, mode)
+    return jnp.where((faults & DISABLE_AT_ONCE) != 0, State.DISABLED, mode), hold_position, hold_elapsed
+
+
+def position_tick(state: FirmwareState, config: FirmwareConfig, window: StreamWindow, tick,
+                  measured_position, supply_v, contact, period_s) -> tuple[FirmwareState, TickPlan]:
+    """The 1 kHz part of the firmware: observer, state machine, targets, position loop."""
+    observer = observe(state.observer, measured_position, config.observer_gain, period_s)
+    since_contact = jnp.where(contact, 0, state.since_contact + 1)
+    faults = new_faults(state, config, supply_v, since_contact)
+    mode, faults, hold_position, streamed = follow_stream(state.mode, faults, state.hold_position, window, tick)
+    ramp, stopped = stopping_ramp(state.reference, config.halt_decel, period_s)
+    halted = (mode == State.STOPPING) & stopped
+    hold_position = jnp.where(halted, ramp.position, hold_position)
+    mode = jnp.where(halted, State.IDLE, mode)
+    mode, hold_position, hold_elapsed = react_to_faults(mode, faults, hold_position, state.hold_elapsed,
+                                                        observer.position, config.hold_ticks)
+    commanding = state.command_ticks > 0
+    # an open-loop voltage command ends with the phases off; a current command ends at 0 A
+    mode = jnp.where((mode == State.MEASURING) & ~commanding, State.DISABLED, mode)
+
+    disabled = mode == State.DISABLED
+    hold_position = jnp.where(disabled, observer.position, hold_position)
+    reference = choose(mode == State.STREAMING, streamed,
+                       choose(mode == State.STOPPING, ramp, holding(hold_position)))
+    position_mode = ~disabled & (mode != State.CURRENT) & (mode != State.MEASURING)
+    loop_current, loop_integral = position_loop(config, reference, observer, state.loop_integral, period_s)
+    direct = (mode == State.CURRENT) & commanding
+    limit = config.current_limit_a
+    open_loop = (mode == State.MEASURING) & commanding
+    plan = TickPlan(target_d=jnp.where(direct, jnp.clip(state.command_d, -limit, limit), 0.0),
+                    target_q=jnp.where(position_mode, loop_current,
+                                       jnp.where(direct, jnp.clip(state.command_q, -limit, limit), 0.0)),
+                    bridges_on=jnp.where(disabled, 0.0, 1.0), open_loop=jnp.where(open_loop, 1.0, 0.0),
+                    open_d=jnp.where(open_loop, state.command_d, 0.0),
+                    open_q=jnp.where(open_loop, state.command_q, 0.0), speed_estimate=observer.velocity)
+    new_state = state._replace(
+        mode=mode, faults=faults, observer=observer, reference=reference, hold_position=hold_position,
+        loop_integral=jnp.where(position_mode, loop_integral, 0.0), since_contact=since_contact,
+        hold_elapsed=hold_elapsed, command_ticks=jnp.maximum(state.command_ticks - 1, 0),
+        command_d=jnp.where(commanding, state.command_d, 0.0),
+        command_q=jnp.where(commanding, state.command_q, 0.0))
+    return new_state, plan
+
+
+def position_loop(config: FirmwareConfig, reference: Reference, observer: ObserverState, integral, period_s):
+    """cur_cmd (A) and the new integral term: PID on position (or PI on velocity) plus
+    feedforward, clipped to the current limit; the integral stops while the output saturates
+    in the direction it would push (anti-windup) and never alone exceeds the limit."""
+    error = reference.position - observer.position
+    speed_error = reference.velocity - observer.velocity
+    feedforward = (config.ff_inertia * reference.accel
+                   + coulomb_friction_force(config.ff_coulomb, config.ff_viscous, reference.velocity, SMOOTH_RAD_S))
+    pid = config.position_kp * error + config.position_kd * speed_error
+    pi = config.velocity_kp * speed_error
+    unclipped = jnp.where(config.velocity_loop, pi, pid) + integral + feedforward
+    limit = config.current_limit_a
+    growth = jnp.where(config.velocity_loop, config.velocity_ki * speed_error, config.position_ki * error) * period_s
+    winding_up = (jnp.abs(unclipped) >= limit) & (jnp.sign(growth) == jnp.sign(unclipped))
+    integral = jnp.clip(jnp.where(winding_up, integral, integral + growth), -limit, limit)
+    return jnp.clip(unclipped, -limit, limit), integral
+
+
+def measure_current(current_d, current_q, error_cos, error_sin, noise_d, noise_q):
+    """The firmware's dq currents: the true ones seen in its frame (turned by the commutation
+    error, the encoder's error times the pole pairs) plus sensor noise."""
+    measured_d, measured_q = rotate_back(current_d, current_q, error_cos, error_sin)
+    return measured_d + noise_d, measured_q + noise_q
+
+
+def current_loop(config: FirmwareConfig, plan: TickPlan, measured_d, measured_q, integral_d, integral_q,
+                 supply_v, bridges_on, dt):
+    """One 10 kHz tick of the d/q PI loops: (v_d, v_q, integral_d, integral_q), firmware frame.
+
+    |v| <= supply (the PWM limit), d first: the d voltage carries the decoupling that keeps
+    i_d at 0 at speed. Anti-windup by back-calculation: the integrator absorbs what the clamp
+    cut off. MEASURING writes its commanded voltages with the PI off."""
+    speed_e = config.pole_pairs * plan.speed_estimate
+    feed_d = -config.decoupling * speed_e * config.inductance_h * measured_q
+    feed_q = config.decoupling * (speed_e * config.inductance_h * measured_d + config.ke_v_s_per_rad * plan.speed_estimate)
+    error_d, error_q = plan.target_d - measured_d, plan.target_q - measured_q
+    closed_d = config.current_kp * error_d + integral_d + feed_d
+    closed_q = config.current_kp * error_q + integral_q + feed_q
+    wanted_d = closed_d + plan.open_loop * (plan.open_d - closed_d)
+    wanted_q = closed_q + plan.open_loop * (plan.open_q - closed_q)
+    voltage_d = jnp.clip(wanted_d, -supply_v, supply_v)
+    room = jnp.sqrt(jnp.maximum(supply_v * supply_v - voltage_d * voltage_d, 0.0))
+    voltage_q = jnp.clip(wanted_q, -room, room)
+    keep = bridges_on * (1.0 - plan.open_loop)
+    integral_d = keep * (integral_d + config.current_ki * dt * error_d + voltage_d - wanted_d)
+    integral_q = keep * (integral_q + config.current_ki * dt * error_q + voltage_q - wanted_q)
+    return voltage_d * bridges_on, voltage_q * bridges_on, integral_d, integral_q
+

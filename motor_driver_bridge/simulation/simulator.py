@@ -1,0 +1,512 @@
+"""MachineSimulator: the whole machine (true physics) and one simulated driver per actuator.
+
+    sim = MachineSimulator(load_machine("corexy_printer"))
+    sim.enable("a"); sim.enable("b")
+    sim.push_setpoints("a", 0, positions, velocities, accelerations, end_of_stream=True)
+    telemetry = sim.advance(0.5)          # Telemetry: (n_samples, n_drivers) per field
+
+Commands act at the present simulated time, between chunks; advance runs the jitted loops
+(loop.run_chunk) chunk by chunk. The host streams per driver, as over the serial protocol; the
+simulator keeps each driver's received samples and hands every chunk the window it can reach.
+Everything runs in float64 inside jax.enable_x64 (unwrapped angles reach thousands of rad, where
+float32 cannot hold the 1e-5 rad a current tick moves); the global x64 flag is left alone.
+"""
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from machine_models.config import MachineConfig
+from machine_models.inverse_model import plant_from_machine
+from motor_driver_bridge.device_side import ALLOWED_STATES
+from motor_driver_bridge.protocol import TELEMETRY_DTYPE, Fault, MsgType, State
+from motor_driver_bridge.simulation import encoder as enc
+from motor_driver_bridge.simulation import firmware as fw
+from motor_driver_bridge.simulation import loop, packing
+from motor_driver_bridge.simulation import plant as pl
+from motor_driver_bridge.simulation.phasor import SMALL_ANGLE_RAD
+from motor_driver_bridge.simulation.spline import Reference
+
+
+@dataclass(frozen=True)
+class SimulationOptions:
+    current_loop_hz: int = 10_000
+    position_loop_hz: int = 1_000           # also the observer and telemetry rate
+    chunk_ticks: int = 10                   # position ticks per jitted call
+    min_setpoint_interval_us: int = 1000    # sizes the setpoint window of a chunk
+    position_bandwidth_hz: float = 40.0     # default position PID design
+    current_bandwidth_hz: float = 1000.0    # default current PI design
+    setpoint_interval_us: int = 1000
+    current_noise_a: float = 0.005          # current-sense noise, one sigma per dq axis
+    encoder_bits: int = 14
+    encoder_error_orders: tuple[int, ...] = (1, 2)          # harmonics of the mechanical angle
+    encoder_error_deg: tuple[float, ...] = (0.1, 0.03)      # their amplitudes
+    detent_torque_nm: float = 0.0           # cogging amplitude, every motor
+    bridge_limit_ratio: float = 1.3         # H-bridge current limit over the true current limit
+    noise_block_ticks: int = 1000           # position ticks of sensor noise drawn at once
+
+    @property
+    def sub_ticks(self) -> int:
+        return self.current_loop_hz // self.position_loop_hz
+
+    @property
+    def period_us(self) -> int:
+        return 1_000_000 // self.position_loop_hz
+
+    def problem(self) -> str | None:
+        if self.position_loop_hz <= 0 or 1_000_000 % self.position_loop_hz:
+            return "position_loop_hz must divide 1 MHz (integer microsecond ticks)"
+        if self.current_loop_hz <= 0 or self.current_loop_hz % self.position_loop_hz:
+            return "current_loop_hz must be a multiple of position_loop_hz"
+        if self.chunk_ticks < 1 or self.min_setpoint_interval_us < 1 or self.noise_block_ticks < 1:
+            return "chunk_ticks, min_setpoint_interval_us and noise_block_ticks must be positive"
+        if len(self.encoder_error_orders) != len(self.encoder_error_deg):
+            return "encoder_error_orders and encoder_error_deg differ in length"
+        return None
+
+
+class Telemetry(NamedTuple("TelemetryFields", [(name, np.ndarray) for name in TELEMETRY_DTYPE.names])):
+    """Seed table 5.2 per driver, the fields of protocol.TELEMETRY_DTYPE: every field
+    (n_samples, n_drivers), one sample per position tick."""
+    __slots__ = ()
+
+    def records(self, driver: int) -> np.ndarray:
+        """One driver's samples as protocol.TELEMETRY_DTYPE records (a TELEMETRY frame's body)."""
+        out = np.empty(len(self.timestamp_us), TELEMETRY_DTYPE)
+        for name in TELEMETRY_DTYPE.names:
+            out[name] = getattr(self, name)[:, driver]
+        return out
+
+
+class Truth(NamedTuple):
+    """The true machine at the telemetry instants: per motor (n_samples, n_drivers), per axis
+    (n_samples, n_axes)."""
+    actuator_angle: np.ndarray
+    actuator_speed: np.ndarray
+    current_d: np.ndarray
+    current_q: np.ndarray
+    axis_position: np.ndarray
+    axis_velocity: np.ndarray
+
+
+class _Stream:
+    """The setpoint samples one driver has received and not yet passed."""
+
+    def __init__(self, epoch_us: int, interval_us: int, first_index: int):
+        self.epoch_us = epoch_us          # when sample 0 is due
+        self.interval_us = interval_us
+        self.first = first_index          # stream index of samples[0]
+        self.positions = np.zeros(0)
+        self.velocities = np.zeros(0)
+        self.accelerations = np.zeros(0)
+        self.ended = False
+
+    @property
+    def next_index(self) -> int:
+        return self.first + len(self.positions)
+
+    def append(self, start_index: int, positions, velocities, accelerations, end: bool) -> None:
+        skip = self.next_index - start_index
+        self.positions = np.concatenate([self.positions, positions[skip:]])
+        self.velocities = np.concatenate([self.velocities, velocities[skip:]])
+        self.accelerations = np.concatenate([self.accelerations, accelerations[skip:]])
+        self.ended = end
+
+    def final_time_us(self) -> int:
+        return self.epoch_us + (self.next_index - 1) * self.interval_us
+
+    def window(self, now_us: int, size: int):
+        """(positions, velocities, accelerations, valid, final, first_t) from the sample the
+        interval of now_us starts with (never past the last sample)."""
+        elapsed = (now_us - self.epoch_us) / self.interval_us
+        start = int(min(max(math.floor(elapsed), self.first), self.next_index - 1))
+        self.trim(start)
+        held = slice(0, min(size, len(self.positions)))
+        columns = []
+        for samples in (self.positions, self.velocities, self.accelerations):
+            column = np.zeros(size)
+            column[held] = samples[held]
+            columns.append(column)
+        valid = held.stop
+        final = self.ended and self.first + valid == self.next_index
+        return (*columns, valid, final, elapsed - start)
+
+    def trim(self, start: int) -> None:
+        drop = start - self.first
+        if drop > 0:
+            self.positions, self.velocities = self.positions[drop:], self.velocities[drop:]
+            self.accelerations = self.accelerations[drop:]
+            self.first = start
+
+
+def _x64(method):
+    @functools.wraps(method)
+    def wrapped(*args, **kwargs):
+        with jax.enable_x64(True):
+            return method(*args, **kwargs)
+    return wrapped
+
+
+class MachineSimulator:
+    """The machine's true physics with one simulated closed-loop driver per actuator."""
+
+    @_x64
+    def __init__(self, machine: MachineConfig, options: SimulationOptions | None = None, seed: int = 0):
+        self.machine = machine
+        self.options = options or SimulationOptions()
+        problem = self.options.problem()
+        if problem:
+            raise ValueError(f"SimulationOptions: {problem}")
+        self.n_drivers = machine.n_actuators
+        self._truth = plant_from_machine(machine, truth=True)
+        dt = 1.0 / self.options.current_loop_hz
+        rate = pl.friction_stiffness_rate(self._truth)
+        if rate * dt > 1.0:
+            raise ValueError(f"{machine.name}: friction stiffness {rate:.0f}/s needs current_loop_hz >= {rate:.0f}"
+                             " for the explicit mechanics step")
+        nominal = plant_from_machine(machine)
+        self.settings = fw.default_settings(nominal, self.options.position_bandwidth_hz,
+                                            self.options.current_bandwidth_hz, self.options.setpoint_interval_us)
+        self._statics = loop.Statics(self.options.chunk_ticks, self.options.sub_ticks,
+                                     self.options.detent_torque_nm != 0.0)
+        self._window = math.ceil(self.options.chunk_ticks * self.options.period_us
+                                 / self.options.min_setpoint_interval_us) + 2
+        self.reset(seed)
+        self._chunk = loop.compiled_chunk(self._statics, self._layouts)
+
+    # ---- set-up ----------------------------------------------------------------------------
+
+    @_x64
+    def reset(self, seed: int = 0) -> None:
+        """Every driver DISABLED (settings kept), the machine at rest at its start position,
+        time 0. seed fixes the encoder error phases and all sensor noise."""
+        options = self.options
+        phase_key, self._noise_key = jax.random.split(jax.random.PRNGKey(seed))
+        n_harmonics = len(options.encoder_error_orders)
+        phases = jax.random.uniform(phase_key, (self.n_drivers, n_harmonics), maxval=2 * np.pi, dtype=jnp.float64)
+        amplitudes = np.tile(np.radians(options.encoder_error_deg), (self.n_drivers, 1))
+        encoder = enc.encoder_model(options.encoder_bits, options.encoder_error_orders, amplitudes, phases)
+        self._check_commutation(encoder)
+        motors = self._truth.motors
+        plant_c = pl.plant_constants(self._truth, 1.0 / options.current_loop_hz,
+                                     options.bridge_limit_ratio * np.asarray(motors.current_limit_a),
+                                     np.full(self.n_drivers, options.detent_torque_nm))
+        constants = loop.LoopConstants(plant_c, encoder, jnp.asarray(motors.supply_voltage_v),
+                                       jnp.asarray(self.period_s), jnp.eye(self.n_drivers))
+        self._constants = constants
+        position = jnp.asarray(self.machine.start_position_m, dtype=jnp.float64)
+        zeros, still = jnp.zeros(self.n_drivers), jnp.zeros_like(position)
+        theta = pl.actuator_angles(plant_c, position)
+        plant = pl.PlantState(position, still, theta, zeros, zeros, zeros)
+        energy = pl.EnergyLedger(zeros, zeros, zeros, still)
+        state = loop.SimState(plant, energy, fw.initial_state(theta))
+        config = fw.firmware_config(self.settings, self.period_s)
+        self._layouts = loop.Layouts(packing.layout_of(state), packing.layout_of(constants),
+                                     packing.layout_of(config), packing.layout_of(self._empty_window()))
+        self._state_vector = jnp.asarray(packing.pack(state))
+        self._constants_vector = jnp.asarray(packing.pack(constants))
+        self._config_vector = jnp.asarray(packing.pack(config))
+        self._host = None
+        self._noise_block, self._noise_index = None, -1
+        self.tick = 0
+        self._streams: list[_Stream | None] = [None] * self.n_drivers
+        self._contact = np.zeros(self.n_drivers, dtype=bool)
+
+    def _check_commutation(self, encoder) -> None:
+        worst = float(np.max(np.asarray(self._truth.motors.pole_pairs))) * enc.largest_error_rad(encoder)
+        if worst > SMALL_ANGLE_RAD:
+            raise ValueError(f"encoder error reaches {worst:.2f} rad electrical, beyond {SMALL_ANGLE_RAD} rad:"
+                             " a driver this badly calibrated would not commutate")
+
+    def driver_index(self, driver: int | str) -> int:
+        if isinstance(driver, str):
+            if driver not in self.machine.actuator_names:
+                raise ValueError(f"no driver {driver!r} (drivers: {', '.join(self.machine.actuator_names)})")
+            return self.machine.actuator_names.index(driver)
+        if not 0 <= driver < self.n_drivers:
+            raise ValueError(f"driver index {driver} outside 0..{self.n_drivers - 1}")
+        return int(driver)
+
+    # ---- reading ---------------------------------------------------------------------------
+
+    @property
+    def time_us(self) -> int:
+        return self.tick * self.options.period_us
+
+    @property
+    def period_s(self) -> float:
+        return self.options.period_us * 1e-6
+
+    def _host_state(self) -> loop.SimState:
+        """The state as numpy arrays (fetched once per change)."""
+        if self._host is None:
+            self._host = packing.unpack(self._layouts.state, np.asarray(self._state_vector))
+        return self._host
+
+    def state_of(self, driver: int | str) -> State:
+        return State(int(self._host_state().firmware.mode[self.driver_index(driver)]))
+
+    def faults_of(self, driver: int | str) -> Fault:
+        return Fault(int(self._host_state().firmware.faults[self.driver_index(driver)]))
+
+    def next_sample(self, driver: int | str) -> int:
+        """The first stream index not yet received (0 with no stream), as an ACK reports."""
+        stream = self._streams[self.driver_index(driver)]
+        return 0 if stream is None else stream.next_index
+
+    def truth(self) -> dict[str, np.ndarray]:
+        """The true machine now: axis and actuator states, true dq currents, energies (J)."""
+        with jax.enable_x64(True):
+            plant, energy = self._host_state().plant, self._host_state().energy
+            constants = self._constants.plant
+            return {
+                "axis_position": np.asarray(plant.position), "axis_velocity": np.asarray(plant.velocity),
+                "actuator_angle": np.asarray(plant.angle), "actuator_speed": np.asarray(plant.speed),
+                "current_d": np.asarray(plant.current_d), "current_q": np.asarray(plant.current_q),
+                "energy_supplied": np.asarray(energy.supplied), "energy_copper": np.asarray(energy.copper),
+                "energy_friction": float(np.sum(energy.rotor_friction) + np.sum(energy.axis_friction)),
+                "energy_kinetic": float(pl.kinetic_energy(constants, plant.velocity)),
+                "energy_potential": float(pl.potential_energy(constants, plant.position)),
+                "energy_magnetic": float(pl.magnetic_energy(constants, plant.current_d, plant.current_q)),
+            }
+
+    # ---- commands --------------------------------------------------------------------------
+
+    @_x64
+    def configure(self, driver: int | str, **changes) -> None:
+        """Change one driver's DriverSettings (names as its fields); ValueError if invalid."""
+        index = self.driver_index(driver)
+        updated = fw.changed(self.settings[index], **changes)
+        if updated.setpoint_interval_us < self.options.min_setpoint_interval_us:
+            raise ValueError(f"setpoint_interval_us {updated.setpoint_interval_us} below the simulator's"
+                             f" min_setpoint_interval_us {self.options.min_setpoint_interval_us}")
+        if self._streams[index] is not None and updated.setpoint_interval_us != self.settings[index].setpoint_interval_us:
+            raise ValueError("setpoint_interval_us cannot change while a stream is active")
+        self.settings[index] = updated
+        self._config_vector = jnp.asarray(packing.pack(fw.firmware_config(self.settings, self.period_s)))
+        self._contact[index] = True
+
+    def enable(self, driver: int | str) -> None:
+        """DISABLED -> IDLE: bridges on, holding the present (observed) position."""
+        index = self._admit(driver, MsgType.ENABLE)
+        observed = float(self._host_state().firmware.observer.position[index])
+        self._edit(index, mode=State.IDLE, hold_position=observed, reference=(observed, 0.0, 0.0, 0.0),
+                   loop_integral=0.0, integral_d=0.0, integral_q=0.0)
+
+    def disable(self, driver: int | str) -> None:
+        """Any state -> DISABLED: phases off, stream dropped, commands cancelled (faults stay)."""
+        index = self.driver_index(driver)
+        self._streams[index] = None
+        self._edit(index, mode=State.DISABLED, command_ticks=0)
+
+    def halt(self, driver: int | str) -> None:
+        """Drop the stream and decelerate at halt_decel_rad_s2 to rest, then IDLE."""
+        index = self.driver_index(driver)
+        self._streams[index] = None
+        mode = self.state_of(index)
+        if mode in (State.DISABLED, State.HOLDING):
+            self._contact[index] = True
+            return
+        if mode not in (State.STREAMING, State.STOPPING):
+            observer = self._host_state().firmware.observer
+            self._edit(index, reference=(float(observer.position[index]), float(observer.velocity[index]), 0.0, 0.0))
+        self._edit(index, mode=State.STOPPING, command_ticks=0)
+
+    def clear_faults(self, driver: int | str) -> None:
+        """Clear the latched faults; a cause that persists raises its fault again next tick."""
+        self._edit(self.driver_index(driver), faults=0)
+
+    def heartbeat(self, driver: int | str) -> None:
+        """Host contact without a command: feeds the watchdog."""
+        self._contact[self.driver_index(driver)] = True
+
+    def command_current(self, driver: int | str, iq: float, duration_s: float, id: float = 0.0) -> None:
+        """Direct current targets (A) for duration_s, then 0 A (state stays CURRENT)."""
+        index = self._admit(driver, MsgType.CURRENT)
+        self._streams[index] = None
+        self._edit(index, mode=State.CURRENT, command_q=float(iq), command_d=float(id),
+                   command_ticks=self._ticks(duration_s))
+
+    def command_voltage(self, driver: int | str, vd: float, vq: float, duration_s: float) -> None:
+        """Open-loop dq voltages (V, in the driver's frame) for duration_s with the current loop
+        off (MEASURING), then the phases off (DISABLED). With vq = 0 the rotor feels no torque:
+        the R/L measurement."""
+        index = self._admit(driver, MsgType.MEASURE_RL)
+        self._streams[index] = None
+        self._edit(index, mode=State.MEASURING, command_d=float(vd), command_q=float(vq),
+                   command_ticks=self._ticks(duration_s), integral_d=0.0, integral_q=0.0)
+
+    def push_setpoints(self, driver: int | str, start_index: int, positions, velocities, accelerations,
+                       start_time_us: int | None = None, end_of_stream: bool = False) -> int:
+        """Append stream samples (rad, rad/s, rad/s^2) from start_index; returns the next index.
+
+        The first block of a stream fixes its clock: sample start_index is due at start_time_us
+        (default: one setpoint interval from now). Samples already held are skipped; a block
+        starting after the next index, or after the end, is refused (ValueError)."""
+        index = self._admit(driver, MsgType.SETPOINTS)
+        columns = [np.asarray(c, dtype=np.float64).ravel() for c in (positions, velocities, accelerations)]
+        if not len(columns[0]) == len(columns[1]) == len(columns[2]) or not len(columns[0]):
+            raise ValueError("positions, velocities and accelerations must be non-empty and of one length")
+        if not all(np.isfinite(c).all() for c in columns):
+            raise ValueError("setpoints must be finite")
+        interval = self.settings[index].setpoint_interval_us
+        stream = self._streams[index]
+        if stream is None:
+            due = self.time_us + interval if start_time_us is None else int(start_time_us)
+            if due <= self.time_us:
+                raise ValueError(f"stream start {due} us is not after now ({self.time_us} us)")
+            stream = _Stream(due - start_index * interval, interval, start_index)
+            self._streams[index] = stream
+        elif start_index > stream.next_index:
+            raise ValueError(f"setpoint gap: block starts at {start_index}, next expected {stream.next_index}")
+        elif stream.ended:
+            raise ValueError("the stream has ended")
+        if start_index + len(columns[0]) > stream.next_index:
+            stream.append(start_index, *columns, end_of_stream)
+        self._contact[index] = True
+        return stream.next_index
+
+    def _admit(self, driver: int | str, msg_type: MsgType) -> int:
+        """The driver index, if its state and faults allow the command (as device_side.admit)."""
+        index = self.driver_index(driver)
+        faults = self.faults_of(index)
+        if faults:
+            raise ValueError(f"driver {self.machine.actuator_names[index]}: faults latched ({faults!r})")
+        state = self.state_of(index)
+        if state not in ALLOWED_STATES[msg_type]:
+            raise ValueError(f"driver {self.machine.actuator_names[index]}: {msg_type.name} not allowed in {state.name}")
+        return index
+
+    def _ticks(self, duration_s: float) -> int:
+        if not duration_s > 0:
+            raise ValueError(f"duration must be positive, got {duration_s}")
+        return max(1, round(duration_s / self.period_s))
+
+    def _edit(self, index: int, **values) -> None:
+        """Set fields of one driver's firmware state (reference takes a 4-tuple)."""
+        state = self._host_state()
+        firmware = state.firmware
+        changes = {}
+        for name, value in values.items():
+            if name == "reference":
+                changes[name] = Reference(*(_with(field, index, v) for field, v in zip(firmware.reference, value)))
+            else:
+                changes[name] = _with(getattr(firmware, name), index, value)
+        self._host = state._replace(firmware=firmware._replace(**changes))
+        with jax.enable_x64(True):
+            self._state_vector = jnp.asarray(packing.pack(self._host))
+        self._contact[index] = True
+
+    # ---- running ---------------------------------------------------------------------------
+
+    def advance(self, seconds: float | None = None, ticks: int | None = None) -> Telemetry:
+        """Run for seconds (rounded to ticks) or ticks; the telemetry of every tick."""
+        return self.advance_with_truth(seconds, ticks)[0]
+
+    @_x64
+    def advance_with_truth(self, seconds: float | None = None, ticks: int | None = None) -> tuple[Telemetry, Truth]:
+        total = self._tick_count(seconds, ticks)
+        block_ticks = self.options.noise_block_ticks
+        rows = []
+        done = 0
+        while done < total:
+            offset = self._noise_for(self.tick)
+            count = min(self.options.chunk_ticks, total - done, block_ticks - offset)
+            window = jnp.asarray(packing.pack(self._stream_window()))
+            contact = jnp.asarray(self._contact)
+            self._contact[:] = False
+            self._state_vector, table = self._chunk(
+                self._state_vector, self._constants_vector, self._config_vector, window, self._noise_block,
+                jnp.asarray(offset, dtype=jnp.int32), contact, jnp.asarray(count, dtype=jnp.int32))
+            self._host = None
+            rows.append(np.asarray(table)[:count])
+            self.tick += count
+            done += count
+            self._retire_streams()
+        table = np.concatenate(rows) if rows else np.zeros((0, self._row_width()))
+        return self._telemetry(table), self._truth_series(table)
+
+    def _noise_for(self, tick: int) -> int:
+        """Load the noise block holding tick; the tick's row in it. Block b is drawn with
+        fold_in(key, b): the noise of a tick does not depend on how advance was called."""
+        block, offset = divmod(tick, self.options.noise_block_ticks)
+        if block != self._noise_index:
+            draw = _noise_function(self.options.noise_block_ticks, self.options.sub_ticks, self.n_drivers)
+            self._noise_block = draw(jax.random.fold_in(self._noise_key, block), std_a=self.options.current_noise_a)
+            self._noise_index = block
+        return offset
+
+    def _row_width(self) -> int:
+        return len(loop.TELEMETRY_FIELDS) * self.n_drivers + len(loop.TRUTH_FIELDS) * self.n_drivers \
+            + 2 * self.machine.n_axes
+
+    def _tick_count(self, seconds, ticks) -> int:
+        if (seconds is None) == (ticks is None):
+            raise ValueError("give seconds or ticks")
+        count = int(ticks) if ticks is not None else round(seconds / self.period_s)
+        if count < 0:
+            raise ValueError(f"cannot advance by {count} ticks")
+        return count
+
+    def _empty_window(self) -> fw.StreamWindow:
+        size, n = self._window, self.n_drivers
+        return fw.StreamWindow(np.zeros((size, n)), np.zeros((size, n)), np.zeros((size, n)),
+                               np.zeros(n, dtype=np.int32), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool),
+                               np.zeros(n), np.zeros(n), np.ones(n))
+
+    def _stream_window(self) -> fw.StreamWindow:
+        """Each driver's samples reachable from now (numpy; packed for the jitted chunk)."""
+        window = self._empty_window()
+        for k, stream in enumerate(self._streams):
+            if stream is None:
+                continue
+            p, v, a, window.valid[k], window.final[k], window.first_t[k] = stream.window(self.time_us, self._window)
+            window.positions[:, k], window.velocities[:, k], window.accelerations[:, k] = p, v, a
+            window.present[k] = True
+            window.step[k] = self.options.period_us / stream.interval_us
+            window.interval[k] = stream.interval_us * 1e-6
+        return window
+
+    def _retire_streams(self) -> None:
+        """Forget streams the firmware has finished or dropped."""
+        modes = self._host_state().firmware.mode
+        for k, stream in enumerate(self._streams):
+            if stream is None:
+                continue
+            finished = stream.ended and self.time_us > stream.final_time_us()
+            if finished or modes[k] not in (State.IDLE, State.STREAMING):
+                self._streams[k] = None
+
+    def _telemetry(self, table: np.ndarray) -> Telemetry:
+        n, total = self.n_drivers, len(table)
+        columns = table[:, :len(loop.TELEMETRY_FIELDS) * n].reshape(total, len(loop.TELEMETRY_FIELDS), n)
+        stamps = (self.tick - total + np.arange(total))[:, None] * self.options.period_us
+        fields = {"timestamp_us": np.repeat(stamps, n, axis=1).astype(np.uint64)}
+        for column, name in enumerate(loop.TELEMETRY_FIELDS):
+            fields[name] = columns[:, column, :]
+        fields["encoder_raw"] = fields["encoder_raw"].astype(np.uint16)
+        return Telemetry(**fields)
+
+    def _truth_series(self, table: np.ndarray) -> Truth:
+        n, n_axes = self.n_drivers, self.machine.n_axes
+        rows = table[:, len(loop.TELEMETRY_FIELDS) * n:]
+        motor = [rows[:, k * n:(k + 1) * n] for k in range(len(loop.TRUTH_FIELDS))]
+        axes = len(loop.TRUTH_FIELDS) * n
+        return Truth(*motor, rows[:, axes:axes + n_axes], rows[:, axes + n_axes:])
+
+
+def _with(array: np.ndarray, index: int, value) -> np.ndarray:
+    changed = np.array(array)
+    changed[index] = value
+    return changed
+
+
+@functools.lru_cache(maxsize=None)
+def _noise_function(ticks: int, sub_ticks: int, n_motors: int):
+    return jax.jit(functools.partial(loop.current_noise, ticks=ticks, sub_ticks=sub_ticks, n_motors=n_motors))
