@@ -1,8 +1,9 @@
 """gcode_ingest: load a job, validate all of it, then stream it to the planner with flow control.
 
 Topics: publishes /job/trajectory (TargetTrajectory) and /job/status (JobStatus, latched);
-subscribes /planner/status (flow control, progress, completion) and /job/path (nav_msgs/Path,
-a job from points). Service: ~/load_job (LoadJob).
+subscribes /planner/status (flow control, progress, completion), /job/path (nav_msgs/Path,
+a job from points) and /motors/faults (a driver bridge's fault fails the job it hit).
+Service: ~/load_job (LoadJob).
 
 Flow control: at most `window_chunks` chunks beyond the newest one the planner reports taken in
 (PlannerStatus.last_trajectory_sequence), so the planner is never starved and never flooded.
@@ -13,6 +14,7 @@ import os
 import time
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
 from motion_control_msgs.msg import JobStatus, PlannerStatus, TargetTrajectory
 from motion_control_msgs.srv import LoadJob
 from nav_msgs.msg import Path
@@ -62,6 +64,7 @@ class GcodeIngestNode(Node):
         self.status_publisher = self.create_publisher(JobStatus, "/job/status", qos.LATCHED)
         self.create_subscription(PlannerStatus, "/planner/status", self._on_planner_status, qos.STATUS)
         self.create_subscription(Path, "/job/path", self._on_path, qos.TRAJECTORY)
+        self.create_subscription(DiagnosticStatus, "/motors/faults", self._on_motor_fault, qos.STATUS)
         self.create_service(LoadJob, "~/load_job", self._on_load_job)
         self.diagnostics = DiagnosticsPublisher(self)
         self.status = JobStatus(state=JobStatus.IDLE)
@@ -171,6 +174,15 @@ class GcodeIngestNode(Node):
             self.status.progress = 1.0
             self.get_logger().info(f"job {self.status.job_id} done")
             self._publish_status()
+
+    def _on_motor_fault(self, message: DiagnosticStatus) -> None:
+        """A driver bridge's fault (level ERROR) fails the running job it hit, or the running
+        job when it hit none yet: that motor cannot follow. The bridges have stopped already."""
+        if message.level != DiagnosticStatus.ERROR or self.status.state != JobStatus.RUNNING:
+            return
+        job_id = next((item.value for item in message.values if item.key == "job_id"), "")
+        if job_id in ("", self.status.job_id):
+            self._fail(f"motor {message.name}: {message.message}")
 
     # --- streaming -------------------------------------------------------------------------
     def _pump(self) -> None:

@@ -2,13 +2,14 @@
 before its first sample is due; PlannerStatus every cycle (flow control for the ingest, progress,
 completion). The classic baseline: junction deviation + look-ahead over per-axis limits.
 
-Subscribes /job/trajectory; publishes /planner/setpoints, /planner/status, /diagnostics.
+Subscribes /job/trajectory and /job/status (a job that failed elsewhere is no longer streamed);
+publishes /planner/setpoints, /planner/status, /diagnostics.
 """
 from __future__ import annotations
 
 import time
 
-from motion_control_msgs.msg import ModelParams, PlannerStatus, SetpointChunk, TargetTrajectory
+from motion_control_msgs.msg import JobStatus, ModelParams, PlannerStatus, SetpointChunk, TargetTrajectory
 from rclpy.duration import Duration
 from rclpy.node import Node
 
@@ -54,6 +55,7 @@ class TrapezoidPlannerNode(Node):
         self.setpoint_publisher = self.create_publisher(SetpointChunk, "/planner/setpoints", qos.SETPOINTS)
         self.status_publisher = self.create_publisher(PlannerStatus, "/planner/status", qos.STATUS)
         self.create_subscription(TargetTrajectory, "/job/trajectory", self._on_trajectory, qos.TRAJECTORY)
+        self.create_subscription(JobStatus, "/job/status", self._on_job_status, qos.LATCHED)
         self.diagnostics = DiagnosticsPublisher(self)
         # The model the limits were derived from, latched on the exchange topic (and so recorded).
         self.model_publisher = self.create_publisher(ModelParams, "/model/params", qos.LATCHED)
@@ -82,12 +84,18 @@ class TrapezoidPlannerNode(Node):
             self.job_id, self.error = message.job_id, ""
             self.schedule, self.job_start = self._new_schedule(), None
             self.get_logger().info(f"job {self.job_id}: planning")
-        if self.error:
+        if self.error or self.schedule is None:
             return
         try:
             self.schedule.offer(message.sequence, from_message(message), message.end_of_job)
         except ValueError as error:
             self._fail(str(error))
+
+    def _on_job_status(self, message: JobStatus) -> None:
+        """A job that failed elsewhere (a motor fault) is not streamed any further."""
+        if message.state == JobStatus.FAILED and message.job_id == self.job_id and self.schedule is not None:
+            self.get_logger().warning(f"job {self.job_id} failed ({message.reason}): no more setpoints for it")
+            self.schedule, self.job_start = None, None
 
     def _fail(self, reason: str) -> None:
         self.error = reason

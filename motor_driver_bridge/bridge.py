@@ -400,6 +400,11 @@ class DriverBridge:
         self._mapping = (epoch_us, chunk.start_time_s)
         return None
 
+    def fail_job(self, job_id: str, reason: str) -> None:
+        """A chunk this bridge cannot use at all (no column for its motor): a fault for its job."""
+        if job_id not in self._aborted:
+            self._fault(reason, self.clock(), job=job_id)
+
     def abort(self, job_id: str, reason: str) -> None:
         """The job failed elsewhere: stop this driver's part of it (HALT: ramp to rest)."""
         self._aborted.add(job_id)

@@ -1,0 +1,213 @@
+"""driver_bridge: one closed-loop stepper driver, on a serial port or the simulated machine's pty.
+
+The same code runs against both: mode serial opens `port`; mode sim opens the pty that
+sim_machine lists for this motor in `<sim_port_dir>/ports.yaml` (waiting until it is there).
+The driver is configured from the machine's nominal motor model (motor_driver_bridge.driver_config).
+
+Subscribes /planner/setpoints (this motor's column of each SetpointChunk is streamed to the
+driver, ROS time mapped to driver time through the link's clock) and /job/status (a failed job
+is halted). Publishes /motors/<motor>/state (MotorState, every telemetry sample, best effort),
+/joint_states (sensor_msgs/JointState: this motor's joint, latest sample: rad, rad/s, N*m =
+kt * cur_q), /motors/faults (diagnostic_msgs/DiagnosticStatus: ERROR = a fault and the job it
+hit, OK = ready again) and /diagnostics (link quality, the clock mapping of the last stream).
+"""
+from __future__ import annotations
+
+import array
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from motion_control_msgs.msg import JobStatus, MotorState, SetpointChunk
+from rclpy.node import Node
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+
+from machine_models.config import load_machine
+from motion_control.ros import qos
+from motion_control.ros.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
+from motion_control.ros.parameters import ParamSpec, above, at_least, declare, non_empty, one_of, within
+from motion_control.ros.spin import run
+from motor_driver_bridge.bridge import FAULTED, READY, BridgeSettings, Chunk, DriverBridge
+from motor_driver_bridge.driver_config import DriverTuning, configure_for, machine_problem
+from motor_driver_bridge.link import LinkSettings
+from motor_driver_bridge.protocol import MAX_TELEMETRY
+from motor_driver_bridge.sim_ports import DEFAULT_PORT_DIR, sim_port
+
+FAULTS_TOPIC = "/motors/faults"
+POLL_S = 0.005
+
+SPECS = [
+    ParamSpec("motor", "", "actuator name of this driver's motor (machine actuator_names)", non_empty, True),
+    ParamSpec("machine", "corexy_printer", "machine name (config/machines) or machine YAML path", read_only=True),
+    ParamSpec("mode", "sim", "serial: open `port`; sim: the pty sim_machine publishes for this motor",
+              one_of("serial", "sim"), True),
+    ParamSpec("port", "", "serial mode: the port (e.g. /dev/ttyACM0, or a pty path)", read_only=True),
+    ParamSpec("sim_port_dir", DEFAULT_PORT_DIR, "sim mode: sim_machine's port_dir (ports.yaml)", read_only=True),
+    ParamSpec("baud", 921600, "serial baud rate", at_least(1), True),
+    ParamSpec("telemetry_rate_hz", 1000.0, "driver telemetry sample rate, Hz", above(0.0), True),
+    ParamSpec("telemetry_batch", 10, "telemetry samples per frame", within(1, MAX_TELEMETRY), True),
+    ParamSpec("setpoint_interval_s", 0.001, "setpoint sample interval the driver is configured for "
+              "(the planner's sample_interval_s), s", above(0.0), True),
+    ParamSpec("lead_s", 0.1, "least lead a setpoint chunk needs on arrival: later, a loss could not be "
+              "repaired by retransmission before it is due, so it is a fault, s", above(0.0), True),
+    ParamSpec("current_bandwidth_hz", 1000.0, "current loop bandwidth (kp = wc L, ki = wc R), Hz", above(0.0), True),
+    ParamSpec("position_bandwidth_hz", 40.0, "position loop bandwidth (triple pole), Hz", above(0.0), True),
+    ParamSpec("watchdog_timeout_s", 0.25, "driver watchdog: no host frame this long is a fault, s",
+              within(0.001, 65.0), True),
+    ParamSpec("hold_time_s", 0.5, "after a communication fault the driver holds this long, then disables, s",
+              within(0.0, 65.0), True),
+    ParamSpec("heartbeat_interval_s", 0.05, "heartbeat period, s (at most a quarter of the watchdog)",
+              above(0.0), True),
+    ParamSpec("retransmit_timeout_s", 0.03, "retransmit an unacknowledged frame after this long, s", above(0.0), True),
+    ParamSpec("link_timeout_s", 0.5, "no frame from the driver this long: link lost, s", above(0.0), True),
+    ParamSpec("reconnect_period_s", 0.5, "retry period after a fault or a lost port, s", above(0.0), True),
+    ParamSpec("state_period_s", 0.02, "MotorState and JointState publishing period, s", above(0.0), True),
+    ParamSpec("diagnostics_period_s", 1.0, "diagnostics period, s", above(0.0)),
+]
+
+
+def _check(values: dict) -> str | None:
+    problem = machine_problem(values["machine"])
+    if problem:
+        return problem
+    machine = load_machine(values["machine"])
+    if values["motor"] not in machine.actuator_names:
+        return f"motor: {values['motor']!r} is not an actuator of {machine.name} ({', '.join(machine.actuator_names)})"
+    if values["mode"] == "serial" and not values["port"]:
+        return "port: serial mode needs a port"
+    if 4 * values["heartbeat_interval_s"] > values["watchdog_timeout_s"]:
+        return "heartbeat_interval_s: must be at most a quarter of watchdog_timeout_s"
+    if values["lead_s"] <= values["retransmit_timeout_s"]:
+        return "lead_s: must exceed retransmit_timeout_s, or no loss could be repaired in time"
+    return None
+
+
+class DriverBridgeNode(Node):
+    def __init__(self):
+        super().__init__("driver_bridge")
+        self.values = values = declare(self, SPECS, extra_check=_check)
+        self.machine = load_machine(values["machine"])
+        self.motor = values["motor"]
+        self.kt = float(self.machine.motors.kt_nm_per_a[self.machine.actuator_names.index(self.motor)])
+        self.bridge = DriverBridge(self._settings(), configure_for(self.machine, self.motor, self._tuning()),
+                                   self._port)
+        self.state_publisher = self.create_publisher(MotorState, f"/motors/{self.motor}/state", qos.TELEMETRY)
+        self.joint_publisher = self.create_publisher(JointState, "/joint_states", 10)
+        self.fault_publisher = self.create_publisher(DiagnosticStatus, FAULTS_TOPIC, qos.STATUS)
+        self.create_subscription(SetpointChunk, "/planner/setpoints", self._on_setpoints, qos.SETPOINTS)
+        self.create_subscription(JobStatus, "/job/status", self._on_job_status, qos.LATCHED)
+        self.diagnostics = DiagnosticsPublisher(self, hardware_id=self.motor)
+        self.samples: list[np.ndarray] = []
+        self.sequence = 0
+        self.last_state_s = 0.0
+        self.last_diagnostics_s = 0.0
+        self.reported_state = ""
+        self.create_timer(POLL_S, self._poll)
+
+    def _tuning(self) -> DriverTuning:
+        values = self.values
+        return DriverTuning(
+            current_bandwidth_hz=values["current_bandwidth_hz"], position_bandwidth_hz=values["position_bandwidth_hz"],
+            setpoint_interval_us=round(values["setpoint_interval_s"] * 1e6),
+            telemetry_interval_us=round(1e6 / values["telemetry_rate_hz"]), telemetry_batch=values["telemetry_batch"],
+            watchdog_timeout_ms=round(values["watchdog_timeout_s"] * 1e3), hold_time_ms=round(values["hold_time_s"] * 1e3))
+
+    def _settings(self) -> BridgeSettings:
+        values = self.values
+        link = LinkSettings(retransmit_timeout_s=values["retransmit_timeout_s"],
+                            heartbeat_interval_s=values["heartbeat_interval_s"], link_timeout_s=values["link_timeout_s"])
+        return BridgeSettings(self.motor, baud=values["baud"], min_lead_s=values["lead_s"],
+                              reconnect_period_s=values["reconnect_period_s"], link=link)
+
+    def _port(self) -> str | None:
+        if self.values["mode"] == "serial":
+            return self.values["port"]
+        return sim_port(self.values["sim_port_dir"], self.motor)
+
+    def _clock_offset_s(self) -> float:
+        """ROS time minus the host clock the link uses."""
+        return self.get_clock().now().nanoseconds * 1e-9 - time.monotonic()
+
+    # ---- setpoints in ----------------------------------------------------------------------
+
+    def _on_setpoints(self, message: SetpointChunk) -> None:
+        names = list(message.actuator_names)
+        if self.motor not in names:
+            self.bridge.fail_job(message.job_id, f"chunk {message.sequence} has no column for motor {self.motor}")
+            return
+        column, count = names.index(self.motor), len(names)
+        def part(values):
+            return np.asarray(values, dtype=np.float64).reshape(-1, count)[:, column]
+        start = message.start_time.sec + message.start_time.nanosec * 1e-9
+        chunk = Chunk(message.job_id, message.sequence, start, message.sample_interval_s, part(message.positions),
+                      part(message.velocities), part(message.accelerations), message.end_of_job)
+        self.bridge.stream_chunk(chunk, self._clock_offset_s())
+
+    def _on_job_status(self, message: JobStatus) -> None:
+        if message.state == JobStatus.FAILED and message.job_id:
+            self.bridge.abort(message.job_id, message.reason)
+
+    # ---- driver out ------------------------------------------------------------------------
+
+    def _poll(self) -> None:
+        offset = self._clock_offset_s()
+        self.samples += [batch.samples for batch in self.bridge.poll(offset)]
+        now = time.monotonic()
+        if self.samples and now - self.last_state_s >= self.values["state_period_s"]:
+            self.last_state_s = now
+            self._publish_state(np.concatenate(self.samples), offset)
+            self.samples = []
+        while self.bridge.reports:
+            self._publish_fault(self.bridge.reports.popleft())
+        changed = self.bridge.state != self.reported_state
+        if changed or now - self.last_diagnostics_s >= self.values["diagnostics_period_s"]:
+            self._publish_diagnostics(now)
+
+    def _publish_state(self, samples: np.ndarray, offset: float) -> None:
+        state = MotorState(actuator_name=self.motor, sequence=self.sequence)
+        state.header.stamp = self.get_clock().now().to_msg()
+        state.timestamp_us = array.array("Q", samples["timestamp_us"].astype(np.uint64).tobytes())
+        state.encoder_raw = array.array("H", samples["encoder_raw"].astype(np.uint16).tobytes())
+        for name in ("maxl_position", "obsv_position"):
+            setattr(state, name, array.array("d", samples[name].astype(np.float64).tobytes()))
+        for name in ("maxl_velocity", "maxl_accel", "maxl_jerk", "obsv_velocity", "obsv_accel", "vcc_rails",
+                     "vcc_d", "vcc_q", "cur_cmd", "cur_d", "cur_q"):
+            setattr(state, name, array.array("f", samples[name].astype(np.float32).tobytes()))
+        self.state_publisher.publish(state)
+        self.sequence += 1
+        last = samples[-1]
+        joint = JointState(name=[self.motor], position=[float(last["obsv_position"])],
+                           velocity=[float(last["obsv_velocity"])], effort=[self.kt * float(last["cur_q"])])
+        sample_time = self.bridge.schedule_time(int(last["timestamp_us"]), offset)
+        joint.header.stamp = (Time(nanoseconds=int(sample_time * 1e9)) if np.isfinite(sample_time)
+                              else self.get_clock().now()).to_msg()
+        self.joint_publisher.publish(joint)
+
+    def _publish_fault(self, report) -> None:
+        status = DiagnosticStatus(level=OK if report.recovered else ERROR, name=self.motor, message=report.reason,
+                                  hardware_id=self.bridge.port_name)
+        status.values = [KeyValue(key="job_id", value=report.job_id), KeyValue(key="node", value=self.get_name()),
+                         KeyValue(key="driver_faults", value=str(int(report.driver_faults))),
+                         KeyValue(key="kind", value="recovered" if report.recovered else "fault")]
+        self.fault_publisher.publish(status)
+        log = self.get_logger().info if report.recovered else self.get_logger().error
+        log(f"{report.reason}" + (f" (job {report.job_id})" if report.job_id else ""))
+
+    def _publish_diagnostics(self, now: float) -> None:
+        self.last_diagnostics_s = now
+        self.reported_state = state = self.bridge.state
+        level = OK if state == READY else ERROR if state == FAULTED else WARN
+        figures = dict(self.bridge.figures(), motor=self.motor, mode=self.values["mode"])
+        self.diagnostics.publish(level, state, figures)
+
+    def close(self) -> None:
+        self.bridge.close()
+
+
+def main(args=None) -> int:
+    return run(DriverBridgeNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,201 @@
+"""The driver bridges and the simulated machine as ROS nodes, and what their faults do to a job.
+
+Real node processes over Fast DDS in a domain of the test's own. Waits are bounded only to turn
+a hang into a failure; nothing here measures speed.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from motion_control_msgs.msg import JobStatus, MotorState, SetpointChunk, TargetTrajectory
+from rclpy.duration import Duration
+from sensor_msgs.msg import JointState
+
+from machine_models.config import load_machine
+from motion_control.ros import qos
+from motion_planner import ingest
+from motion_planner.job_stream import chunks
+from motion_planner.trajectory_messages import to_message
+from ros_helpers import RosNode, fresh_domain_id, run_module, start_node, stop_process
+
+SIM = "motor_driver_bridge.sim_machine_node"
+BRIDGE = "motor_driver_bridge.driver_bridge_node"
+INGEST = "motion_planner.gcode_ingest_node"
+PLANNER = "motion_planner.trapezoid_planner_node"
+MACHINE = load_machine("corexy_printer")
+INTERVAL_S = 0.001
+CHUNK = 50
+
+
+def move_chunks(ros, job_id: str, seconds: float = 1.0, distance: float = 3.0, lead_s: float = 0.8):
+    """SetpointChunks of a smooth move of a (b opposite, z and e still), the first due in lead_s."""
+    t = np.arange(round(seconds / INTERVAL_S) + 1) * INTERVAL_S
+    w = np.pi / seconds
+    a = np.stack([0.5 * distance * (1 - np.cos(w * t)), 0.5 * distance * w * np.sin(w * t),
+                  0.5 * distance * w * w * np.cos(w * t)])
+    columns = np.zeros((3, len(t), 4))
+    columns[:, :, 0], columns[:, :, 1] = a, -a
+    start = ros.node.get_clock().now() + Duration(seconds=lead_s)
+    messages = []
+    for k, first in enumerate(range(0, len(t), CHUNK)):
+        part = columns[:, first:first + CHUNK]
+        message = SetpointChunk(job_id=job_id, sequence=k, sample_interval_s=INTERVAL_S,
+                                actuator_names=list(MACHINE.actuator_names),
+                                end_of_job=first + CHUNK >= len(t))
+        message.start_time = (start + Duration(seconds=first * INTERVAL_S)).to_msg()
+        message.positions, message.velocities, message.accelerations = (p.ravel().tolist() for p in part)
+        messages.append(message)
+    return messages, columns
+
+
+@pytest.fixture(scope="module")
+def machine_graph(tmp_path_factory):
+    """sim_machine, a bridge for a in sim mode and one for b in serial mode on the sim's pty."""
+    logs = tmp_path_factory.mktemp("bridges")
+    domain = fresh_domain_id()
+    port_dir = str(logs / "sim")
+    processes = [start_node(SIM, {"port_dir": port_dir}, domain, logs / "sim.log"),
+                 start_node(BRIDGE, {"motor": "a", "mode": "sim", "sim_port_dir": port_dir}, domain, logs / "a.log"),
+                 start_node(BRIDGE, {"motor": "b", "mode": "serial", "port": f"{port_dir}/ttyMC_b"}, domain,
+                            logs / "b.log")]
+    yield domain
+    for process in reversed(processes):
+        assert stop_process(process) == 0
+
+
+def wait_ready(ros, motors) -> None:
+    ready = set()
+
+    def on_diagnostics(array: DiagnosticArray) -> None:
+        for status in array.status:
+            values = {item.key: item.value for item in status.values}
+            if values.get("motor") in motors and status.message == "ready":
+                ready.add(values["motor"])
+
+    ros.node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 50)
+    ros.spin_until(lambda: ready == set(motors), f"bridges {motors} ready", timeout_s=120)
+
+
+def test_motor_state_and_joint_states_arrive_at_the_telemetry_rate_with_names_and_units(machine_graph):
+    with RosNode(machine_graph) as ros:
+        states = {"a": [], "b": []}
+        joints = []
+        for motor in states:
+            ros.node.create_subscription(MotorState, f"/motors/{motor}/state", states[motor].append, qos.TELEMETRY)
+        ros.node.create_subscription(JointState, "/joint_states", joints.append, 100)
+        publisher = ros.node.create_publisher(SetpointChunk, "/planner/setpoints", qos.SETPOINTS)
+        wait_ready(ros, {"a", "b"})
+        ros.spin_until(lambda: publisher.get_subscription_count() >= 2, "both bridges subscribed")
+        messages, columns = move_chunks(ros, "ros-move")
+        for message in messages:
+            publisher.publish(message)
+        end = messages[-1].start_time
+        end_s = end.sec + end.nanosec * 1e-9 + 0.3
+        ros.spin_until(lambda: ros.node.get_clock().now().nanoseconds * 1e-9 > end_s, "the end of the move")
+        kt = float(MACHINE.motors.kt_nm_per_a[0])
+        for k, motor in enumerate(("a", "b")):
+            received = states[motor]
+            assert {m.actuator_name for m in received} == {motor}
+            sequences = [m.sequence for m in received]
+            assert sequences == list(range(sequences[0], sequences[0] + len(sequences)))
+            stamps = np.concatenate([np.asarray(m.timestamp_us, np.int64) for m in received])
+            assert np.all(np.diff(stamps) == 1000)                        # every 1 kHz sample, none lost
+            position = np.concatenate([np.asarray(m.obsv_position) for m in received])
+            assert position[-1] == pytest.approx(columns[0, -1, k], abs=0.01)   # rad, where it was sent
+            assert np.max(np.abs(position)) == pytest.approx(abs(columns[0, -1, k]), abs=0.05)
+            current = np.concatenate([np.asarray(m.cur_q) for m in received])
+            own = [j for j in joints if j.name == [motor]]
+            assert len(own) >= 10
+            last = own[-1]
+            match = np.flatnonzero(position == last.position[0])
+            assert len(match) == 1                                       # the latest obsv_position, rad
+            assert last.effort[0] == pytest.approx(kt * current[match[0]])   # N*m = kt * iq
+        assert {tuple(j.name) for j in joints} == {("a",), ("b",)}
+
+
+def test_the_bridges_report_link_quality_and_the_stream_clock(machine_graph):
+    with RosNode(machine_graph) as ros:
+        seen = {}
+
+        def on_diagnostics(array: DiagnosticArray) -> None:
+            for status in array.status:
+                values = {item.key: item.value for item in status.values}
+                if values.get("motor") in ("a", "b"):
+                    seen[values["motor"]] = values
+
+        ros.node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 50)
+        ros.spin_until(lambda: len(seen) == 2, "diagnostics of both bridges")
+        for motor, values in seen.items():
+            for key in ("crc_errors", "drops", "retransmissions", "latency_mean_ms", "buffer_fill", "connections"):
+                assert key in values
+            assert values["state"] == "ready" and int(values["connections"]) >= 1
+            assert values["mode"] == ("sim" if motor == "a" else "serial")
+
+
+def test_a_bridge_refuses_a_motor_the_machine_does_not_have():
+    completed = run_module(BRIDGE, ["--ros-args", "-p", "motor:=q"], fresh_domain_id())
+    assert completed.returncode == 2
+    assert "motor" in completed.stderr and "'q'" in completed.stderr
+
+
+def long_job(path, moves=2000):
+    lines = ["G21", "G90", "G1 F6000"] + [f"G1 X{10 + (i % 2) * 50} Y{10 + i * 0.01:.3f}" for i in range(moves)]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def motor_fault(job_id: str) -> DiagnosticStatus:
+    status = DiagnosticStatus(level=DiagnosticStatus.ERROR, name="a", message="link lost")
+    status.values = [KeyValue(key="job_id", value=job_id), KeyValue(key="kind", value="fault")]
+    return status
+
+
+def test_a_motor_fault_fails_the_running_job_with_the_reason(tmp_path):
+    domain = fresh_domain_id()
+    process = start_node(INGEST, {"job": str(long_job(tmp_path / "long.gcode"))}, domain, tmp_path / "ingest.log")
+    try:
+        with RosNode(domain) as ros:
+            statuses = []
+            ros.node.create_subscription(JobStatus, "/job/status", statuses.append, qos.LATCHED)
+            ros.node.create_subscription(TargetTrajectory, "/job/trajectory", lambda m: None, qos.TRAJECTORY)
+            faults = ros.node.create_publisher(DiagnosticStatus, "/motors/faults", qos.STATUS)
+            ros.spin_until(lambda: statuses and statuses[-1].state == JobStatus.RUNNING, "the job running")
+            ros.wait_for_subscriber(faults)
+            job_id = statuses[-1].job_id
+            faults.publish(motor_fault("another-job"))                   # not this job's: ignored
+            faults.publish(motor_fault(job_id))
+            ros.spin_until(lambda: statuses[-1].state == JobStatus.FAILED, "the job failed")
+            assert statuses[-1].job_id == job_id
+            assert statuses[-1].reason == "motor a: link lost"
+            assert all(s.state != JobStatus.FAILED for s in statuses[:-1])
+    finally:
+        assert stop_process(process) == 0
+
+
+def test_the_planner_stops_streaming_a_job_that_failed(tmp_path):
+    domain = fresh_domain_id()
+    process = start_node(PLANNER, {}, domain, tmp_path / "planner.log")
+    try:
+        with RosNode(domain) as ros:
+            setpoints = []
+            ros.node.create_subscription(SetpointChunk, "/planner/setpoints", setpoints.append, qos.SETPOINTS)
+            trajectory = ros.node.create_publisher(TargetTrajectory, "/job/trajectory", qos.TRAJECTORY)
+            status = ros.node.create_publisher(JobStatus, "/job/status", qos.LATCHED)
+            ros.wait_for_subscriber(trajectory)
+            ros.wait_for_subscriber(status)
+            moves = ingest.iter_moves(str(long_job(tmp_path / "long.gcode")), MACHINE, ingest.IngestOptions())
+            for chunk in chunks(moves, 200):
+                trajectory.publish(to_message(chunk.moves, "doomed", chunk.sequence, chunk.end_of_job,
+                                              MACHINE.axis_names))
+            ros.spin_until(lambda: len(setpoints) >= 3, "the first setpoints")
+            status.publish(JobStatus(job_id="doomed", state=JobStatus.FAILED, reason="motor a: link lost"))
+            for _ in range(20):                                          # what was in flight arrives
+                ros.executor.spin_once(timeout_sec=0.05)
+            stopped_at = len(setpoints)
+            for _ in range(40):
+                ros.executor.spin_once(timeout_sec=0.05)
+            assert len(setpoints) == stopped_at
+            assert not setpoints[-1].end_of_job
+    finally:
+        assert stop_process(process) == 0
