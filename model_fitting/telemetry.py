@@ -1,0 +1,157 @@
+"""Motor telemetry as arrays: MotorState batches from a recording, put on one time base, and
+the motion and current estimates the fits take from them.
+
+Timing conventions, both the simulator's and the protocol's (a sample's values come from one
+control cycle): a sample's current is measured at the start of its control period, so it is
+the current that drove the period before; motion at sample k (a centred derivative) spans the
+periods before and after k, which are driven by the currents of samples k and k+1. So the
+current that goes with sample k's motion is the mean of samples k and k+1 (aligned_current).
+Fitting samples k with k directly puts half a period of lead between current and motion, which
+reads as viscous friction on a chirp.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, fields
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+STATE_TOPIC = re.compile(r"^/motors/([^/]+)/state$")
+FIELDS = ("timestamp_us", "encoder_raw", "maxl_position", "maxl_velocity", "maxl_accel", "maxl_jerk",
+          "obsv_position", "obsv_velocity", "obsv_accel", "vcc_rails", "vcc_d", "vcc_q", "cur_cmd",
+          "cur_d", "cur_q")
+MOTION_SOURCES = ("observer", "position")
+SMOOTHING_SAMPLES = 21     # Savitzky-Golay window for derivatives of position (21 ms at 1 kHz)
+SMOOTHING_ORDER = 3
+
+
+@dataclass
+class MotorSeries:
+    """One motor's samples, oldest first: every MotorState field plus a host time per sample."""
+    name: str
+    host_time_s: np.ndarray
+    timestamp_us: np.ndarray
+    encoder_raw: np.ndarray
+    maxl_position: np.ndarray
+    maxl_velocity: np.ndarray
+    maxl_accel: np.ndarray
+    maxl_jerk: np.ndarray
+    obsv_position: np.ndarray
+    obsv_velocity: np.ndarray
+    obsv_accel: np.ndarray
+    vcc_rails: np.ndarray
+    vcc_d: np.ndarray
+    vcc_q: np.ndarray
+    cur_cmd: np.ndarray
+    cur_d: np.ndarray
+    cur_q: np.ndarray
+
+    @property
+    def time_s(self) -> np.ndarray:
+        """Driver time in s (the driver's own clock)."""
+        return self.timestamp_us.astype(np.float64) * 1e-6
+
+    def __len__(self) -> int:
+        return len(self.timestamp_us)
+
+    def select(self, mask) -> MotorSeries:
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        return MotorSeries(**{k: (v if k == "name" else v[mask]) for k, v in values.items()})
+
+
+def series_from_batches(name: str, batches: list[tuple[int, object]]) -> MotorSeries:
+    """One motor's series from (host stamp ns, MotorState) batches, in any order.
+
+    Samples are sorted by driver time and repeated ones dropped. Each sample's host time is
+    its driver time plus the driver clock's offset, taken as the median over batches of (host
+    stamp - driver time of the batch's last sample): robust to batches that waited in a queue."""
+    columns = {field: np.concatenate([np.asarray(getattr(m, field)) for _, m in batches]) if batches
+               else np.zeros(0) for field in FIELDS}
+    stamps = [stamp * 1e-9 - float(m.timestamp_us[-1]) * 1e-6 for stamp, m in batches if len(m.timestamp_us)]
+    offset = float(np.median(stamps)) if stamps else 0.0
+    order = np.argsort(columns["timestamp_us"], kind="stable")
+    times = columns["timestamp_us"][order]
+    unique = np.concatenate([[True], np.diff(times) > 0]) if len(times) else np.zeros(0, dtype=bool)
+    picked = order[unique]
+    values = {field: columns[field][picked] for field in FIELDS}
+    values["timestamp_us"] = values["timestamp_us"].astype(np.uint64)
+    host = values["timestamp_us"].astype(np.float64) * 1e-6 + offset
+    return MotorSeries(name=name, host_time_s=host, **values)
+
+
+def read_motor_states(reader, motors=None) -> dict[str, MotorSeries]:
+    """Every /motors/<name>/state topic of an open recording.BagReader (or only motors)."""
+    topics = {}
+    for topic in reader.topics():
+        match = STATE_TOPIC.match(topic)
+        if match and (motors is None or match.group(1) in motors):
+            topics[topic] = match.group(1)
+    batches: dict[str, list] = {name: [] for name in topics.values()}
+    for message in reader.messages(list(topics)) if topics else ():
+        stamp = message.message.header.stamp
+        batches[topics[message.topic]].append((stamp.sec * 10**9 + stamp.nanosec, message.message))
+    return {name: series_from_batches(name, found) for name, found in batches.items()}
+
+
+def segments(timestamp_us) -> list[slice]:
+    """Runs of samples without a gap (a step over 1.5 x the median interval): lost telemetry
+    batches (best-effort QoS) must not be differentiated across."""
+    times = np.asarray(timestamp_us, dtype=np.float64)
+    if len(times) < 2:
+        return [slice(0, len(times))]
+    steps = np.diff(times)
+    breaks = np.nonzero(steps > 1.5 * np.median(steps))[0] + 1
+    edges = [0, *breaks.tolist(), len(times)]
+    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def aligned_current(current, timestamp_us=None) -> np.ndarray:
+    """The current that drives the motion estimated at each sample: mean of samples k, k+1
+    (within a run without gaps; a run's last sample keeps its own)."""
+    current = np.asarray(current, dtype=float)
+    out = current.copy()
+    for run in segments(np.arange(len(current)) if timestamp_us is None else timestamp_us):
+        part = current[run]
+        if len(part) > 1:
+            out[run] = 0.5 * (part + np.concatenate([part[1:], part[-1:]]))
+    return out
+
+
+def motion_states(series: MotorSeries, source: str = "observer") -> tuple[np.ndarray, np.ndarray]:
+    """(speed rad/s, acceleration rad/s^2) per sample.
+
+    observer: the driver's Kalman estimates (obsv_velocity, obsv_accel), the seed's choice.
+    position: zero-phase Savitzky-Golay derivatives of obsv_position. The observer's estimates
+    lag a little, which a chirp's fit reads as damping (a lag tau looks like m tau w^2 of
+    viscous friction); centred smoothing has no lag."""
+    if source == "observer":
+        return np.asarray(series.obsv_velocity, dtype=float), np.asarray(series.obsv_accel, dtype=float)
+    if source != "position":
+        raise ValueError(f"motion source must be one of {', '.join(MOTION_SOURCES)}, got {source!r}")
+    return smoothed_derivatives(series.timestamp_us, series.obsv_position)
+
+
+def smoothed_derivatives(timestamp_us, position) -> tuple[np.ndarray, np.ndarray]:
+    """First and second derivative of position by Savitzky-Golay, run by run (NaN in runs
+    shorter than the window)."""
+    position = np.asarray(position, dtype=float)
+    velocity, acceleration = np.full(len(position), np.nan), np.full(len(position), np.nan)
+    step = float(np.median(np.diff(np.asarray(timestamp_us, dtype=np.float64)))) * 1e-6 if len(position) > 1 else 1.0
+    for run in segments(timestamp_us):
+        if run.stop - run.start >= SMOOTHING_SAMPLES:
+            for out, order in ((velocity, 1), (acceleration, 2)):
+                out[run] = savgol_filter(position[run], SMOOTHING_SAMPLES, SMOOTHING_ORDER, deriv=order, delta=step)
+    return velocity, acceleration
+
+
+def common_time_base(series: dict[str, MotorSeries], names) -> np.ndarray:
+    """Host times of the first motor's samples that every motor's record covers."""
+    first = series[names[0]].host_time_s
+    start = max(series[n].host_time_s[0] for n in names)
+    end = min(series[n].host_time_s[-1] for n in names)
+    return first[(first >= start) & (first <= end)]
+
+
+def on_time_base(values: np.ndarray, host_time_s: np.ndarray, base: np.ndarray) -> np.ndarray:
+    return np.interp(base, host_time_s, np.asarray(values, dtype=float))
