@@ -16,7 +16,7 @@ from motor_driver_bridge.simulation import firmware as fw
 from motor_driver_bridge.simulation import plant as pl
 from motor_driver_bridge.simulation import spline
 from motor_driver_bridge.simulation.observer import ObserverState, observe, steady_state_gain, transition
-from motor_driver_bridge.simulation.phasor import small_angle_cos_sin, small_angle_error_bound
+from motor_driver_bridge.simulation.phasor import small_angle_cos_sin, small_angle_error_bound, small_angle_sinc
 
 DT = 1e-4
 
@@ -41,51 +41,64 @@ def constants(truth, machine):
 
 def dq_ode(motor, speed, start, voltage_at_start):
     """The dq winding equations with the PWM voltage fixed in the stator (it turns back by
-    w_e t in the rotor frame), integrated by scipy: the reference for the exact step."""
+    w_e t in the rotor frame), integrated by scipy with the tick's integrals of i_q, v . i and
+    R i^2 alongside: the reference for the exact step."""
     r, l, p, ke = (float(motor.resistance_ohm), float(motor.inductance_h), float(motor.pole_pairs),
                    float(motor.ke_v_s_per_rad))
     we = p * speed
 
-    def rate(t, i):
+    def rate(t, y):
         vd = voltage_at_start[0] * np.cos(we * t) + voltage_at_start[1] * np.sin(we * t)
         vq = voltage_at_start[1] * np.cos(we * t) - voltage_at_start[0] * np.sin(we * t)
-        return [(vd - r * i[0] + we * l * i[1]) / l, (vq - r * i[1] - we * l * i[0] - ke * speed) / l]
+        i_d, i_q = y[0], y[1]
+        return [(vd - r * i_d + we * l * i_q) / l, (vq - r * i_q - we * l * i_d - ke * speed) / l,
+                i_q, vd * i_d + vq * i_q, r * (i_d * i_d + i_q * i_q)]
 
-    return solve_ivp(rate, (0.0, DT), start, rtol=1e-11, atol=1e-12).y[:, -1]
+    return solve_ivp(rate, (0.0, DT), [*start, 0.0, 0.0, 0.0], rtol=1e-12, atol=1e-14).y[:, -1]
+
+
+def winding_step(constants, speed, start, voltage, bridges_on=1.0):
+    with jax.enable_x64(True):
+        turn = constants.motors.pole_pairs * speed * DT
+        step = pl.electrical_step(constants, jnp.full(4, start[0]), jnp.full(4, start[1]), jnp.full(4, voltage[0]),
+                                  jnp.full(4, voltage[1]), jnp.full(4, speed), jnp.cos(turn), jnp.sin(turn),
+                                  jnp.full(4, bridges_on))
+        return pl.WindingStep(*(float(x[0]) for x in step))
 
 
 @pytest.mark.parametrize("speed", [0.0, 40.0, -120.0])
 def test_the_exact_winding_step_matches_the_dq_equations(constants, speed):
-    with jax.enable_x64(True):
-        turn = constants.motors.pole_pairs * speed * DT
-        end_d, end_q, _, _ = map(np.asarray, pl.electrical_step(
-            constants, jnp.full(4, 0.3), jnp.full(4, -0.8), jnp.full(4, 5.0), jnp.full(4, 9.0), jnp.full(4, speed),
-            jnp.cos(turn), jnp.sin(turn), jnp.ones(4)))
+    step = winding_step(constants, speed, (0.3, -0.8), (5.0, 9.0))
     motor = jax.tree.map(lambda a: a[0], constants.motors)
-    expected = dq_ode(motor, speed, [0.3, -0.8], [5.0, 9.0])
-    np.testing.assert_allclose([end_d[0], end_q[0]], expected, rtol=1e-8, atol=1e-10)
+    i_d, i_q, charge_q, supplied, copper = dq_ode(motor, speed, [0.3, -0.8], [5.0, 9.0])
+    assert (step.current_d, step.current_q) == pytest.approx((i_d, i_q), rel=1e-9, abs=1e-12)
+    assert step.mean_q == pytest.approx(charge_q / DT, rel=1e-8)
+    assert step.supplied == pytest.approx(supplied, rel=1e-8)
+    assert step.copper == pytest.approx(copper, rel=1e-8)
+
+
+def test_the_winding_step_conserves_energy(constants):
+    """v . i = R i^2 + d/dt (L i^2 / 2) + ke w i_q, over the tick, exactly (ke = kt in SI units)."""
+    speed = 90.0
+    step = winding_step(constants, speed, (0.4, 1.2), (-3.0, 20.0))
+    inductance, ke = float(constants.motors.inductance_h[0]), float(constants.motors.ke_v_s_per_rad[0])
+    stored = 0.5 * inductance * (step.current_d ** 2 + step.current_q ** 2 - 0.4 ** 2 - 1.2 ** 2)
+    assert step.supplied == pytest.approx(step.copper + stored + ke * speed * step.mean_q * DT, rel=1e-10)
 
 
 def test_open_bridges_drop_the_current_and_return_its_energy(constants):
-    with jax.enable_x64(True):
-        end_d, end_q, supplied, copper = map(np.asarray, pl.electrical_step(
-            constants, jnp.full(4, 1.0), jnp.full(4, 2.0), jnp.zeros(4), jnp.zeros(4), jnp.zeros(4),
-            jnp.ones(4), jnp.zeros(4), jnp.zeros(4)))
-    np.testing.assert_array_equal(end_d, 0.0)
-    np.testing.assert_array_equal(end_q, 0.0)
-    np.testing.assert_allclose(supplied, -0.5 * 0.003 * 5.0)
-    np.testing.assert_array_equal(copper, 0.0)
+    step = winding_step(constants, 10.0, (1.0, 2.0), (0.0, 0.0), bridges_on=0.0)
+    assert (step.current_d, step.current_q, step.mean_q, step.copper) == (0.0, 0.0, 0.0, 0.0)
+    assert step.supplied == pytest.approx(-0.5 * 0.003 * 5.0)
 
 
 def test_the_bridge_limit_stops_the_current_on_the_limit(constants):
     limit = float(constants.bridge_limit_a[0])
+    # 24 V on a winding already at 3 A would end the tick well beyond the limit
+    step = winding_step(constants, 0.0, (3.0, 0.0), (24.0, 0.0))
     with jax.enable_x64(True):
-        # 24 V on a winding already at 3 A would end the tick well beyond the limit
-        end_d, end_q, _, _ = map(np.asarray, pl.electrical_step(
-            constants, jnp.full(4, 3.0), jnp.zeros(4), jnp.full(4, 24.0), jnp.zeros(4), jnp.zeros(4), jnp.ones(4),
-            jnp.zeros(4), jnp.ones(4)))
         within = float(pl.bridge_scale(jnp.asarray(0.5), jnp.asarray(0.0), jnp.asarray(0.1), jnp.asarray(0.0), limit))
-    np.testing.assert_allclose(np.hypot(end_d, end_q), limit, rtol=1e-9)
+    assert np.hypot(step.current_d, step.current_q) == pytest.approx(limit, rel=1e-9)
     assert within == 1.0
 
 
@@ -122,6 +135,15 @@ def test_small_angle_cos_sin_is_within_its_bound():
     assert np.max(np.abs(cos - np.cos(angles))) <= bound
     assert np.max(np.abs(sin - np.sin(angles))) <= bound
     assert bound < 3.1e-7
+
+
+def test_small_angle_sinc_is_accurate_to_1_5_rad():
+    angles = np.linspace(-1.5, 1.5, 3001)
+    angles = angles[angles != 0.0]
+    sinc, cosc = small_angle_sinc(angles)
+    assert np.max(np.abs(sinc - np.sin(angles) / angles)) < 3e-8
+    assert np.max(np.abs(cosc - (1 - np.cos(angles)) / angles)) < 3e-8
+    assert small_angle_sinc(0.0) == (1.0, 0.0)
 
 
 @pytest.fixture(scope="module")

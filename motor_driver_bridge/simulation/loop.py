@@ -29,8 +29,9 @@ from motor_driver_bridge.simulation.phasor import rotate, small_angle_cos_sin
 TELEMETRY_FIELDS = ("encoder_raw", "maxl_position", "maxl_velocity", "maxl_accel", "maxl_jerk",
                     "obsv_position", "obsv_velocity", "obsv_accel", "vcc_rails", "vcc_d", "vcc_q",
                     "cur_cmd", "cur_d", "cur_q")
-# Per-motor truth columns at the same instants (axis columns follow: position, velocity).
-TRUTH_FIELDS = ("actuator_angle", "actuator_speed", "current_d", "current_q")
+# Per-motor truth columns at the same instants (axis columns follow: position, velocity);
+# current_q_mean is the q current averaged over the tick that starts there: the one that made torque.
+TRUTH_FIELDS = ("actuator_angle", "actuator_speed", "current_d", "current_q", "current_q_mean")
 
 
 class SimState(NamedTuple):
@@ -62,6 +63,7 @@ class SubCarry(NamedTuple):
     voltage_d: jnp.ndarray
     voltage_q: jnp.ndarray
     peak_current2: jnp.ndarray  # largest measured |i|^2 of the position tick so far, A^2
+    sum_q: jnp.ndarray          # sum of the current ticks' mean q currents, A (the tick's torque)
 
 
 class TickStart(NamedTuple):
@@ -107,16 +109,16 @@ def current_tick(constants: LoopConstants, config: fw.FirmwareConfig, plan: fw.T
     late_cos, late_sin = small_angle_cos_sin(plant_c.motors.pole_pairs * (state.speed - start.speed) * plant_c.dt)
     turn_cos = start.turn_cos * late_cos - start.turn_sin * late_sin
     turn_sin = start.turn_sin * late_cos + start.turn_cos * late_sin
-    end_d, end_q, supplied, copper = pl.electrical_step(plant_c, state.current_d, state.current_q, true_d, true_q,
-                                                        state.speed, turn_cos, turn_sin, bridges_on)
-    torque = plant_c.motors.kt_nm_per_a * 0.5 * (state.current_q + end_q)
+    winding = pl.electrical_step(plant_c, state.current_d, state.current_q, true_d, true_q, state.speed,
+                                 turn_cos, turn_sin, bridges_on)
+    torque = plant_c.motors.kt_nm_per_a * winding.mean_q
     position, velocity, angle, speed, rotor_loss, axis_loss = pl.mechanical_step(plant_c, state, torque,
                                                                                  statics.with_detent)
     energy = carry.energy
-    energy = pl.EnergyLedger(energy.supplied + supplied, energy.copper + copper,
+    energy = pl.EnergyLedger(energy.supplied + winding.supplied, energy.copper + winding.copper,
                              energy.rotor_friction + rotor_loss, energy.axis_friction + axis_loss)
-    return SubCarry(pl.PlantState(position, velocity, angle, speed, end_d, end_q), energy, integral_d, integral_q,
-                    voltage_d, voltage_q, peak)
+    return SubCarry(pl.PlantState(position, velocity, angle, speed, winding.current_d, winding.current_q), energy,
+                    integral_d, integral_q, voltage_d, voltage_q, peak, carry.sum_q + winding.mean_q)
 
 
 def settle(firmware: fw.FirmwareState, config: fw.FirmwareConfig, sub: SubCarry) -> fw.FirmwareState:
@@ -149,7 +151,7 @@ def position_tick(constants: LoopConstants, config: fw.FirmwareConfig, window: f
     firmware, plan = fw.position_tick(state.firmware, config, window, tick, count * constants.encoder.count_rad,
                                       constants.supply_v, contact & (tick == 0), constants.period_s)
     sub = SubCarry(plant, state.energy, firmware.integral_d, firmware.integral_q, firmware.voltage_d,
-                   firmware.voltage_q, jnp.zeros_like(theta))
+                   firmware.voltage_q, jnp.zeros_like(theta), jnp.zeros_like(theta))
     for k in range(statics.sub_ticks):
         sub = current_tick(constants, config, plan, start, statics, sub, noise[k])
     reference, observer = firmware.reference, firmware.observer
@@ -157,7 +159,8 @@ def position_tick(constants: LoopConstants, config: fw.FirmwareConfig, window: f
         enc.raw_reading(constants.encoder, count), reference.position, reference.velocity, reference.accel,
         reference.jerk, observer.position, observer.velocity, observer.accel, constants.supply_v,
         state.firmware.voltage_d, state.firmware.voltage_q, plan.target_q, measured_d, measured_q])
-    truth = jnp.concatenate([theta, speed, plant.current_d, plant.current_q, plant.position, plant.velocity])
+    truth = jnp.concatenate([theta, speed, plant.current_d, plant.current_q, sub.sum_q / statics.sub_ticks,
+                             plant.position, plant.velocity])
     return SimState(sub.plant, sub.energy, settle(firmware, config, sub)), telemetry, truth
 
 

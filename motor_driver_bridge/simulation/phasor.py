@@ -20,6 +20,16 @@ def small_angle_cos_sin(angle):
     return cos, sin
 
 
+def small_angle_sinc(angle):
+    """(sin x / x, (1 - cos x) / x) for |angle| <= 1.5, by Taylor series (within 3e-8); no
+    division, so exact at 0: the mean of e^{-jx t} over a tick is sin x / x - j (1 - cos x) / x."""
+    x2 = angle * angle
+    sinc = 1.0 + x2 * (-1.0 / 6 + x2 * (1.0 / 120 + x2 * (-1.0 / 5040 + x2 * (1.0 / 362880 - x2 / 39916800))))
+    cosc = angle * (0.5 + x2 * (-1.0 / 24 + x2 * (1.0 / 720 + x2 * (-1.0 / 40320 + x2 * (1.0 / 3628800
+                                                                                       - x2 / 479001600)))))
+    return sinc, cosc
+
+
 def small_angle_error_bound(angle_rad: float) -> float:
     """Largest error of small_angle_cos_sin for |angle| <= angle_rad (first omitted terms)."""
     x = abs(angle_rad)

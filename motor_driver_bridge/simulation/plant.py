@@ -35,7 +35,7 @@ from machine_models import kinematics
 from machine_models.friction import SMOOTH_M_S, SMOOTH_RAD_S, actuator_friction_torque, axis_friction_force
 from machine_models.inverse_model import Plant
 from machine_models.params import AxisParams, KinematicParams, MotorParams
-from motor_driver_bridge.simulation.phasor import rotate_back
+from motor_driver_bridge.simulation.phasor import rotate_back, small_angle_sinc
 
 DETENTS_PER_POLE_PAIR = 4  # a hybrid stepper's detent torque has 4 periods per electrical cycle
 
@@ -50,6 +50,7 @@ class PlantConstants(NamedTuple):
     gravity_accel: jnp.ndarray      # (n_axes + n_motors,) axis and actuator accelerations of gravity
     decay: jnp.ndarray              # (n_motors,) exp(-R dt / L): the winding's decay over a tick
     drive_gain: jnp.ndarray         # (n_motors,) (1 - decay) / R: current per volt over a tick
+    winding_rate: jnp.ndarray       # (n_motors,) R / L, 1/s
     bridge_limit_a: jnp.ndarray     # (n_motors,) H-bridge current limit
     detent_nm: jnp.ndarray          # (n_motors,) detent torque amplitude
     dt: jnp.ndarray                 # current-loop tick, s
@@ -62,6 +63,15 @@ class PlantState(NamedTuple):
     speed: jnp.ndarray      # (n_motors,) rad/s, M @ velocity
     current_d: jnp.ndarray  # (n_motors,) true d-axis current, A
     current_q: jnp.ndarray  # (n_motors,) true q-axis current, A
+
+
+class WindingStep(NamedTuple):
+    """One current tick of the windings (n_motors,) each."""
+    current_d: jnp.ndarray    # A, at the tick end
+    current_q: jnp.ndarray
+    mean_q: jnp.ndarray       # A, the q current's mean over the tick: the torque's
+    supplied: jnp.ndarray     # J into the windings over the tick
+    copper: jnp.ndarray       # J of R i^2
 
 
 class EnergyLedger(NamedTuple):
@@ -113,6 +123,7 @@ def plant_constants(plant: Plant, dt: float, bridge_limit_a, detent_nm) -> Plant
                           accel_map=jnp.asarray(accel_map), gravity_accel=jnp.asarray(gravity_accel),
                           decay=jnp.asarray(decay),
                           drive_gain=jnp.asarray((1.0 - decay) / np.asarray(motors.resistance_ohm)),
+                          winding_rate=jnp.asarray(np.asarray(motors.resistance_ohm) / np.asarray(motors.inductance_h)),
                           bridge_limit_a=jnp.asarray(bridge_limit_a, dtype=float),
                           detent_nm=jnp.asarray(detent_nm, dtype=float), dt=jnp.asarray(dt))
 
@@ -144,36 +155,60 @@ def bridge_scale(free_d, free_q, drive_d, drive_q, limit):
 
 
 def electrical_step(constants: PlantConstants, current_d, current_q, voltage_d, voltage_q, speed,
-                    turn_cos, turn_sin, bridges_on):
+                    turn_cos, turn_sin, bridges_on) -> WindingStep:
     """One tick of the windings, exact for constant speed and stator-fixed PWM voltage.
 
     voltage_*: applied at the tick start, in the true dq frame; turn_*: cos, sin of w_e dt;
     bridges_on: 1 drives, 0 leaves the phases open (the current collapses through the body
     diodes into the supply, which takes back the stored energy).
-    Returns (current_d, current_q, supplied J, copper J) at the tick end."""
+
+    In the frame of the rotor at the tick start (fixed in the stator over the tick) the current
+    is w(t) = P + C e^{j w_e t} + a(t) D, a(t) = e^{-R t / L}: P = v / R the drive, C the back-EMF's
+    share, D = i0 - P - C the transient; the dq current is w(t) e^{-j w_e t}. Its end, mean,
+    the energy v . w and the copper loss R |w|^2 over the tick all have closed forms."""
     motors, dt, decay = constants.motors, constants.dt, constants.decay
-    resistance, inductance = motors.resistance_ohm, motors.inductance_h
-    reactance = motors.pole_pairs * speed * inductance
-    # back-EMF share: -j ke w (1 - decay e^{-j w_e dt}) / (R + j w_e L)
-    emf = motors.ke_v_s_per_rad * speed
-    num_d, num_q = emf * decay * turn_sin, -emf * (1.0 - decay * turn_cos)
-    inverse = 1.0 / (resistance * resistance + reactance * reactance)
-    emf_d = (num_d * resistance + num_q * reactance) * inverse
-    emf_q = (num_q * resistance - num_d * reactance) * inverse
-    free_d, free_q = rotate_back(decay * current_d, decay * current_q, turn_cos, turn_sin)
-    free_d, free_q = free_d + emf_d, free_q + emf_q
+    resistance, rate = motors.resistance_ohm, constants.winding_rate
+    electrical = motors.pole_pairs * speed
+    reactance = electrical * motors.inductance_h
+    # C = -j ke w / (R + j w_e L)
+    emf = motors.ke_v_s_per_rad * speed / (resistance * resistance + reactance * reactance)
+    c_d, c_q = -emf * reactance, -emf * resistance
+    # the end without drive, and what the drive adds: the bridge limit scales the drive only
     late_d, late_q = rotate_back(voltage_d, voltage_q, turn_cos, turn_sin)
     gain = constants.drive_gain
+    free_d, free_q = rotate_back(decay * current_d, decay * current_q, turn_cos, turn_sin)
+    free_d = free_d + c_d - decay * (c_d * turn_cos + c_q * turn_sin)
+    free_q = free_q + c_q - decay * (c_q * turn_cos - c_d * turn_sin)
     scale = bridge_scale(free_d, free_q, gain * late_d, gain * late_q, constants.bridge_limit_a) * bridges_on
     end_d = (free_d + scale * gain * late_d) * bridges_on
     end_q = (free_q + scale * gain * late_q) * bridges_on
-    # trapezoid of v . i; the voltage is fixed in the stator, so at the tick end it reads v e^{-j w_e dt}
-    power = voltage_d * current_d + voltage_q * current_q + late_d * end_d + late_q * end_q
-    stored = 0.5 * inductance * (current_d * current_d + current_q * current_q)
-    supplied = bridges_on * 0.5 * dt * scale * power - (1.0 - bridges_on) * stored
-    squares = current_d * current_d + current_q * current_q + end_d * end_d + end_q * end_q
-    copper = 0.5 * dt * resistance * squares * bridges_on
-    return end_d, end_q, supplied, copper
+    p_d, p_q = scale * voltage_d / resistance, scale * voltage_q / resistance
+    d_d, d_q = current_d - p_d - c_d, current_q - p_q - c_q
+    # tick integrals: of e^{-j w_e t} (E), of a(t) e^{-j w_e t} (F = (1 - a e^{-j w_e dt}) / (R/L + j w_e)),
+    # of a(t) (A1) and a(t)^2 (A2)
+    sinc, cosc = small_angle_sinc(electrical * dt)
+    e_d, e_q = dt * sinc, -dt * cosc
+    one_d, one_q = 1.0 - decay * turn_cos, decay * turn_sin
+    inverse = 1.0 / (rate * rate + electrical * electrical)
+    f_d = (one_d * rate + one_q * electrical) * inverse
+    f_q = (one_q * rate - one_d * electrical) * inverse
+    a1 = (1.0 - decay) / rate
+    a2 = (1.0 - decay * decay) / (2.0 * rate)
+    # mean dq current: (P E + C dt + D F) / dt
+    mean_q = (p_d * e_q + p_q * e_d + c_q * dt + d_d * f_q + d_q * f_d) / dt
+    # supplied: R Re(P conj(int w)), int w = P dt + C conj(E) + D A1
+    w_d = p_d * dt + c_d * e_d + c_q * e_q + d_d * a1
+    w_q = p_q * dt + c_q * e_d - c_d * e_q + d_q * a1
+    supplied = resistance * (p_d * w_d + p_q * w_q)
+    # copper: R (|P|^2 dt + |C|^2 dt + |D|^2 A2 + 2 Re(P conj(C) E) + 2 Re(P conj(D)) A1 + 2 Re(C conj(D) conj(F)))
+    pc_d, pc_q = p_d * c_d + p_q * c_q, p_q * c_d - p_d * c_q
+    cd_d, cd_q = c_d * d_d + c_q * d_q, c_q * d_d - c_d * d_q
+    squares = (p_d * p_d + p_q * p_q + c_d * c_d + c_q * c_q) * dt + (d_d * d_d + d_q * d_q) * a2
+    cross = (pc_d * e_d - pc_q * e_q) + (p_d * d_d + p_q * d_q) * a1 + (cd_d * f_d + cd_q * f_q)
+    copper = resistance * (squares + 2.0 * cross)
+    stored = 0.5 * motors.inductance_h * (current_d * current_d + current_q * current_q)
+    return WindingStep(end_d, end_q, mean_q * bridges_on,
+                       bridges_on * supplied - (1.0 - bridges_on) * stored, bridges_on * copper)
 
 
 def mechanical_step(constants: PlantConstants, state: PlantState, motor_torque, with_detent: bool):
@@ -190,8 +225,11 @@ def mechanical_step(constants: PlantConstants, state: PlantState, motor_torque, 
     n_axes = state.position.shape[0]
     velocity = state.velocity + constants.dt * accel[:n_axes]
     speed = state.speed + constants.dt * accel[n_axes:]
+    # friction's work over the step at the mean speed: what the step takes from the kinetic
+    # energy (m (v1^2 - v0^2) / 2 = F dt (v0 + v1) / 2); near standstill v1 is often -v0
+    half_dt = 0.5 * constants.dt
     return (state.position + constants.dt * velocity, velocity, state.angle + constants.dt * speed, speed,
-            constants.dt * rotor_friction * state.speed, constants.dt * axis_friction * state.velocity)
+            half_dt * rotor_friction * (state.speed + speed), half_dt * axis_friction * (state.velocity + velocity))
 
 
 def synchronised(constants: PlantConstants, state: PlantState) -> PlantState:

@@ -86,11 +86,14 @@ class Telemetry(NamedTuple("TelemetryFields", [(name, np.ndarray) for name in TE
 
 class Truth(NamedTuple):
     """The true machine at the telemetry instants: per motor (n_samples, n_drivers), per axis
-    (n_samples, n_axes)."""
+    (n_samples, n_axes). current_q_mean: the q current averaged over the position tick that
+    starts at the sample, the one that made the torque (the sampled current_q differs from it at
+    speed: the PWM holds its voltage in the stator while the rotor turns)."""
     actuator_angle: np.ndarray
     actuator_speed: np.ndarray
     current_d: np.ndarray
     current_q: np.ndarray
+    current_q_mean: np.ndarray
     axis_position: np.ndarray
     axis_velocity: np.ndarray
 
@@ -255,6 +258,11 @@ class MachineSimulator:
     def faults_of(self, driver: int | str) -> Fault:
         return Fault(int(self._host_state().firmware.faults[self.driver_index(driver)]))
 
+    @property
+    def encoder(self) -> enc.EncoderModel:
+        """The encoders' model (its error phases are drawn at reset): encoder.calibration_error."""
+        return self._constants.encoder
+
     def next_sample(self, driver: int | str) -> int:
         """The first stream index not yet received (0 with no stream), as an ACK reports."""
         stream = self._streams[self.driver_index(driver)]
@@ -321,6 +329,12 @@ class MachineSimulator:
     def clear_faults(self, driver: int | str) -> None:
         """Clear the latched faults; a cause that persists raises its fault again next tick."""
         self._edit(self.driver_index(driver), faults=0)
+
+    def inject_faults(self, driver: int | str, faults: Fault) -> None:
+        """Latch fault bits as if the firmware had detected them; it reacts on the next tick
+        (hold then disable, or disable at once, by protocol.HOLD_THEN_DISABLE / DISABLE_AT_ONCE)."""
+        index = self.driver_index(driver)
+        self._edit(index, faults=int(self.faults_of(index)) | int(faults))
 
     def heartbeat(self, driver: int | str) -> None:
         """Host contact without a command: feeds the watchdog."""
