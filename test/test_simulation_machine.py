@@ -167,16 +167,21 @@ def test_a_pure_x_move_turns_a_and_b_together(printer):
     assert np.max(np.abs(truth.axis_position[:, 1])) < 20e-6
 
 
+def states_after(sim, driver, *durations):
+    """(state, faults) of driver after advancing by each duration in turn."""
+    seen = []
+    for duration in durations:
+        sim.advance(duration)
+        seen.append((sim.state_of(driver), sim.faults_of(driver)))
+    return seen
+
+
 def test_the_watchdog_holds_then_disables(printer):
     sim = simulator(printer)
     sim.configure("e", watchdog_timeout_ms=20, hold_time_ms=30)
     sim.enable("e")
-    sim.advance(0.019)
-    assert sim.state_of("e") == State.IDLE
-    sim.advance(0.002)
-    assert sim.state_of("e") == State.HOLDING and sim.faults_of("e") == Fault.WATCHDOG_TIMEOUT
-    sim.advance(0.03)
-    assert sim.state_of("e") == State.DISABLED
+    assert states_after(sim, "e", 0.019, 0.002, 0.03) == [
+        (State.IDLE, Fault(0)), (State.HOLDING, Fault.WATCHDOG_TIMEOUT), (State.DISABLED, Fault.WATCHDOG_TIMEOUT)]
 
 
 def test_heartbeats_keep_the_watchdog_quiet(printer):
@@ -195,12 +200,8 @@ def test_a_starved_stream_is_a_setpoint_gap(printer):
     sim.enable("e")
     start = sim.truth()["actuator_angle"][3]
     sim.push_setpoints("e", 0, np.full(30, start), np.zeros(30), np.zeros(30))
-    sim.advance(0.02)
-    assert sim.state_of("e") == State.STREAMING
-    sim.advance(0.015)
-    assert sim.state_of("e") == State.HOLDING and sim.faults_of("e") == Fault.SETPOINT_GAP
-    sim.advance(0.025)
-    assert sim.state_of("e") == State.DISABLED
+    assert states_after(sim, "e", 0.02, 0.015, 0.025) == [
+        (State.STREAMING, Fault(0)), (State.HOLDING, Fault.SETPOINT_GAP), (State.DISABLED, Fault.SETPOINT_GAP)]
 
 
 def test_over_current_disables_at_once(printer):
