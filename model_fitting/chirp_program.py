@@ -106,13 +106,17 @@ def chirp_offset(t, amplitude_m, start_hz, end_hz, duration_s, sweep, taper_s):
 
 
 def approach_time(machine: MachineConfig, distance_m: np.ndarray) -> float:
-    """The time of a quintic move over distance_m (per axis) within the axis limits, with margin."""
+    """The time of a quintic move over distance_m (per axis) within the axis limits and the
+    actuator speed limits, with margin."""
     distance = np.abs(distance_m)
     if not np.any(distance > 0):
         return 0.0
     by_speed = QUINTIC_PEAK_SPEED * distance / machine.limits.max_velocity_m_s
     by_accel = np.sqrt(QUINTIC_PEAK_ACCEL * distance / machine.limits.max_accel_m_s2)
-    return APPROACH_MARGIN * float(max(by_speed.max(), by_accel.max()))
+    turns = np.abs(np.asarray(kinematics.inverse_kinematics(machine.kinematic_params, distance_m)))
+    limits = machine.limits.actuator_max_velocity_rad_s
+    by_actuator = [QUINTIC_PEAK_SPEED * turn / limit for turn, limit in zip(turns, limits) if limit > 0]
+    return APPROACH_MARGIN * float(max(by_speed.max(), by_accel.max(), *by_actuator))
 
 
 def default_centre(machine: MachineConfig, axis_index: int, start_m: np.ndarray) -> np.ndarray:

@@ -14,13 +14,13 @@ import numpy as np
 from machine_models.config import MachineConfig, machine_from_yaml
 from machine_models.inverse_model import plant_from_machine
 from model_fitting.characterisation import motor_index, one_motor
-from model_fitting.kinematic_fit import fit_axis_friction, predicted_currents, with_friction, axis_motion
+from model_fitting.kinematic_fit import axis_motion, fit_axis_friction, moved_motors, predicted_currents, with_friction
 from model_fitting.motor_fit import (current_derivative, fit_ke, fit_kt_kd, ke_current_residual,
                                      position_acceleration, predicted_acceleration, with_mechanics)
-from model_fitting.recording_io import read_routine
+from model_fitting.recording_io import read_routine, read_setpoint_stream
 from model_fitting.rl_fit import fit_rl
 from model_fitting.telemetry import (MotorSeries, aligned_current, common_time_base, motion_states,
-                                     on_time_base, read_motor_states)
+                                     on_time_base, read_motor_states, stream_due_time)
 from recording.reader import BagReader
 
 LOW_SPEED_FRACTION = 0.3   # ke of the winding: below 30% of the no-load speed the lag is small
@@ -33,25 +33,34 @@ class Outcome:
     series: dict = field(default_factory=dict)   # arrays for the figure
 
 
-def read_recording(path) -> tuple[MachineConfig, dict, dict[str, MotorSeries]]:
+@dataclass
+class Recording:
+    machine: MachineConfig
+    record: dict
+    series: dict[str, MotorSeries]
+    stream: tuple | None          # recording_io.read_setpoint_stream
+
+
+def read_recording(path) -> Recording:
     with BagReader(path) as reader:
         record = read_routine(reader)
         text = reader.machine_yaml()
         if text is None:
             raise ValueError(f"{path}: the recording holds no machine configuration")
         machine = machine_from_yaml(text, source=f"{path} (stored)")
-        return machine, record, read_motor_states(reader)
+        return Recording(machine, record, read_motor_states(reader), read_setpoint_stream(reader))
 
 
 def fit_recording(path, motor_fits: dict[str, dict] | None = None, rl_fits: dict[str, dict] | None = None) -> Outcome:
     """motor_fits: {motor: results of a motor test} to use in a chirp's plant; rl_fits: {motor:
     results of an R/L measurement} for the R and L of a motor test's ke fit."""
-    machine, record, series = read_recording(path)
+    recording = read_recording(path)
+    machine, record, series = recording.machine, recording.record, recording.series
     kind = record.get("kind")
     if kind == "motor":
         return fit_motor_record(machine, record, series, (rl_fits or {}).get(record["motor"]))
     if kind == "chirp":
-        return fit_chirp_record(machine, record, series, motor_fits or {})
+        return fit_chirp_record(machine, record, series, motor_fits or {}, recording.stream)
     if kind == "rl":
         return fit_rl_record(machine, record, series)
     raise ValueError(f"{path}: unknown routine kind {kind!r}")
@@ -126,30 +135,54 @@ def apply_motor_fits(plant, machine: MachineConfig, motor_fits: dict[str, dict])
     return plant._replace(motors=plant.motors._replace(**motors))
 
 
-def _aligned_motion(machine: MachineConfig, series: dict[str, MotorSeries]):
-    """(host time base, speeds, accelerations, currents), each (n, n_actuators)."""
-    names = list(machine.actuator_names)
-    for name in names:
+def aligned_times(machine: MachineConfig, series: dict[str, MotorSeries], recorded, stream) -> dict[str, np.ndarray]:
+    """Each recorded motor's sample times on one base: stream time (s from the stream's sample 0)
+    when the recording holds the stream, else host time."""
+    if stream is None:
+        return {name: series[name].host_time_s for name in recorded}
+    start_s, interval_s, names, positions = stream
+    times = {}
+    for name in recorded:
+        data = series[name]
+        guess = start_s - float(data.host_time_s[0] - data.time_s[0])
+        column = positions[:, names.index(name)]
+        moved = np.ptp(column) > 0.0
+        due = stream_due_time(data, interval_s, column, guess) if moved else guess
+        times[name] = data.time_s - due
+    return times
+
+
+def _aligned_motion(machine: MachineConfig, series: dict[str, MotorSeries], needed, stream):
+    """(time base, speeds, accelerations, currents), each (n, n_actuators). Motors the chirp
+    does not move may be missing: they held still (zeros; their currents are not fitted)."""
+    recorded = [name for name in machine.actuator_names if name in series and len(series[name])]
+    for name in needed:
         _series_of(series, name)
-    base = common_time_base(series, names)
+    times = aligned_times(machine, series, recorded, stream)
+    base = common_time_base(times, recorded)
     columns = {"speed": [], "acceleration": [], "current": []}
-    for name in names:
+    for name in machine.actuator_names:
+        if name not in recorded:
+            for values in columns.values():
+                values.append(np.zeros(len(base)))
+            continue
         data = series[name]
         speed, acceleration = motion_states(data, "position")
         current = aligned_current(data.cur_q, data.timestamp_us)
         for key, values in (("speed", speed), ("acceleration", acceleration), ("current", current)):
-            columns[key].append(on_time_base(values, data.host_time_s, base))
+            columns[key].append(on_time_base(values, times[name], base))
     return base, *(np.stack(columns[key], axis=1) for key in ("speed", "acceleration", "current"))
 
 
 def fit_chirp_record(machine: MachineConfig, record: dict, series: dict[str, MotorSeries],
-                     motor_fits: dict[str, dict]) -> Outcome:
+                     motor_fits: dict[str, dict], stream=None) -> Outcome:
     axis = record["parameters"]["axis"]
-    base, speed, acceleration, current = _aligned_motion(machine, series)
+    index = machine.axis_names.index(axis)
+    needed = [machine.actuator_names[k] for k in moved_motors(machine.kinematic_params, [index])]
+    base, speed, acceleration, current = _aligned_motion(machine, series, needed, stream)
     plant = apply_motor_fits(plant_from_machine(machine), machine, motor_fits)
     fit = fit_axis_friction(plant, list(machine.axis_names), [axis], list(machine.actuator_names),
                             speed, acceleration, current)
-    index = machine.axis_names.index(axis)
 
     def values(axes):
         return {"coulomb_friction_n": float(axes.coulomb_friction_n[index]),

@@ -18,6 +18,7 @@ from scipy.optimize import least_squares
 
 from machine_models import kinematics
 from machine_models.inverse_model import Plant, required_currents
+from machine_models.params import KinematicParams
 from model_fitting.motor_fit import rms
 
 COULOMB_SCALE_N = 1.0           # parameter scales when a nominal value is 0
@@ -51,9 +52,9 @@ def axis_motion(plant: Plant, actuator_velocity, actuator_acceleration):
             np.asarray(to_axes(plant.kinematics, actuator_acceleration)))
 
 
-def moved_motors(plant: Plant, axis_indices) -> np.ndarray:
+def moved_motors(params: KinematicParams, axis_indices) -> np.ndarray:
     """Indices of the actuators the given axes turn (a non-zero column of the kinematics)."""
-    matrix = np.asarray(plant.kinematics.matrix)
+    matrix = np.asarray(params.matrix)
     return np.nonzero(np.any(matrix[:, list(axis_indices)] != 0.0, axis=1))[0]
 
 
@@ -86,7 +87,7 @@ def fit_axis_friction(plant: Plant, axis_names, fitted_axes, actuator_names, act
     keep = np.all(np.isfinite(velocity), axis=1) & np.all(np.isfinite(acceleration), axis=1) & np.all(
         np.isfinite(currents), axis=1)
     velocity, acceleration, currents = velocity[keep], acceleration[keep], currents[keep]
-    motors = moved_motors(plant, axis_indices)
+    motors = moved_motors(plant.kinematics, axis_indices)
 
     def residual(x):
         trial = with_friction(plant, axis_indices, x)

@@ -4,7 +4,8 @@ reported) and the motors' telemetry on /motors/<name>/state, as the driver bridg
 
 The same layout comes from the ROS runner (raw MotorState messages from the bridges) and from
 an in-process simulated run (MotorState messages built here from the simulator's telemetry), so
-one reader and one set of fits serve both.
+one reader and one set of fits serve both. A chirp's recording also holds the SetpointChunks it
+streamed: the stream each driver followed is what puts the motors' clocks on one time base.
 """
 from __future__ import annotations
 
@@ -15,7 +16,10 @@ import numpy as np
 from recording.writer import LATCHED_QOS, STRING_TYPE, BagWriter
 
 ROUTINE_TOPIC = "/characterisation/routine"
+SETPOINTS_TOPIC = "/planner/setpoints"
 MOTOR_STATE_TYPE = "motion_control_msgs/msg/MotorState"
+SETPOINT_TYPE = "motion_control_msgs/msg/SetpointChunk"
+CHUNK_SAMPLES = 50                      # setpoint samples per SetpointChunk (the planner's 50 ms)
 BATCH_SAMPLES = 10                      # what the bridges send per MotorState at 1 kHz
 STATE_DTYPES = {"timestamp_us": np.uint64, "encoder_raw": np.uint16, "maxl_position": np.float64,
                 "obsv_position": np.float64}   # the rest are float32, as in MotorState.msg
@@ -61,3 +65,42 @@ def write_motor_states(writer: BagWriter, motor: str, records: np.ndarray, host_
         batch = records[start:start + BATCH_SAMPLES]
         stamp = int(batch["timestamp_us"][-1]) * 1000 + host_offset_ns
         writer.write_message(topic, motor_state_message(writer.typestore, motor, sequence, stamp, batch), stamp)
+
+
+def _time(store, stamp_ns: int):
+    return store.types["builtin_interfaces/msg/Time"](sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
+
+
+def setpoint_chunk_messages(store, job_id: str, start_ns: int, interval_s: float, names, positions, velocities,
+                            accelerations) -> list[tuple[int, object]]:
+    """(start ns, rosbags SetpointChunk) of a whole stream, (n, n_actuators) arrays, sample 0 due
+    at start_ns; CHUNK_SAMPLES samples per chunk, the last one end_of_job."""
+    chunk_type, header_type = store.types[SETPOINT_TYPE], store.types["std_msgs/msg/Header"]
+    total = len(positions)
+    messages = []
+    for sequence, first in enumerate(range(0, total, CHUNK_SAMPLES)):
+        rows = slice(first, first + CHUNK_SAMPLES)
+        stamp = start_ns + round(first * interval_s * 1e9)
+        count = min(first + CHUNK_SAMPLES, total) - first
+        messages.append((stamp, chunk_type(
+            header=header_type(stamp=_time(store, stamp), frame_id=""), job_id=job_id, sequence=sequence,
+            start_time=_time(store, stamp), sample_interval_s=interval_s, actuator_names=list(names),
+            positions=np.ascontiguousarray(positions[rows], dtype=np.float64).ravel(),
+            velocities=np.ascontiguousarray(velocities[rows], dtype=np.float64).ravel(),
+            accelerations=np.ascontiguousarray(accelerations[rows], dtype=np.float64).ravel(),
+            source_line=np.zeros(count, dtype=np.uint32), end_of_job=first + CHUNK_SAMPLES >= total)))
+    return messages
+
+
+def read_setpoint_stream(reader):
+    """(sample 0 due time s, interval s, actuator names, positions (n, n_actuators)) of the
+    last job streamed in an open recording.BagReader, or None when it streamed none."""
+    if SETPOINTS_TOPIC not in reader.topics():
+        return None
+    chunks = [message.message for message in reader.messages([SETPOINTS_TOPIC])]
+    job = chunks[-1].job_id
+    chunks = sorted((c for c in chunks if c.job_id == job), key=lambda c: c.sequence)
+    names = list(chunks[0].actuator_names)
+    positions = np.concatenate([np.asarray(c.positions, dtype=float).reshape(-1, len(names)) for c in chunks])
+    start = chunks[0].start_time.sec + chunks[0].start_time.nanosec * 1e-9
+    return start, float(chunks[0].sample_interval_s), names, positions

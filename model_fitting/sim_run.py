@@ -13,7 +13,8 @@ from machine_models.config import MachineConfig
 from model_fitting.characterisation import RLRequest
 from model_fitting.chirp_program import ChirpTest
 from model_fitting.motor_program import MotorTest
-from model_fitting.recording_io import write_motor_states, write_routine
+from model_fitting.recording_io import (SETPOINT_TYPE, SETPOINTS_TOPIC, setpoint_chunk_messages, write_motor_states,
+                                        write_routine)
 from motor_driver_bridge.protocol import MeasureRL, Phase
 from motor_driver_bridge.sim_measure import Measurement
 from motor_driver_bridge.simulation import MachineSimulator
@@ -53,8 +54,9 @@ def run_motor_test(sim: MachineSimulator, test: MotorTest) -> dict[str, np.ndarr
     return run.by_motor()
 
 
-def run_chirp(sim: MachineSimulator, chirp: ChirpTest) -> dict[str, np.ndarray]:
-    """The chirp's setpoints streamed to every driver, due from STREAM_LEAD_S on, then rest."""
+def run_chirp(sim: MachineSimulator, chirp: ChirpTest) -> tuple[dict[str, np.ndarray], int]:
+    """The chirp's setpoints streamed to every driver, due from STREAM_LEAD_S on, then rest;
+    (records, the driver time in us when sample 0 was due)."""
     run = SimRun(sim)
     names = sim.machine.actuator_names
     for name in names:
@@ -65,7 +67,7 @@ def run_chirp(sim: MachineSimulator, chirp: ChirpTest) -> dict[str, np.ndarray]:
         sim.push_setpoints(name, 0, chirp.actuator_positions[:, k], chirp.actuator_velocities[:, k],
                            chirp.actuator_accelerations[:, k], start_time_us=due, end_of_stream=True)
     run.advance(STREAM_LEAD_S + chirp.times_s[-1] + SETTLE_S)
-    return run.by_motor()
+    return run.by_motor(), due
 
 
 def measure_request(request: RLRequest) -> MeasureRL:
@@ -99,10 +101,18 @@ def run_rl(sim: MachineSimulator, request: RLRequest) -> tuple[dict[str, np.ndar
 
 
 def write_run(path, machine: MachineConfig, machine_yaml: str, record: dict, records: dict[str, np.ndarray],
-              motors=None, storage: str = "mcap") -> None:
-    """A recording of a simulated run: the machine, the routine record, the chosen motors' telemetry."""
+              motors=None, storage: str = "mcap", chirp: ChirpTest | None = None, stream_due_us: int = 0) -> None:
+    """A recording of a simulated run: the machine, the routine record, the chosen motors'
+    telemetry and, for a chirp, its setpoint stream (host and driver share the simulator's clock)."""
     with BagWriter(path, storage) as writer:
         writer.store_machine(machine_yaml, machine.name, machine.source, 0)
         write_routine(writer, record, 0)
         for name in motors or records:
             write_motor_states(writer, name, records[name])
+        if chirp is not None:
+            writer.add_topic(SETPOINTS_TOPIC, SETPOINT_TYPE)
+            for stamp, message in setpoint_chunk_messages(
+                    writer.typestore, "simulated-chirp", stream_due_us * 1000, chirp.sample_interval_s,
+                    machine.actuator_names, chirp.actuator_positions, chirp.actuator_velocities,
+                    chirp.actuator_accelerations):
+                writer.write_message(SETPOINTS_TOPIC, message, stamp)

@@ -15,6 +15,7 @@ import re
 from dataclasses import dataclass, fields
 
 import numpy as np
+from scipy.optimize import minimize_scalar
 from scipy.signal import savgol_filter
 
 STATE_TOPIC = re.compile(r"^/motors/([^/]+)/state$")
@@ -24,6 +25,7 @@ FIELDS = ("timestamp_us", "encoder_raw", "maxl_position", "maxl_velocity", "maxl
 MOTION_SOURCES = ("observer", "position")
 SMOOTHING_SAMPLES = 21     # Savitzky-Golay window for derivatives of position (21 ms at 1 kHz)
 SMOOTHING_ORDER = 3
+ALIGN_SEARCH_S = 0.05      # how far the stream alignment looks around the host-time estimate
 
 
 @dataclass
@@ -64,12 +66,14 @@ def series_from_batches(name: str, batches: list[tuple[int, object]]) -> MotorSe
     """One motor's series from (host stamp ns, MotorState) batches, in any order.
 
     Samples are sorted by driver time and repeated ones dropped. Each sample's host time is
-    its driver time plus the driver clock's offset, taken as the median over batches of (host
-    stamp - driver time of the batch's last sample): robust to batches that waited in a queue."""
+    its driver time plus the driver clock's offset, taken as the least over batches of (host
+    stamp - driver time of the batch's last sample): a batch can only arrive late (a bridge
+    publishes every state_period_s, so the median would be off by half that, differently for
+    each bridge), and the least is the transport latency, alike for every bridge."""
     columns = {field: np.concatenate([np.asarray(getattr(m, field)) for _, m in batches]) if batches
                else np.zeros(0) for field in FIELDS}
     stamps = [stamp * 1e-9 - float(m.timestamp_us[-1]) * 1e-6 for stamp, m in batches if len(m.timestamp_us)]
-    offset = float(np.median(stamps)) if stamps else 0.0
+    offset = float(np.min(stamps)) if stamps else 0.0
     order = np.argsort(columns["timestamp_us"], kind="stable")
     times = columns["timestamp_us"][order]
     unique = np.concatenate([[True], np.diff(times) > 0]) if len(times) else np.zeros(0, dtype=bool)
@@ -145,13 +149,36 @@ def smoothed_derivatives(timestamp_us, position) -> tuple[np.ndarray, np.ndarray
     return velocity, acceleration
 
 
-def common_time_base(series: dict[str, MotorSeries], names) -> np.ndarray:
-    """Host times of the first motor's samples that every motor's record covers."""
-    first = series[names[0]].host_time_s
-    start = max(series[n].host_time_s[0] for n in names)
-    end = min(series[n].host_time_s[-1] for n in names)
+def common_time_base(times: dict[str, np.ndarray], names) -> np.ndarray:
+    """The first motor's sample times that every motor's record covers (times per motor, s)."""
+    first = times[names[0]]
+    start = max(times[n][0] for n in names)
+    end = min(times[n][-1] for n in names)
     return first[(first >= start) & (first <= end)]
 
 
-def on_time_base(values: np.ndarray, host_time_s: np.ndarray, base: np.ndarray) -> np.ndarray:
-    return np.interp(base, host_time_s, np.asarray(values, dtype=float))
+def on_time_base(values: np.ndarray, times_s: np.ndarray, base: np.ndarray) -> np.ndarray:
+    return np.interp(base, times_s, np.asarray(values, dtype=float))
+
+
+def stream_misfit(series: MotorSeries, due_s: float, interval_s: float, commanded: np.ndarray) -> float:
+    """Mean square (rad^2) between the driver's interpolated setpoint (maxl_position) and the
+    commanded stream if sample 0 was due at driver time due_s (held before and after)."""
+    stream_times = due_s + np.arange(len(commanded)) * interval_s
+    gap = np.asarray(series.maxl_position, dtype=float) - np.interp(series.time_s, stream_times, commanded)
+    return float(np.mean(gap * gap))
+
+
+def stream_due_time(series: MotorSeries, interval_s: float, commanded: np.ndarray, guess_s: float) -> float:
+    """The driver time (s) at which this motor's stream sample 0 was due: the shift that lays
+    the commanded positions over maxl_position, searched within ALIGN_SEARCH_S of guess_s.
+
+    Every bridge maps the same chunk start time to its own driver's clock, so the motors move
+    together in stream time; aligning on it is as good as the bridges' clock mapping, where
+    host receive stamps are off by each bridge's publishing phase."""
+    step = 0.1 * interval_s
+    grid = guess_s + np.arange(-ALIGN_SEARCH_S, ALIGN_SEARCH_S + step, step)
+    coarse = grid[int(np.argmin([stream_misfit(series, t, interval_s, commanded) for t in grid]))]
+    result = minimize_scalar(lambda t: stream_misfit(series, t, interval_s, commanded),
+                             bounds=(coarse - step, coarse + step), method="bounded")
+    return float(result.x)
