@@ -11,6 +11,7 @@ import time
 from machine_models.config import ConfigError, load_machine, machine_path
 from motion_control import paths
 from motion_control.graph import GraphError, RunningGraph, load_graph
+from motion_control.run_drivers import DRIVERS, parse_ports, wire_drivers
 
 PLANNERS = ("trapezoid",)
 DEFAULT_MACHINE = "corexy_printer"
@@ -27,6 +28,9 @@ def parse_args(argv):
     parser.add_argument("--timeout", type=float, default=600.0, help="give up after this many s")
     parser.add_argument("--homing", default="start", choices=("start", "error"),
                         help="G28: rapid to the start position (default) or refuse the job")
+    parser.add_argument("--driver", default="sim", choices=DRIVERS,
+                        help="sim: the simulated machine (default); serial: the drivers on --port")
+    parser.add_argument("--port", default="", help="serial drivers, one per motor: a=/dev/ttyACM0,b=/dev/ttyACM1,...")
     return parser.parse_args(argv)
 
 
@@ -47,8 +51,9 @@ def main(argv=None) -> int:
     os.makedirs(run_dir, exist_ok=True)
     graph_file = args.graph or os.path.join(paths.config_dir(), "graphs", f"printer_{args.planner}.yaml")
     try:
-        specs = load_graph(graph_file)
-    except (GraphError, OSError) as error:
+        specs = wire_drivers(load_graph(graph_file), args.driver, parse_ports(args.port),
+                             os.path.join(run_dir, "sim"))
+    except (GraphError, OSError, ValueError) as error:
         print(f"motion-control run: {error}", file=sys.stderr)
         return 2
     shared = {"machine": machine_path(args.machine)}

@@ -1,19 +1,21 @@
 """The live part of `motion-control run`: an rclpy node that starts the graph, waits until every
-node is connected, loads the job through ~/load_job, follows /job/status to the end, and stops
-the graph (SIGINT, last started first)."""
+node is connected and every driver bridge reports its driver ready, loads the job through
+~/load_job, follows /job/status to the end, and stops the graph (SIGINT, last started first)."""
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from motion_control_msgs.msg import JobStatus
 from motion_control_msgs.srv import LoadJob
 
 from motion_control.graph import RunningGraph
 from motion_control.ros import qos
+from motion_control.run_drivers import bridge_names
 
-READY_TIMEOUT_S = 60.0
+READY_TIMEOUT_S = 120.0   # the simulated machine compiles its loops first (tens of seconds, once)
 RESPONSE_MATCH_S = 1.0
 
 
@@ -30,11 +32,13 @@ class RunSession:
     def __init__(self, graph: RunningGraph):
         self.graph = graph
         self.status: JobStatus | None = None
+        self.bridge_states: dict[str, str] = {}   # driver_bridge node -> its diagnostics message
 
     def __enter__(self):
         rclpy.init()
         self.node = rclpy.create_node("motion_control_run")
         self.node.create_subscription(JobStatus, "/job/status", self._on_status, qos.LATCHED)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, qos.MATCHING_DEPTH)
         return self
 
     def __exit__(self, *exc):
@@ -45,6 +49,10 @@ class RunSession:
 
     def _on_status(self, message: JobStatus) -> None:
         self.status = message
+
+    def _on_diagnostics(self, message: DiagnosticArray) -> None:
+        for status in message.status:
+            self.bridge_states[status.name] = status.message
 
     def _spin_until(self, condition, timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
@@ -58,22 +66,30 @@ class RunSession:
             rclpy.spin_once(self.node, timeout_sec=0.05)
         return False
 
-    def _connected(self, expected_nodes: set[str]) -> bool:
+    def _connected(self, expected_nodes: set[str], bridges: set[str]) -> bool:
         names = set(self.node.get_node_names())
         if not expected_nodes <= names:
             return False
-        # The recorder and the planner must be listening before the first chunk goes out.
+        # The recorder, the planner and every bridge must be listening before the first chunk
+        # goes out, and every bridge's driver must be ready to take it.
         return (self.node.count_subscribers("/job/trajectory") >= 2
-                and self.node.count_subscribers("/planner/setpoints") >= 1)
+                and self.node.count_subscribers("/planner/setpoints") >= 1 + len(bridges)
+                and all(self.bridge_states.get(name) == "ready" for name in bridges))
+
+    def _not_ready(self, bridges: set[str]) -> str:
+        waiting = sorted(f"{name} ({self.bridge_states.get(name, 'silent')})" for name in bridges
+                         if self.bridge_states.get(name) != "ready")
+        return f"; drivers not ready: {', '.join(waiting)}" if waiting else ""
 
     def execute(self, specs, job_path: str, timeout_s: float) -> Outcome:
         started = time.monotonic()
         try:
             for spec in specs:
                 self.graph.start(spec)
-            expected = {spec.name for spec in specs}
-            if not self._spin_until(lambda: self._connected(expected), READY_TIMEOUT_S):
-                return Outcome(False, f"the graph did not connect within {READY_TIMEOUT_S:.0f} s")
+            expected, bridges = {spec.name for spec in specs}, bridge_names(specs)
+            if not self._spin_until(lambda: self._connected(expected, bridges), READY_TIMEOUT_S):
+                return Outcome(False, f"the graph did not connect within {READY_TIMEOUT_S:.0f} s"
+                               f"{self._not_ready(bridges)}")
             job_id = self._load(job_path)
             print(f"job {job_id} running")
             finished = self._spin_until(lambda: self._ended(job_id), timeout_s)

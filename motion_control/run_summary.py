@@ -22,6 +22,7 @@ class SetpointSeries:
     accelerations: np.ndarray   # (n, k) rad/s^2
     chunks: int
     sequence_gaps: int          # missing chunk numbers: must be 0
+    start_ns: int = 0           # ROS time of time_s 0, ns
 
 
 def _seconds(stamp) -> float:
@@ -35,6 +36,7 @@ def series_from_chunks(messages) -> SetpointSeries:
     names = tuple(messages[0].actuator_names)
     k = len(names)
     t0 = _seconds(messages[0].start_time)
+    start_ns = messages[0].start_time.sec * 1_000_000_000 + messages[0].start_time.nanosec
     times, positions, velocities, accelerations = [], [], [], []
     for message in messages:
         samples = len(message.positions) // k
@@ -46,7 +48,7 @@ def series_from_chunks(messages) -> SetpointSeries:
     sequences = [m.sequence for m in messages]
     gaps = int(sequences[-1] - sequences[0] + 1 - len(set(sequences)))
     return SetpointSeries(np.concatenate(times), names, np.vstack(positions), np.vstack(velocities),
-                          np.vstack(accelerations), len(messages), gaps)
+                          np.vstack(accelerations), len(messages), gaps, start_ns)
 
 
 def path_length(trajectory_messages) -> float:

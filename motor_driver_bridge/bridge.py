@@ -52,6 +52,7 @@ class BridgeSettings:
     motor: str
     baud: int = 921600
     min_lead_s: float = 0.1            # a chunk due sooner cannot be repaired in time: fault
+    start_tolerance_rad: float = 0.2   # a stream starting farther from the rotor would be a step: fault
     reconnect_period_s: float = 0.5
     link: LinkSettings = LinkSettings(retransmit_timeout_s=0.03, heartbeat_interval_s=0.05,
                                       link_timeout_s=0.5)
@@ -138,6 +139,7 @@ class DriverBridge:
         self._failures = 0                      # faults since the driver was last ready a while
         self._ready_since = math.inf
         self.min_lead_s = math.inf
+        self.position: float | None = None      # the rotor's latest observed position, rad
         self._mapping: tuple[int, float] | None = None    # (driver us, schedule s) of the last stream
 
     # ---- polling -------------------------------------------------------------------------
@@ -334,6 +336,8 @@ class DriverBridge:
         batches = []
         while self.link is not None and not self.link.telemetry.empty():
             batches.append(self.link.telemetry.get_nowait())
+        if batches and batches[-1].count:
+            self.position = float(batches[-1].samples["obsv_position"][-1])
         return batches
 
     # ---- streaming -----------------------------------------------------------------------
@@ -395,6 +399,10 @@ class DriverBridge:
     def _start_stream(self, chunk: Chunk, clock_offset_s: float, interval_us: int) -> str | None:
         if chunk.sequence != 0:
             return f"job {chunk.job_id} starts at chunk {chunk.sequence}: its first chunks are missing"
+        first = float(chunk.positions[0])
+        if self.position is not None and abs(first - self.position) > self.settings.start_tolerance_rad:
+            return (f"job {chunk.job_id} starts at {first:.3f} rad, the motor is at {self.position:.3f} rad: "
+                    f"that step is more than {self.settings.start_tolerance_rad:g} rad")
         epoch_us = self.link.driver_time_us(chunk.start_time_s - clock_offset_s)
         self.stream = _Stream(chunk.job_id, epoch_us, chunk.start_time_s, interval_us)
         self._mapping = (epoch_us, chunk.start_time_s)

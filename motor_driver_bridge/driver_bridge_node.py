@@ -35,7 +35,8 @@ from motor_driver_bridge.protocol import MAX_TELEMETRY
 from motor_driver_bridge.sim_ports import DEFAULT_PORT_DIR, sim_port
 
 FAULTS_TOPIC = "/motors/faults"
-POLL_S = 0.005
+POLL_S = 0.01         # the link's events and telemetry; setpoints go out as they arrive
+LINK_POLL_S = 0.01    # the link thread's timer resolution (retransmit timeouts are 30 ms)
 
 SPECS = [
     ParamSpec("motor", "", "actuator name of this driver's motor (machine actuator_names)", non_empty, True),
@@ -51,6 +52,8 @@ SPECS = [
               "(the planner's sample_interval_s), s", above(0.0), True),
     ParamSpec("lead_s", 0.1, "least lead a setpoint chunk needs on arrival: later, a loss could not be "
               "repaired by retransmission before it is due, so it is a fault, s", above(0.0), True),
+    ParamSpec("start_tolerance_rad", 0.2, "a job whose first setpoint is farther than this from the motor's "
+              "position would start with a step: it is refused (a fault), rad", above(0.0), True),
     ParamSpec("current_bandwidth_hz", 1000.0, "current loop bandwidth (kp = wc L, ki = wc R), Hz", above(0.0), True),
     ParamSpec("position_bandwidth_hz", 40.0, "position loop bandwidth (triple pole), Hz", above(0.0), True),
     ParamSpec("watchdog_timeout_s", 0.25, "driver watchdog: no host frame this long is a fault, s",
@@ -116,9 +119,10 @@ class DriverBridgeNode(Node):
     def _settings(self) -> BridgeSettings:
         values = self.values
         link = LinkSettings(retransmit_timeout_s=values["retransmit_timeout_s"],
-                            heartbeat_interval_s=values["heartbeat_interval_s"], link_timeout_s=values["link_timeout_s"])
+                            heartbeat_interval_s=values["heartbeat_interval_s"], link_timeout_s=values["link_timeout_s"],
+                            poll_s=LINK_POLL_S)
         return BridgeSettings(self.motor, baud=values["baud"], min_lead_s=values["lead_s"],
-                              reconnect_period_s=values["reconnect_period_s"], link=link)
+                              start_tolerance_rad=values["start_tolerance_rad"], reconnect_period_s=values["reconnect_period_s"], link=link)
 
     def _port(self) -> str | None:
         if self.values["mode"] == "serial":
@@ -191,12 +195,19 @@ class DriverBridgeNode(Node):
                          KeyValue(key="driver_faults", value=str(int(report.driver_faults))),
                          KeyValue(key="kind", value="recovered" if report.recovered else "fault")]
         self.fault_publisher.publish(status)
-        log = self.get_logger().info if report.recovered else self.get_logger().error
-        log(f"{report.reason}" + (f" (job {report.job_id})" if report.job_id else ""))
+        text = report.reason + (f" (job {report.job_id})" if report.job_id else "")
+        if report.recovered:
+            self.get_logger().info(text)
+        else:
+            self.get_logger().error(text)
 
     def _publish_diagnostics(self, now: float) -> None:
         self.last_diagnostics_s = now
-        self.reported_state = state = self.bridge.state
+        state = self.bridge.state
+        if state != self.reported_state:
+            self.get_logger().info(f"driver {self.motor}: {state}" + (f" on {self.bridge.port_name}"
+                                                                       if self.bridge.port_name else ""))
+        self.reported_state = state
         level = OK if state == READY else ERROR if state == FAULTED else WARN
         figures = dict(self.bridge.figures(), motor=self.motor, mode=self.values["mode"])
         self.diagnostics.publish(level, state, figures)

@@ -55,6 +55,7 @@ class SimulatedDriver:
         self.measurement: Measurement | None = None
         self.received: list[tuple[int, np.ndarray]] = []
         self.supply_v = float(self.sim.machine.true_motors.supply_voltage_v[self.index])
+        self.heard_us = -1                       # driver time of the host's latest valid frame
         self._reported = (self.state, self.faults)
 
     # ---- what the host sees --------------------------------------------------------------
@@ -77,7 +78,7 @@ class SimulatedDriver:
     def receive(self, data: bytes, now_us: int) -> None:
         """Handle the host's bytes: one ACK per frame that passed the CRC, then its replies."""
         for command in self.endpoint.feed(data):
-            self.sim.heartbeat(self.index)       # any valid host frame feeds the watchdog
+            self.heard_us = now_us               # any valid host frame feeds the watchdog
             result, detail = self._execute(command, now_us)
             self.output += self.endpoint.ack(
                 command, result, state=self.state, faults=self.faults, driver_time_us=now_us,
@@ -217,6 +218,11 @@ class SimulatedDriver:
         return (final_us // period + 1) * period
 
     def before_advance(self) -> None:
+        """Feed the watchdog if the host was heard at or after the time this chunk starts: when
+        the simulator runs behind the clock, frames spread over the lag arrive together, and the
+        chunks that catch up must still count as heard until the time of the latest."""
+        if self.heard_us >= self.sim.time_us:
+            self.sim.heartbeat(self.index)
         if self.measurement is not None:
             self._apply_step()
 

@@ -8,6 +8,11 @@ waits, and advances the simulator by one chunk of position ticks whenever the dr
 runs at most one chunk behind the clock the drivers stamp their frames with, and every command
 acts at the simulator's present time. step() runs the same ticks synchronously, as fast as the
 simulator goes, for tests that drive the firmware without a clock of their own.
+
+hold_until_enabled names drivers whose first ENABLE starts the physics: until then the machine
+keeps still while the driver clock runs (the simulator then starts at that clock's time). A
+powered-down printer's bed rests on its frame; the simulator has no end stops, so a Z axis
+whose driver is not enabled yet would fall from the first tick.
 """
 from __future__ import annotations
 
@@ -20,12 +25,14 @@ from dataclasses import dataclass
 
 from machine_models.config import MachineConfig
 from motor_driver_bridge.device_side import PtyPair, open_pty
+from motor_driver_bridge.protocol import State
 from motor_driver_bridge.sim_firmware import SETPOINT_CAPACITY, SimulatedDriver
 from motor_driver_bridge.sim_ports import clear_port_dir, publish_ports
 from motor_driver_bridge.simulation import MachineSimulator, SimulationOptions
 
 DEFAULT_COMPILE_CACHE = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"),
                                      "motion_control", "jax")
+HELD_POLL_S = 0.01           # how often a still machine looks for its drivers' first ENABLE
 MAX_PENDING_BYTES = 1 << 16   # per port: beyond this (nobody reads) new frames are dropped
 READ_SIZE = 4096
 
@@ -43,17 +50,21 @@ class LoopStats:
     chunks: int = 0
     busy_s: float = 0.0          # wall time spent advancing the simulator
     max_lag_us: int = 0          # furthest the simulator fell behind the driver clock
+    max_advance_s: float = 0.0   # the longest single advance
     dropped_bytes: int = 0       # driver output nobody read (port not open on the host side)
 
 
 class SimMachine:
     def __init__(self, machine: MachineConfig, options: SimulationOptions | None = None, seed: int = 0,
-                 capacity: int = SETPOINT_CAPACITY, keep_received: bool = False):
+                 capacity: int = SETPOINT_CAPACITY, keep_received: bool = False,
+                 hold_until_enabled: tuple[str, ...] = ()):
         self.machine = machine
         self.seed = seed
         self.sim = MachineSimulator(machine, options, seed)
         self.drivers = [SimulatedDriver(self.sim, k, capacity, keep_received) for k in range(self.sim.n_drivers)]
         self.lock = threading.RLock()
+        self.hold_until_enabled = tuple(hold_until_enabled)
+        self._held = set(self.hold_until_enabled)
         self.stats = LoopStats()
         self.ports: dict[str, PtyPair] = {}
         self._boot_time = time.monotonic()
@@ -79,6 +90,7 @@ class SimMachine:
                 driver.output.clear()
                 driver.boot()
             self._boot_time = time.monotonic()
+            self._held = set(self.hold_until_enabled)
 
     def open_ports(self, port_dir: str | None = None) -> dict[str, str]:
         """One pty per driver; with port_dir, also its symlinks and ports.yaml (sim_ports)."""
@@ -115,6 +127,15 @@ class SimMachine:
         """Microseconds since boot; never behind the simulator's own time."""
         elapsed = int((time.monotonic() - self._boot_time) * 1e6)
         return max(elapsed, self.sim.time_us)
+
+    def _running(self) -> bool:
+        """Whether the physics runs: once every held driver has been enabled. Then the
+        simulator's clock starts at the driver clock's time (no ticks ran while it was still)."""
+        if self._held:
+            self._held -= {d.name for d in self.drivers if d.state != State.DISABLED}
+            if not self._held:
+                self.sim.tick = self.driver_time_us() // self.sim.options.period_us
+        return not self._held
 
     def _next_ticks(self) -> int:
         """A chunk as long as every driver allows, ending at no driver's unsafe time."""
@@ -158,16 +179,19 @@ class SimMachine:
         period_us = self.sim.options.period_us
         while not self._stop.is_set():
             with self.lock:
+                running = self._running()
                 chunk_end = self.sim.time_us + self._next_ticks() * period_us
-            wait_s = max(0.0, (chunk_end - self.driver_time_us()) * 1e-6)
+            wait_s = max(0.0, (chunk_end - self.driver_time_us()) * 1e-6) if running else HELD_POLL_S
             self._serve(wait_s)
             with self.lock:
                 now = self.driver_time_us()
-                if now >= chunk_end and not self._stop.is_set():
+                if running and now >= chunk_end and not self._stop.is_set():
                     started = time.monotonic()
                     self._advance(self._next_ticks(), now)
+                    took = time.monotonic() - started
                     self.stats.chunks += 1
-                    self.stats.busy_s += time.monotonic() - started
+                    self.stats.busy_s += took
+                    self.stats.max_advance_s = max(self.stats.max_advance_s, took)
                     self.stats.max_lag_us = max(self.stats.max_lag_us, now - self.sim.time_us)
                 self._flush_all()
 

@@ -28,19 +28,40 @@ SPECS = [
     ParamSpec("seed", 0, "seed of the sensor noise and encoder errors", at_least(0), read_only=True),
     ParamSpec("setpoint_capacity", SETPOINT_CAPACITY, "setpoint buffer of each driver, samples",
               at_least(64), read_only=True),
+    ParamSpec("start_when_enabled", "all", "the machine keeps still until these drivers are enabled "
+              "('all', '' = at once, or motor names separated by commas): it has no end stops, and an "
+              "unpowered Z bed would fall", read_only=True),
     ParamSpec("compile_cache_dir", DEFAULT_COMPILE_CACHE, "JAX compilation cache ('' = none)", read_only=True),
     ParamSpec("diagnostics_period_s", 1.0, "diagnostics period, s", above(0.0)),
 ]
 
 
+def held_drivers(text: str, machine) -> tuple[str, ...]:
+    if text.strip() == "all":
+        return tuple(machine.actuator_names)
+    return tuple(name.strip() for name in text.split(",") if name.strip())
+
+
+def _check(values: dict) -> str | None:
+    problem = machine_problem(values["machine"])
+    if problem:
+        return problem
+    machine = load_machine(values["machine"])
+    unknown = [m for m in held_drivers(values["start_when_enabled"], machine) if m not in machine.actuator_names]
+    if unknown:
+        return f"start_when_enabled: no driver {', '.join(unknown)} ({', '.join(machine.actuator_names)})"
+    return None
+
+
 class SimMachineNode(Node):
     def __init__(self):
         super().__init__("sim_machine")
-        self.values = declare(self, SPECS, extra_check=lambda values: machine_problem(values["machine"]))
+        self.values = declare(self, SPECS, extra_check=_check)
         if self.values["compile_cache_dir"]:
             enable_compile_cache(self.values["compile_cache_dir"])
-        self.rig = SimMachine(load_machine(self.values["machine"]), seed=self.values["seed"],
-                              capacity=self.values["setpoint_capacity"])
+        machine = load_machine(self.values["machine"])
+        self.rig = SimMachine(machine, seed=self.values["seed"], capacity=self.values["setpoint_capacity"],
+                              hold_until_enabled=held_drivers(self.values["start_when_enabled"], machine))
         self.rig.warm_up()
         ports = self.rig.open_ports(self.values["port_dir"])
         self.rig.start()
@@ -54,7 +75,8 @@ class SimMachineNode(Node):
             stats = self.rig.stats
             values = {"sim_time_s": self.rig.sim.time_us * 1e-6, "chunks": stats.chunks,
                       "busy_fraction": stats.busy_s / max(self.rig.sim.time_us * 1e-6, 1e-9),
-                      "max_lag_ms": stats.max_lag_us / 1e3, "dropped_bytes": stats.dropped_bytes}
+                      "max_lag_ms": stats.max_lag_us / 1e3, "max_advance_ms": stats.max_advance_s * 1e3,
+                      "dropped_bytes": stats.dropped_bytes}
             for driver in self.rig.drivers:
                 values[f"{driver.name}.state"] = State(driver.state).name
                 values[f"{driver.name}.faults"] = int(driver.faults)

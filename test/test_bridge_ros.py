@@ -55,13 +55,13 @@ def machine_graph(tmp_path_factory):
     logs = tmp_path_factory.mktemp("bridges")
     domain = fresh_domain_id()
     port_dir = str(logs / "sim")
-    processes = [start_node(SIM, {"port_dir": port_dir}, domain, logs / "sim.log"),
+    processes = [start_node(SIM, {"port_dir": port_dir, "start_when_enabled": "a,b"}, domain, logs / "sim.log"),
                  start_node(BRIDGE, {"motor": "a", "mode": "sim", "sim_port_dir": port_dir}, domain, logs / "a.log"),
                  start_node(BRIDGE, {"motor": "b", "mode": "serial", "port": f"{port_dir}/ttyMC_b"}, domain,
                             logs / "b.log")]
     yield domain
-    for process in reversed(processes):
-        assert stop_process(process) == 0
+    codes = [stop_process(process) for process in reversed(processes)]
+    assert codes == [0, 0, 0]
 
 
 def wait_ready(ros, motors) -> None:

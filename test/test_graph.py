@@ -8,7 +8,9 @@ from motion_control.paths import config_dir
 
 def test_default_graph_names_real_executables_and_files():
     specs = load_graph(os.path.join(config_dir(), "graphs", "printer_trapezoid.yaml"))
-    assert [s.executable for s in specs] == ["bag_recorder", "trapezoid_planner", "gcode_ingest"]
+    assert [s.executable for s in specs] == ["sim_machine"] + ["driver_bridge"] * 4 + [
+        "bag_recorder", "trapezoid_planner", "gcode_ingest"]
+    assert [s.parameters["motor"] for s in specs if s.executable == "driver_bridge"] == ["a", "b", "z", "e"]
     for spec in specs:
         command = node_command(spec)
         assert command[1] == "-m" and "--ros-args" in command

@@ -34,7 +34,7 @@ def test_main_job_finishes_and_prints_the_summary(main_job):
     out, completed = main_job
     assert completed.returncode == 0, completed.stdout + completed.stderr
     for figure in ("job time", "path length", "peak speed", "peak per axis", "peak per motor",
-                   "setpoints", "bag"):
+                   "setpoints", "bag", "tracking error", "current peak", "link", "faults          none"):
         assert figure in completed.stdout
 
 
@@ -54,11 +54,30 @@ def test_main_job_summary_matches_the_job(main_job):
     assert all(os.path.getsize(p) > 10_000 for p in summary["plots"])
 
 
+def test_main_job_drove_the_simulated_printer_through_the_bridges(main_job):
+    out, _ = main_job
+    summary = json.loads((out / "summary.json").read_text())
+    machine = load_machine("corexy_printer")
+    assert summary["driver"] == "sim"
+    assert set(summary["tracking_error_rms_m"]) == set(machine.axis_names)
+    for axis in machine.axis_names:
+        assert 0 <= summary["tracking_error_rms_m"][axis] <= summary["tracking_error_max_m"][axis] < 1e-3
+    assert set(summary["motor_current_peak"]) == set(machine.actuator_names)
+    for motor, peak in summary["motor_current_peak"].items():   # the drivers clip at their 2.5 A limit
+        assert 0 < peak["required_a"] <= 2.5 + 1e-6 and 0 < peak["available_a"] <= 2.5 + 1e-6
+    for motor in machine.actuator_names:
+        assert summary["motor_state_samples"][motor] >= 1000 * summary["job_time_s"]   # 1 kHz telemetry
+        link = summary["link_stats"][motor]
+        assert link["state"] == "ready" and link["faults"] == 0 and link["deadline_misses"] == 0
+    assert summary["faults"] == []
+
+
 def test_main_job_recording_holds_the_job(main_job):
     out, _ = main_job
     with BagReader(out / "bag") as reader:
         topics = reader.topics()
-        for topic in ("/job/trajectory", "/planner/setpoints", "/job/status", "/planner/status"):
+        for topic in ("/job/trajectory", "/planner/setpoints", "/job/status", "/planner/status", "/joint_states",
+                      "/motors/a/state", "/motors/b/state", "/motors/z/state", "/motors/e/state"):
             assert topics[topic].count > 0
         states = [m.message.state for m in reader.messages(["/job/status"])]
         assert states[-1] == JobStatus.DONE

@@ -1,0 +1,22 @@
+# One driver_bridge per stepper; the graph sets `motor` (and motion-control run the mode, ports).
+/**:
+  ros__parameters:
+    machine: corexy_printer
+    mode: sim                 # sim: the pty sim_machine publishes in sim_port_dir; serial: `port`
+    sim_port_dir: /tmp/motion_control_sim
+    baud: 921600
+    telemetry_rate_hz: 1000.0 # MotorState samples per second
+    telemetry_batch: 14       # samples per TELEMETRY frame (the most a frame holds: fewer frames)
+    setpoint_interval_s: 0.001   # must equal the planner's sample_interval_s
+    lead_s: 0.1               # a chunk arriving later than this before it is due is a fault
+    start_tolerance_rad: 0.2  # a job starting farther than this from the motor's position is refused
+    current_bandwidth_hz: 1000.0
+    position_bandwidth_hz: 40.0
+    watchdog_timeout_s: 0.5   # generous: the simulated machine shares a busy computer with the graph
+    hold_time_s: 0.5
+    heartbeat_interval_s: 0.1
+    retransmit_timeout_s: 0.03
+    link_timeout_s: 1.0
+    reconnect_period_s: 0.5
+    state_period_s: 0.05      # MotorState / JointState publishing period
+    diagnostics_period_s: 1.0
