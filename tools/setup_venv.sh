@@ -22,6 +22,8 @@ fi
 deps=$(digest requirements.txt constraints.txt requirements-test-nodeps.txt)
 if ! fresh deps "$deps"; then
   echo "setup: installing pinned dependencies (first time: a few minutes)"
+  # A known pip first: older ones ignore --config-settings for the editable install below.
+  "$py" -m pip install -q --disable-pip-version-check "pip==26.3"
   "$py" -m pip install -q --disable-pip-version-check -r requirements.txt -c constraints.txt
   # pyGCodeDecode declares pyvista/VTK, but its simulator needs only numpy and pyyaml.
   "$py" -m pip install -q --disable-pip-version-check --no-deps -r requirements-test-nodeps.txt
