@@ -51,8 +51,9 @@ def stream_axes(sim, machine, points, speed=0.2, accel=3.0, dwell=0.05):
 
 @pytest.fixture(scope="module")
 def square_run(printer):
-    """A 50 x 40 mm triangle at 0.2 m/s and 3 m/s^2 on the CoreXY, with its telemetry and truth."""
-    sim = simulator(printer)
+    """A 50 x 40 mm triangle at 0.2 m/s and 3 m/s^2 on the CoreXY, with its telemetry and truth
+    and the energy ledger on (the one compilation of its own in this module)."""
+    sim = simulator(printer, energy_ledger=True)
     axes = stream_axes(sim, printer, [[0, 0, 0, 0], [0.05, 0, 0, 0], [0.05, 0.04, 0, 0], [0, 0, 0, 0]])
     energy_before = sim.truth()
     telemetry, truth = sim.advance_with_truth(len(axes.positions) * sim.period_s + 0.05)
@@ -258,10 +259,13 @@ def test_runs_repeat_exactly_however_they_are_chunked(printer):
     def run(pieces):
         sim = simulator(printer, current_noise_a=0.01)
         sim.enable("a")
-        sim.command_current("a", 0.3, 0.05)
+        sim.command_current("a", 0.3, 0.1)
         return np.concatenate([sim.advance(ticks=n).cur_q for n in pieces])
-    np.testing.assert_array_equal(run([50]), run([7, 30, 13]))
-    assert np.std(run([50])[:, 1]) > 0.005     # the noise is there
+    # across the end of the first block of noise (1000 ticks), inside a chunk or not
+    whole = run([1010])
+    np.testing.assert_array_equal(whole, run([995, 10, 5]))
+    np.testing.assert_array_equal(whole, run([7, 1003]))
+    assert np.std(whole[:, 1]) > 0.005     # the noise is there
 
 
 def test_telemetry_packs_into_protocol_frames(square_run):

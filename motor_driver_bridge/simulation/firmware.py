@@ -237,13 +237,14 @@ def initial_state(position) -> FirmwareState:
 
 
 class StreamWindow(NamedTuple):
-    """The streamed samples a chunk of ticks can reach, per driver (inputs of one jitted call)."""
+    """The streamed samples a chunk of ticks can reach, per driver (inputs of one jitted call;
+    all float, so that the host fills one packed vector in place)."""
     positions: jnp.ndarray      # (window, n) rad
     velocities: jnp.ndarray     # (window, n) rad/s
     accelerations: jnp.ndarray  # (window, n) rad/s^2
-    valid: jnp.ndarray          # (n,) int: samples held from the window start
-    final: jnp.ndarray          # (n,) bool: the last held sample ends the stream
-    present: jnp.ndarray        # (n,) bool: a stream is active
+    valid: jnp.ndarray          # (n,) samples held from the window start
+    final: jnp.ndarray          # (n,) 1.0: the last held sample ends the stream
+    present: jnp.ndarray        # (n,) 1.0: a stream is active
     first_t: jnp.ndarray        # (n,) the chunk's first tick in sample units from the window start
     step: jnp.ndarray           # (n,) samples per position tick
     interval: jnp.ndarray       # (n,) s between samples
@@ -274,9 +275,10 @@ def stream_targets(window: StreamWindow, tick):
     inside_window = jnp.clip(segment, 0, window.positions.shape[0] - 2).astype(jnp.int32)
     targets = interpolate(window.positions, window.velocities, window.accelerations, inside_window,
                           u - segment, window.interval)
-    due = window.present & (u >= 0.0)
+    due = (window.present > 0.5) & (u >= 0.0)
     inside = due & (segment + 1 < window.valid)
-    last = jnp.take_along_axis(window.positions, jnp.maximum(window.valid - 1, 0)[None, :], axis=0)[0]
+    last_index = jnp.maximum(window.valid - 1, 0).astype(jnp.int32)
+    last = jnp.take_along_axis(window.positions, last_index[None, :], axis=0)[0]
     return targets, last, due, inside
 
 
@@ -304,9 +306,10 @@ def follow_stream(mode, faults, hold_position, window: StreamWindow, tick):
     """IDLE -> STREAMING when the first sample is due, -> IDLE on the final sample (holding it);
     a due sample that is missing is a SETPOINT_GAP. Returns (mode, faults, hold, targets)."""
     streamed, last, due, inside = stream_targets(window, tick)
+    final, present = window.final > 0.5, window.present > 0.5
     starts = ((mode == State.IDLE) | (mode == State.STREAMING)) & due
-    ended = starts & ~inside & window.final
-    starved = (starts & ~inside & ~window.final) | ((mode == State.STREAMING) & ~window.present)
+    ended = starts & ~inside & final
+    starved = (starts & ~inside & ~final) | ((mode == State.STREAMING) & ~present)
     mode = jnp.where(starts & inside, State.STREAMING, jnp.where(ended, State.IDLE, mode))
     faults = faults | jnp.where(starved, Fault.SETPOINT_GAP, 0)
     return mode, faults, jnp.where(ended, last, hold_position), streamed

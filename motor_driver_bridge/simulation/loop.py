@@ -53,6 +53,7 @@ class Statics(NamedTuple):
     chunk_ticks: int
     sub_ticks: int
     with_detent: bool
+    energy_ledger: bool     # account the energy every current tick (a quarter of its cost)
 
 
 class SubCarry(NamedTuple):
@@ -115,8 +116,9 @@ def current_tick(constants: LoopConstants, config: fw.FirmwareConfig, plan: fw.T
     position, velocity, angle, speed, rotor_loss, axis_loss = pl.mechanical_step(plant_c, state, torque,
                                                                                  statics.with_detent)
     energy = carry.energy
-    energy = pl.EnergyLedger(energy.supplied + winding.supplied, energy.copper + winding.copper,
-                             energy.rotor_friction + rotor_loss, energy.axis_friction + axis_loss)
+    if statics.energy_ledger:
+        energy = pl.EnergyLedger(energy.supplied + winding.supplied, energy.copper + winding.copper,
+                                 energy.rotor_friction + rotor_loss, energy.axis_friction + axis_loss)
     return SubCarry(pl.PlantState(position, velocity, angle, speed, winding.current_d, winding.current_q), energy,
                     integral_d, integral_q, voltage_d, voltage_q, peak, carry.sum_q + winding.mean_q)
 

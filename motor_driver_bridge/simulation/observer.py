@@ -12,6 +12,7 @@ near w_n. Being type 3, it follows constant-acceleration motion with no steady-s
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -40,6 +41,7 @@ def jerk_noise_covariance(period_s: float, jerk_psd: float) -> np.ndarray:
                                 [t ** 3 / 6, t ** 2 / 2, t]])
 
 
+@functools.lru_cache(maxsize=64)
 def steady_state_gain(period_s: float, natural_hz: float) -> np.ndarray:
     """Kalman gain (3,) of the steady-state filter of natural frequency natural_hz."""
     variance = 1.0  # only the ratio s_j / r matters
@@ -47,7 +49,9 @@ def steady_state_gain(period_s: float, natural_hz: float) -> np.ndarray:
     f = transition(period_s)
     h = np.array([[1.0, 0.0, 0.0]])
     prior = solve_discrete_are(f.T, h.T, jerk_noise_covariance(period_s, jerk_psd), np.array([[variance]]))
-    return (prior @ h.T / (h @ prior @ h.T + variance))[:, 0]
+    gain = (prior @ h.T / (h @ prior @ h.T + variance))[:, 0]
+    gain.flags.writeable = False   # shared by the cache
+    return gain
 
 
 def observe(state: ObserverState, measured_position, gain, period_s) -> ObserverState:

@@ -41,3 +41,12 @@ def unpack(layout: Layout, vector):
         piece = vector[layout.offsets[k]:layout.offsets[k + 1]].reshape(shape)
         leaves.append(piece.astype(dtype))
     return jax.tree.unflatten(layout.treedef, leaves)
+
+
+def views(layout: Layout, vector: np.ndarray):
+    """The pytree of layout as numpy views into vector (every leaf float64): writing a view
+    writes the vector, so a host can fill a packed argument in place."""
+    if any(dtype != "float64" for dtype in layout.dtypes):
+        raise ValueError("views need a layout of float64 leaves only")
+    leaves = [vector[layout.offsets[k]:layout.offsets[k + 1]].reshape(shape) for k, shape in enumerate(layout.shapes)]
+    return jax.tree.unflatten(layout.treedef, leaves)

@@ -51,6 +51,9 @@ class PlantConstants(NamedTuple):
     decay: jnp.ndarray              # (n_motors,) exp(-R dt / L): the winding's decay over a tick
     drive_gain: jnp.ndarray         # (n_motors,) (1 - decay) / R: current per volt over a tick
     winding_rate: jnp.ndarray       # (n_motors,) R / L, 1/s
+    conductance: jnp.ndarray        # (n_motors,) 1 / R
+    decay_mean: jnp.ndarray         # (n_motors,) integral of a(t) = e^{-R t / L} over a tick, s
+    decay2_mean: jnp.ndarray        # (n_motors,) integral of a(t)^2 over a tick, s
     bridge_limit_a: jnp.ndarray     # (n_motors,) H-bridge current limit
     detent_nm: jnp.ndarray          # (n_motors,) detent torque amplitude
     dt: jnp.ndarray                 # current-loop tick, s
@@ -115,15 +118,19 @@ def acceleration_maps(plant: Plant) -> tuple[np.ndarray, np.ndarray]:
 def plant_constants(plant: Plant, dt: float, bridge_limit_a, detent_nm) -> PlantConstants:
     mass = axis_mass_matrix(plant)
     motors = plant.motors
-    decay = np.exp(-np.asarray(motors.resistance_ohm) * dt / np.asarray(motors.inductance_h))
+    resistance = np.asarray(motors.resistance_ohm)
+    rate = resistance / np.asarray(motors.inductance_h)
+    decay = np.exp(-rate * dt)
     gravity = np.asarray(plant.axes.moving_mass_kg) * np.asarray(plant.axes.gravity_m_s2)
     accel_map, gravity_accel = acceleration_maps(plant)
     return PlantConstants(motors=motors, axes=plant.axes, kinematics=plant.kinematics,
                           mass=jnp.asarray(mass), gravity_force=jnp.asarray(gravity),
                           accel_map=jnp.asarray(accel_map), gravity_accel=jnp.asarray(gravity_accel),
                           decay=jnp.asarray(decay),
-                          drive_gain=jnp.asarray((1.0 - decay) / np.asarray(motors.resistance_ohm)),
-                          winding_rate=jnp.asarray(np.asarray(motors.resistance_ohm) / np.asarray(motors.inductance_h)),
+                          drive_gain=jnp.asarray((1.0 - decay) / resistance),
+                          winding_rate=jnp.asarray(rate), conductance=jnp.asarray(1.0 / resistance),
+                          decay_mean=jnp.asarray((1.0 - decay) / rate),
+                          decay2_mean=jnp.asarray((1.0 - decay * decay) / (2.0 * rate)),
                           bridge_limit_a=jnp.asarray(bridge_limit_a, dtype=float),
                           detent_nm=jnp.asarray(detent_nm, dtype=float), dt=jnp.asarray(dt))
 
@@ -170,8 +177,9 @@ def electrical_step(constants: PlantConstants, current_d, current_q, voltage_d, 
     resistance, rate = motors.resistance_ohm, constants.winding_rate
     electrical = motors.pole_pairs * speed
     reactance = electrical * motors.inductance_h
-    # C = -j ke w / (R + j w_e L)
-    emf = motors.ke_v_s_per_rad * speed / (resistance * resistance + reactance * reactance)
+    # C = -j ke w / (R + j w_e L); |R + j w_e L|^2 = L^2 |R/L + j w_e|^2 serves F below too
+    impedance2 = 1.0 / (resistance * resistance + reactance * reactance)
+    emf = motors.ke_v_s_per_rad * speed * impedance2
     c_d, c_q = -emf * reactance, -emf * resistance
     # the end without drive, and what the drive adds: the bridge limit scales the drive only
     late_d, late_q = rotate_back(voltage_d, voltage_q, turn_cos, turn_sin)
@@ -182,20 +190,19 @@ def electrical_step(constants: PlantConstants, current_d, current_q, voltage_d, 
     scale = bridge_scale(free_d, free_q, gain * late_d, gain * late_q, constants.bridge_limit_a) * bridges_on
     end_d = (free_d + scale * gain * late_d) * bridges_on
     end_q = (free_q + scale * gain * late_q) * bridges_on
-    p_d, p_q = scale * voltage_d / resistance, scale * voltage_q / resistance
+    p_d, p_q = scale * voltage_d * constants.conductance, scale * voltage_q * constants.conductance
     d_d, d_q = current_d - p_d - c_d, current_q - p_q - c_q
     # tick integrals: of e^{-j w_e t} (E), of a(t) e^{-j w_e t} (F = (1 - a e^{-j w_e dt}) / (R/L + j w_e)),
     # of a(t) (A1) and a(t)^2 (A2)
     sinc, cosc = small_angle_sinc(electrical * dt)
     e_d, e_q = dt * sinc, -dt * cosc
     one_d, one_q = 1.0 - decay * turn_cos, decay * turn_sin
-    inverse = 1.0 / (rate * rate + electrical * electrical)
+    inverse = motors.inductance_h * motors.inductance_h * impedance2
     f_d = (one_d * rate + one_q * electrical) * inverse
     f_q = (one_q * rate - one_d * electrical) * inverse
-    a1 = (1.0 - decay) / rate
-    a2 = (1.0 - decay * decay) / (2.0 * rate)
+    a1, a2 = constants.decay_mean, constants.decay2_mean
     # mean dq current: (P E + C dt + D F) / dt
-    mean_q = (p_d * e_q + p_q * e_d + c_q * dt + d_d * f_q + d_q * f_d) / dt
+    mean_q = (p_d * e_q + p_q * e_d + d_d * f_q + d_q * f_d) * (1.0 / dt) + c_q
     # supplied: R Re(P conj(int w)), int w = P dt + C conj(E) + D A1
     w_d = p_d * dt + c_d * e_d + c_q * e_q + d_d * a1
     w_q = p_q * dt + c_q * e_d - c_d * e_q + d_q * a1

@@ -50,6 +50,7 @@ class SimulationOptions:
     detent_torque_nm: float = 0.0           # cogging amplitude, every motor
     bridge_limit_ratio: float = 1.3         # H-bridge current limit over the true current limit
     noise_block_ticks: int = 1000           # position ticks of sensor noise drawn at once
+    energy_ledger: bool = False             # account energy every current tick (truth() energies)
 
     @property
     def sub_ticks(self) -> int:
@@ -124,21 +125,17 @@ class _Stream:
     def final_time_us(self) -> int:
         return self.epoch_us + (self.next_index - 1) * self.interval_us
 
-    def window(self, now_us: int, size: int):
-        """(positions, velocities, accelerations, valid, final, first_t) from the sample the
-        interval of now_us starts with (never past the last sample)."""
+    def fill(self, now_us: int, positions: np.ndarray, velocities: np.ndarray, accelerations: np.ndarray):
+        """Write the samples from the one the interval of now_us starts with (never past the
+        last sample) into the window columns; returns (valid, final, first_t)."""
         elapsed = (now_us - self.epoch_us) / self.interval_us
         start = int(min(max(math.floor(elapsed), self.first), self.next_index - 1))
         self.trim(start)
-        held = slice(0, min(size, len(self.positions)))
-        columns = []
-        for samples in (self.positions, self.velocities, self.accelerations):
-            column = np.zeros(size)
-            column[held] = samples[held]
-            columns.append(column)
-        valid = held.stop
-        final = self.ended and self.first + valid == self.next_index
-        return (*columns, valid, final, elapsed - start)
+        valid = min(len(positions), len(self.positions))
+        positions[:valid] = self.positions[:valid]
+        velocities[:valid] = self.velocities[:valid]
+        accelerations[:valid] = self.accelerations[:valid]
+        return valid, self.ended and self.first + valid == self.next_index, elapsed - start
 
     def trim(self, start: int) -> None:
         drop = start - self.first
@@ -177,7 +174,7 @@ class MachineSimulator:
         self.settings = fw.default_settings(nominal, self.options.position_bandwidth_hz,
                                             self.options.current_bandwidth_hz, self.options.setpoint_interval_us)
         self._statics = loop.Statics(self.options.chunk_ticks, self.options.sub_ticks,
-                                     self.options.detent_torque_nm != 0.0)
+                                     self.options.detent_torque_nm != 0.0, self.options.energy_ledger)
         self._window = math.ceil(self.options.chunk_ticks * self.options.period_us
                                  / self.options.min_setpoint_interval_us) + 2
         self.reset(seed)
@@ -212,6 +209,9 @@ class MachineSimulator:
         config = fw.firmware_config(self.settings, self.period_s)
         self._layouts = loop.Layouts(packing.layout_of(state), packing.layout_of(constants),
                                      packing.layout_of(config), packing.layout_of(self._empty_window()))
+        self._window_vector = packing.pack(self._empty_window())
+        self._mode_slice = _leaf_slice(self._layouts.state, state, state.firmware.mode)
+        self._window_views = packing.views(self._layouts.window, self._window_vector)
         self._state_vector = jnp.asarray(packing.pack(state))
         self._constants_vector = jnp.asarray(packing.pack(constants))
         self._config_vector = jnp.asarray(packing.pack(config))
@@ -252,8 +252,14 @@ class MachineSimulator:
             self._host = packing.unpack(self._layouts.state, np.asarray(self._state_vector))
         return self._host
 
+    def _modes(self) -> np.ndarray:
+        """Every driver's State, read without unpacking the rest of the state."""
+        if self._host is not None:
+            return self._host.firmware.mode
+        return np.asarray(self._state_vector)[self._mode_slice]
+
     def state_of(self, driver: int | str) -> State:
-        return State(int(self._host_state().firmware.mode[self.driver_index(driver)]))
+        return State(int(self._modes()[self.driver_index(driver)]))
 
     def faults_of(self, driver: int | str) -> Fault:
         return Fault(int(self._host_state().firmware.faults[self.driver_index(driver)]))
@@ -269,20 +275,21 @@ class MachineSimulator:
         return 0 if stream is None else stream.next_index
 
     def truth(self) -> dict[str, np.ndarray]:
-        """The true machine now: axis and actuator states, true dq currents, energies (J)."""
+        """The true machine now: axis and actuator states, true dq currents; with the option
+        energy_ledger, energies since reset (J): supplied to and lost in each winding, friction,
+        and the kinetic, potential and magnetic energy held now."""
+        plant, energy = self._host_state().plant, self._host_state().energy
+        state = {"axis_position": plant.position, "axis_velocity": plant.velocity, "actuator_angle": plant.angle,
+                 "actuator_speed": plant.speed, "current_d": plant.current_d, "current_q": plant.current_q}
+        if not self.options.energy_ledger:
+            return state
         with jax.enable_x64(True):
-            plant, energy = self._host_state().plant, self._host_state().energy
             constants = self._constants.plant
-            return {
-                "axis_position": np.asarray(plant.position), "axis_velocity": np.asarray(plant.velocity),
-                "actuator_angle": np.asarray(plant.angle), "actuator_speed": np.asarray(plant.speed),
-                "current_d": np.asarray(plant.current_d), "current_q": np.asarray(plant.current_q),
-                "energy_supplied": np.asarray(energy.supplied), "energy_copper": np.asarray(energy.copper),
-                "energy_friction": float(np.sum(energy.rotor_friction) + np.sum(energy.axis_friction)),
-                "energy_kinetic": float(pl.kinetic_energy(constants, plant.velocity)),
-                "energy_potential": float(pl.potential_energy(constants, plant.position)),
-                "energy_magnetic": float(pl.magnetic_energy(constants, plant.current_d, plant.current_q)),
-            }
+            return {**state, "energy_supplied": energy.supplied, "energy_copper": energy.copper,
+                    "energy_friction": float(np.sum(energy.rotor_friction) + np.sum(energy.axis_friction)),
+                    "energy_kinetic": float(pl.kinetic_energy(constants, plant.velocity)),
+                    "energy_potential": float(pl.potential_energy(constants, plant.position)),
+                    "energy_magnetic": float(pl.magnetic_energy(constants, plant.current_d, plant.current_q))}
 
     # ---- commands --------------------------------------------------------------------------
 
@@ -432,12 +439,11 @@ class MachineSimulator:
         while done < total:
             offset = self._noise_for(self.tick)
             count = min(self.options.chunk_ticks, total - done, block_ticks - offset)
-            window = jnp.asarray(packing.pack(self._stream_window()))
-            contact = jnp.asarray(self._contact)
+            contact = self._contact.copy()
             self._contact[:] = False
             self._state_vector, table = self._chunk(
-                self._state_vector, self._constants_vector, self._config_vector, window, self._noise_block,
-                jnp.asarray(offset, dtype=jnp.int32), contact, jnp.asarray(count, dtype=jnp.int32))
+                self._state_vector, self._constants_vector, self._config_vector, self._stream_window(),
+                self._noise_block, np.int32(offset), contact, np.int32(count))
             self._host = None
             rows.append(np.asarray(table)[:count])
             self.tick += count
@@ -451,7 +457,10 @@ class MachineSimulator:
         fold_in(key, b): the noise of a tick does not depend on how advance was called."""
         block, offset = divmod(tick, self.options.noise_block_ticks)
         if block != self._noise_index:
-            draw = _noise_function(self.options.noise_block_ticks, self.options.sub_ticks, self.n_drivers)
+            # chunk_ticks rows more than the block holds: a chunk's fixed-size slice never runs
+            # off the end (its last ticks there are never run: chunks stop at the block's end)
+            rows = self.options.noise_block_ticks + self.options.chunk_ticks
+            draw = _noise_function(rows, self.options.sub_ticks, self.n_drivers)
             self._noise_block = draw(jax.random.fold_in(self._noise_key, block), std_a=self.options.current_noise_a)
             self._noise_index = block
         return offset
@@ -471,25 +480,27 @@ class MachineSimulator:
     def _empty_window(self) -> fw.StreamWindow:
         size, n = self._window, self.n_drivers
         return fw.StreamWindow(np.zeros((size, n)), np.zeros((size, n)), np.zeros((size, n)),
-                               np.zeros(n, dtype=np.int32), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool),
-                               np.zeros(n), np.zeros(n), np.ones(n))
+                               *(np.zeros(n) for _ in range(5)), np.ones(n))
 
-    def _stream_window(self) -> fw.StreamWindow:
-        """Each driver's samples reachable from now (numpy; packed for the jitted chunk)."""
-        window = self._empty_window()
+    def _stream_window(self) -> np.ndarray:
+        """Each driver's samples reachable from now, written into the packed window vector."""
+        window = self._window_views
+        window.present[:] = 0.0
         for k, stream in enumerate(self._streams):
             if stream is None:
                 continue
-            p, v, a, window.valid[k], window.final[k], window.first_t[k] = stream.window(self.time_us, self._window)
-            window.positions[:, k], window.velocities[:, k], window.accelerations[:, k] = p, v, a
-            window.present[k] = True
+            window.valid[k], window.final[k], window.first_t[k] = stream.fill(
+                self.time_us, window.positions[:, k], window.velocities[:, k], window.accelerations[:, k])
+            window.present[k] = 1.0
             window.step[k] = self.options.period_us / stream.interval_us
             window.interval[k] = stream.interval_us * 1e-6
-        return window
+        return self._window_vector
 
     def _retire_streams(self) -> None:
         """Forget streams the firmware has finished or dropped."""
-        modes = self._host_state().firmware.mode
+        if not any(self._streams):
+            return
+        modes = self._modes()
         for k, stream in enumerate(self._streams):
             if stream is None:
                 continue
@@ -513,6 +524,12 @@ class MachineSimulator:
         motor = [rows[:, k * n:(k + 1) * n] for k in range(len(loop.TRUTH_FIELDS))]
         axes = len(loop.TRUTH_FIELDS) * n
         return Truth(*motor, rows[:, axes:axes + n_axes], rows[:, axes + n_axes:])
+
+
+def _leaf_slice(layout: packing.Layout, tree, leaf) -> slice:
+    """Where leaf (an array of tree, by identity) lies in tree's packed vector."""
+    k = next(i for i, x in enumerate(jax.tree.leaves(tree)) if x is leaf)
+    return slice(layout.offsets[k], layout.offsets[k + 1])
 
 
 def _with(array: np.ndarray, index: int, value) -> np.ndarray:
