@@ -33,7 +33,7 @@ from motor_driver_bridge.simulation import MachineSimulator, SimulationOptions
 DEFAULT_COMPILE_CACHE = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"),
                                      "motion_control", "jax")
 HELD_POLL_S = 0.01           # how often a still machine looks for its drivers' first ENABLE
-MAX_PENDING_BYTES = 1 << 16   # per port: beyond this (nobody reads) new frames are dropped
+MAX_PENDING_BYTES = 1 << 18   # per port, some 3 s of telemetry: beyond this (nobody reads) new frames are dropped
 READ_SIZE = 4096
 
 

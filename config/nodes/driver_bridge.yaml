@@ -12,11 +12,11 @@
     start_tolerance_rad: 0.2  # a job starting farther than this from the motor's position is refused
     current_bandwidth_hz: 1000.0
     position_bandwidth_hz: 40.0
-    watchdog_timeout_s: 0.5   # generous: the simulated machine shares a busy computer with the graph
+    watchdog_timeout_s: 1.0   # generous: the graph and the simulated machine share a busy computer
     hold_time_s: 0.5
-    heartbeat_interval_s: 0.1
+    heartbeat_interval_s: 0.2
     retransmit_timeout_s: 0.03
-    link_timeout_s: 1.0
+    link_timeout_s: 2.0
     reconnect_period_s: 0.5
     state_period_s: 0.05      # MotorState / JointState publishing period
     diagnostics_period_s: 1.0

@@ -3,6 +3,7 @@ trapezoid_planner:
     machine: corexy_printer
     sample_interval_s: 0.001  # setpoint sample interval (drivers interpolate between samples)
     chunk_duration_s: 0.05    # time covered by one /planner/setpoints message
-    lead_s: 0.5               # a chunk goes out this long before its first sample is due (bridges need >= 0.1)
+    lead_s: 1.0               # a chunk goes out this long before its first sample is due (bridges need >= 0.1;
+                              # the rest is slack for a busy computer)
     buffer_blocks: 64         # look-ahead planner buffer (GRBL: 16-36; more costs nothing here)
     status_period_s: 0.1
