@@ -30,7 +30,9 @@ import serial
 
 from motor_driver_bridge import link as link_events
 from motor_driver_bridge.link import Link, LinkError, LinkSettings, LinkStats
-from motor_driver_bridge.protocol import Configure, Fault, State, Status, StatusReason, Telemetry
+from motor_driver_bridge.link import fail, settle
+from motor_driver_bridge.protocol import (Configure, Fault, MeasureRL, Phase, State, Status, StatusReason,
+                                          Telemetry)
 
 LOG = logging.getLogger(__name__)
 
@@ -38,8 +40,10 @@ DISCONNECTED = "disconnected"   # no port, or waiting to open it again
 CONNECTING = "connecting"       # port open, set-up sequence running
 READY = "ready"                 # enabled: accepts setpoints
 FAULTED = "faulted"             # a fault was reported; set-up starts again after reconnect_period_s
+CHARACTERISING = "characterising"   # direct current or R/L measurement; set up again afterwards
 
 STATUS_HISTORY = 100            # the driver's recent STATUS reports, for diagnostics and tests
+MEASURE_STEP_CYCLES = 20        # +-V step pairs of the inductance measurement
 BACKOFF_RESET_S = 5.0           # ready this long: the next fault retries without delay
 # Counters of LinkStats that add up over the links of successive connections.
 COUNTERS = ("frames_sent", "frames_received", "bytes_received", "retransmissions", "duplicates", "drops",
@@ -140,6 +144,8 @@ class DriverBridge:
         self._ready_since = math.inf
         self.min_lead_s = math.inf
         self.position: float | None = None      # the rotor's latest observed position, rad
+        self._current_until: float | None = None   # host time a direct current command ends
+        self._measurement: Future | None = None
         self._mapping: tuple[int, float] | None = None    # (driver us, schedule s) of the last stream
 
     # ---- polling -------------------------------------------------------------------------
@@ -178,7 +184,9 @@ class DriverBridge:
 
     def _run_setup(self, now: float) -> None:
         """One command of the set-up sequence at a time, each after the previous one's ACK."""
-        if self.state == FAULTED and now >= self._retry_at:
+        if self.state == CHARACTERISING:
+            self._follow_characterisation(now)
+        if self.state in (FAULTED, CHARACTERISING) and now >= self._retry_at:
             self._restart_setup()
         if self.state != CONNECTING:
             return
@@ -204,6 +212,7 @@ class DriverBridge:
     def _restart_setup(self) -> None:
         self.state = CONNECTING
         self._pending = None
+        self._current_until = self._measurement = None
         self._setup = deque(self._arming())
 
     def _arming(self) -> list[tuple[str, Callable[[], Future]]]:
@@ -407,6 +416,61 @@ class DriverBridge:
         self.stream = _Stream(chunk.job_id, epoch_us, chunk.start_time_s, interval_us)
         self._mapping = (epoch_us, chunk.start_time_s)
         return None
+
+    # ---- characterisation ----------------------------------------------------------------
+
+    def command_current(self, iq_a: float, duration_s: float) -> Future:
+        """Direct current iq_a for duration_s (a further command replaces it); then the driver is
+        disabled (the motor coasts) and set up again reconnect_period_s later. Only while no job
+        streams. The Future gives the driver's ACK."""
+        if self.state != CHARACTERISING or self._measurement is not None:
+            self._require_idle("direct current")
+        future = self.link.command_current(iq_a, duration_s)
+        self.state, self._retry_at = CHARACTERISING, math.inf
+        self._current_until = self.clock() + duration_s
+        return future
+
+    def measure_rl(self, target_current_a: float, max_voltage_v: float) -> Future:
+        """The driver's R/L self-measurement of both phases (it disables the driver first); the
+        Future gives the MeasureResult. Afterwards the driver is set up again."""
+        self._require_idle("a measurement")
+        step_v = min(max_voltage_v, float(self.configure.resistance_ohm) * target_current_a)
+        request = MeasureRL(target_current_a, max_voltage_v, step_v, MEASURE_STEP_CYCLES, int(Phase.A | Phase.B))
+        result: Future = Future()
+
+        def start(disabled: Future) -> None:
+            if disabled.exception() is not None:
+                fail(result, disabled.exception())
+                return
+            try:
+                measuring = self.link.measure_rl(request)
+            except LinkError as error:
+                fail(result, error)
+                return
+            measuring.add_done_callback(lambda done: fail(result, done.exception()) if done.exception()
+                                        else settle(result, done.result()))
+
+        self.link.disable().add_done_callback(start)
+        self.state, self._retry_at = CHARACTERISING, math.inf
+        self._measurement = result
+        return result
+
+    def _require_idle(self, what: str) -> None:
+        streaming = self.stream is not None or self.link_stats().driver_state == State.STREAMING
+        if self.state != READY or streaming:
+            raise LinkError(f"{what} needs the driver ready and no job streaming (it is {self.state}"
+                            f"{', streaming' if streaming else ''})")
+
+    def _follow_characterisation(self, now: float) -> None:
+        """Once a measurement has its result, or a current command has run its time (then
+        disable: the motor coasts), the set-up runs again reconnect_period_s later."""
+        if self._measurement is not None and self._measurement.done():
+            self._measurement = None
+            self._retry_at = now + self.settings.reconnect_period_s
+        elif self._current_until is not None and now >= self._current_until:
+            self._current_until = None
+            self._send_quietly(self.link.disable)
+            self._retry_at = now + self.settings.reconnect_period_s
 
     def fail_job(self, job_id: str, reason: str) -> None:
         """A chunk this bridge cannot use at all (no column for its motor): a fault for its job."""

@@ -10,6 +10,9 @@ is halted). Publishes /motors/<motor>/state (MotorState, every telemetry sample,
 /joint_states (sensor_msgs/JointState: this motor's joint, latest sample: rad, rad/s, N*m =
 kt * cur_q), /motors/faults (diagnostic_msgs/DiagnosticStatus: ERROR = a fault and the job it
 hit, OK = ready again) and /diagnostics (link quality, the clock mapping of the last stream).
+Services, for characterisation while no job streams: /motors/<motor>/command_current
+(CommandCurrent: iq for a time, then the driver is disabled and set up again) and
+/motors/<motor>/measure_rl (MeasureMotor: the driver's R/L self-measurement of both phases).
 """
 from __future__ import annotations
 
@@ -19,6 +22,7 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from motion_control_msgs.msg import JobStatus, MotorState, SetpointChunk
+from motion_control_msgs.srv import CommandCurrent, MeasureMotor
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
@@ -31,10 +35,13 @@ from motion_control.ros.spin import run
 from motor_driver_bridge.bridge import FAULTED, READY, BridgeSettings, Chunk, DriverBridge
 from motor_driver_bridge.driver_config import DriverTuning, configure_for, machine_problem
 from motor_driver_bridge.link import LinkSettings
-from motor_driver_bridge.protocol import MAX_TELEMETRY
+from motor_driver_bridge.link import LinkError
+from motor_driver_bridge.protocol import MAX_TELEMETRY, MeasureStatus, Phase
 from motor_driver_bridge.sim_ports import DEFAULT_PORT_DIR, sim_port
 
 FAULTS_TOPIC = "/motors/faults"
+COMMAND_WAIT_S = 2.0       # a command's ACK, at worst after retransmissions
+MEASURE_WAIT_S = 60.0      # both phases measured
 POLL_S = 0.01         # the link's events and telemetry; setpoints go out as they arrive
 LINK_POLL_S = 0.01    # the link thread's timer resolution (retransmit timeouts are 30 ms)
 
@@ -100,6 +107,8 @@ class DriverBridgeNode(Node):
         self.fault_publisher = self.create_publisher(DiagnosticStatus, FAULTS_TOPIC, qos.STATUS)
         self.create_subscription(SetpointChunk, "/planner/setpoints", self._on_setpoints, qos.SETPOINTS)
         self.create_subscription(JobStatus, "/job/status", self._on_job_status, qos.LATCHED)
+        self.create_service(CommandCurrent, f"/motors/{self.motor}/command_current", self._on_command_current)
+        self.create_service(MeasureMotor, f"/motors/{self.motor}/measure_rl", self._on_measure_rl)
         self.diagnostics = DiagnosticsPublisher(self, hardware_id=self.motor)
         self.samples: list[np.ndarray] = []
         self.sequence = 0
@@ -151,6 +160,36 @@ class DriverBridgeNode(Node):
     def _on_job_status(self, message: JobStatus) -> None:
         if message.state == JobStatus.FAILED and message.job_id:
             self.bridge.abort(message.job_id, message.reason)
+
+    # ---- characterisation (the callbacks wait for the driver: it answers within milliseconds,
+    # the measurement within a second or two) ----------------------------------------------
+
+    def _on_command_current(self, request, response):
+        try:
+            ack = self.bridge.command_current(request.iq_a, request.duration_s).result(COMMAND_WAIT_S)
+        except (LinkError, TimeoutError, ValueError) as error:
+            response.accepted, response.message = False, str(error)
+            return response
+        response.accepted, response.message = True, f"{request.iq_a:g} A for {request.duration_s:g} s"
+        return response
+
+    def _on_measure_rl(self, request, response):
+        try:
+            result = self.bridge.measure_rl(request.target_current_a, request.max_voltage_v).result(MEASURE_WAIT_S)
+        except (LinkError, TimeoutError, ValueError) as error:
+            response.ok, response.message = False, str(error)
+            return response
+        resistances = [r for r, p in ((result.resistance_a_ohm, Phase.A), (result.resistance_b_ohm, Phase.B))
+                       if result.phases & p]
+        inductances = [l for l, p in ((result.inductance_a_h, Phase.A), (result.inductance_b_h, Phase.B))
+                       if result.phases & p]
+        response.ok = result.status == MeasureStatus.OK
+        response.resistance_ohm = float(np.mean(resistances)) if resistances else 0.0
+        response.inductance_h = float(np.mean(inductances)) if inductances else 0.0
+        response.message = (f"{MeasureStatus(result.status).name}: R {result.resistance_a_ohm:.4f}/"
+                            f"{result.resistance_b_ohm:.4f} ohm, L {result.inductance_a_h * 1e3:.4f}/"
+                            f"{result.inductance_b_h * 1e3:.4f} mH (phases A/B)")
+        return response
 
     # ---- driver out ------------------------------------------------------------------------
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from motion_control_msgs.msg import JobStatus, MotorState, SetpointChunk, TargetTrajectory
+from motion_control_msgs.srv import CommandCurrent, MeasureMotor
 from rclpy.duration import Duration
 from sensor_msgs.msg import JointState
 
@@ -131,6 +132,28 @@ def test_the_bridges_report_link_quality_and_the_stream_clock(machine_graph):
                 assert key in values
             assert values["state"] == "ready" and int(values["connections"]) >= 1
             assert values["mode"] == ("sim" if motor == "a" else "serial")
+
+
+def call(ros, kind, name: str, request):
+    client = ros.node.create_client(kind, name)
+    ros.spin_until(client.service_is_ready, f"the {name} service")
+    for _ in range(20):                  # let the response topic match too (see run_session.py)
+        ros.executor.spin_once(timeout_sec=0.05)
+    future = client.call_async(request)
+    ros.spin_until(future.done, f"the answer of {name}")
+    return future.result()
+
+
+def test_the_characterisation_services_measure_the_winding_and_drive_current(machine_graph):
+    with RosNode(machine_graph) as ros:
+        measured = call(ros, MeasureMotor, "/motors/a/measure_rl",
+                        MeasureMotor.Request(target_current_a=1.0, max_voltage_v=6.0))
+        assert measured.ok, measured.message
+        assert measured.resistance_ohm == pytest.approx(float(MACHINE.true_motors.resistance_ohm[0]), rel=0.02)
+        assert measured.inductance_h == pytest.approx(float(MACHINE.true_motors.inductance_h[0]), rel=0.05)
+        answer = call(ros, CommandCurrent, "/motors/b/command_current", CommandCurrent.Request(iq_a=0.3, duration_s=0.2))
+        assert answer.accepted, answer.message
+        wait_ready(ros, {"a", "b"})                                       # position control again
 
 
 def test_a_bridge_refuses_a_motor_the_machine_does_not_have():
