@@ -39,6 +39,7 @@ STEP_OVERLAP_S = 0.1       # each current step is asked to last this much longer
 LEAD_S = 0.5               # setpoint chunks go out this long before they are due
 SETTLE_S = 0.5             # recording goes on this long after the routine, for the tail
 SPIN_S = 0.01
+FLUSH_S = 1.0              # the recording is put on disk this often
 
 
 class RunError(RuntimeError):
@@ -55,6 +56,7 @@ class Session:
         self.machine_yaml = machine_yaml
         self.latest: dict[str, bytes] = {}
         self.ready: set[str] = set()
+        self.flushed = time.monotonic()
 
     def __enter__(self) -> Session:
         rclpy.init()
@@ -96,8 +98,12 @@ class Session:
     def spin_until(self, condition: Callable[[], bool], timeout_s: float, what: str) -> None:
         deadline = time.monotonic() + timeout_s
         while not condition():
-            if time.monotonic() > deadline:
+            now = time.monotonic()
+            if now > deadline:
                 raise RunError(f"gave up waiting for {what} after {timeout_s:g} s")
+            if now - self.flushed >= FLUSH_S:
+                self.writer.flush()      # a killed run leaves a bag that bag-recover can rescue
+                self.flushed = now
             self.executor.spin_once(timeout_sec=SPIN_S)
 
     def spin_for(self, seconds: float) -> None:
