@@ -239,9 +239,7 @@ def initial_state(position) -> FirmwareState:
 class StreamWindow(NamedTuple):
     """The streamed samples a chunk of ticks can reach, per driver (inputs of one jitted call;
     all float, so that the host fills one packed vector in place)."""
-    positions: jnp.ndarray      # (window, n) rad
-    velocities: jnp.ndarray     # (window, n) rad/s
-    accelerations: jnp.ndarray  # (window, n) rad/s^2
+    samples: jnp.ndarray        # (window, n, 3): position rad, velocity rad/s, acceleration rad/s^2
     valid: jnp.ndarray          # (n,) samples held from the window start
     final: jnp.ndarray          # (n,) 1.0: the last held sample ends the stream
     present: jnp.ndarray        # (n,) 1.0: a stream is active
@@ -272,13 +270,14 @@ def stream_targets(window: StreamWindow, tick):
     """(targets, due, inside, at_end) of every driver's stream at the chunk's tick."""
     u = window.first_t + tick * window.step
     segment = jnp.floor(u)
-    inside_window = jnp.clip(segment, 0, window.positions.shape[0] - 2).astype(jnp.int32)
-    targets = interpolate(window.positions, window.velocities, window.accelerations, inside_window,
+    positions = window.samples[:, :, 0]
+    inside_window = jnp.clip(segment, 0, positions.shape[0] - 2).astype(jnp.int32)
+    targets = interpolate(positions, window.samples[:, :, 1], window.samples[:, :, 2], inside_window,
                           u - segment, window.interval)
     due = (window.present > 0.5) & (u >= 0.0)
     inside = due & (segment + 1 < window.valid)
     last_index = jnp.maximum(window.valid - 1, 0).astype(jnp.int32)
-    last = jnp.take_along_axis(window.positions, last_index[None, :], axis=0)[0]
+    last = jnp.take_along_axis(positions, last_index[None, :], axis=0)[0]
     return targets, last, due, inside
 
 

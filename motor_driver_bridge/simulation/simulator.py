@@ -100,49 +100,43 @@ class Truth(NamedTuple):
 
 
 class _Stream:
-    """The setpoint samples one driver has received and not yet passed."""
+    """The setpoint samples one driver has received and not yet passed: rows of (position,
+    velocity, acceleration)."""
 
     def __init__(self, epoch_us: int, interval_us: int, first_index: int):
         self.epoch_us = epoch_us          # when sample 0 is due
         self.interval_us = interval_us
         self.first = first_index          # stream index of samples[0]
-        self.positions = np.zeros(0)
-        self.velocities = np.zeros(0)
-        self.accelerations = np.zeros(0)
+        self.samples = np.zeros((0, 3))
         self.ended = False
 
     @property
     def next_index(self) -> int:
-        return self.first + len(self.positions)
+        return self.first + len(self.samples)
 
     def append(self, start_index: int, positions, velocities, accelerations, end: bool) -> None:
         skip = self.next_index - start_index
-        self.positions = np.concatenate([self.positions, positions[skip:]])
-        self.velocities = np.concatenate([self.velocities, velocities[skip:]])
-        self.accelerations = np.concatenate([self.accelerations, accelerations[skip:]])
+        rows = np.stack([positions[skip:], velocities[skip:], accelerations[skip:]], axis=1)
+        self.samples = np.concatenate([self.samples, rows])
         self.ended = end
 
     def final_time_us(self) -> int:
         return self.epoch_us + (self.next_index - 1) * self.interval_us
 
-    def fill(self, now_us: int, positions: np.ndarray, velocities: np.ndarray, accelerations: np.ndarray):
+    def fill(self, now_us: int, window: np.ndarray):
         """Write the samples from the one the interval of now_us starts with (never past the
-        last sample) into the window columns; returns (valid, final, first_t)."""
+        last sample) into window (rows, 3); returns (valid, final, first_t)."""
         elapsed = (now_us - self.epoch_us) / self.interval_us
-        start = int(min(max(math.floor(elapsed), self.first), self.next_index - 1))
-        self.trim(start)
-        valid = min(len(positions), len(self.positions))
-        positions[:valid] = self.positions[:valid]
-        velocities[:valid] = self.velocities[:valid]
-        accelerations[:valid] = self.accelerations[:valid]
+        start = min(max(math.floor(elapsed), self.first), self.next_index - 1)
+        if start > self.first:
+            self.samples = self.samples[start - self.first:]
+            self.first = start
+        valid = min(len(window), len(self.samples))
+        window[:valid] = self.samples[:valid]
         return valid, self.ended and self.first + valid == self.next_index, elapsed - start
 
-    def trim(self, start: int) -> None:
-        drop = start - self.first
-        if drop > 0:
-            self.positions, self.velocities = self.positions[drop:], self.velocities[drop:]
-            self.accelerations = self.accelerations[drop:]
-            self.first = start
+
+_FOLLOWING = frozenset({int(State.IDLE), int(State.STREAMING)})   # states that keep a stream
 
 
 def _x64(method):
@@ -396,12 +390,12 @@ class MachineSimulator:
     def _admit(self, driver: int | str, msg_type: MsgType) -> int:
         """The driver index, if its state and faults allow the command (as device_side.admit)."""
         index = self.driver_index(driver)
-        faults = self.faults_of(index)
-        if faults:
-            raise ValueError(f"driver {self.machine.actuator_names[index]}: faults latched ({faults!r})")
-        state = self.state_of(index)
-        if state not in ALLOWED_STATES[msg_type]:
-            raise ValueError(f"driver {self.machine.actuator_names[index]}: {msg_type.name} not allowed in {state.name}")
+        firmware = self._host_state().firmware
+        if firmware.faults[index]:
+            raise ValueError(f"driver {self.machine.actuator_names[index]}: faults latched ({self.faults_of(index)!r})")
+        if int(firmware.mode[index]) not in ALLOWED_STATES[msg_type]:   # plain ints: enum calls cost 0.1 ms
+            raise ValueError(f"driver {self.machine.actuator_names[index]}: {msg_type.name} not allowed in"
+                             f" {self.state_of(index).name}")
         return index
 
     def _ticks(self, duration_s: float) -> int:
@@ -478,9 +472,8 @@ class MachineSimulator:
         return count
 
     def _empty_window(self) -> fw.StreamWindow:
-        size, n = self._window, self.n_drivers
-        return fw.StreamWindow(np.zeros((size, n)), np.zeros((size, n)), np.zeros((size, n)),
-                               *(np.zeros(n) for _ in range(5)), np.ones(n))
+        n = self.n_drivers
+        return fw.StreamWindow(np.zeros((self._window, n, 3)), *(np.zeros(n) for _ in range(5)), np.ones(n))
 
     def _stream_window(self) -> np.ndarray:
         """Each driver's samples reachable from now, written into the packed window vector."""
@@ -489,8 +482,7 @@ class MachineSimulator:
         for k, stream in enumerate(self._streams):
             if stream is None:
                 continue
-            window.valid[k], window.final[k], window.first_t[k] = stream.fill(
-                self.time_us, window.positions[:, k], window.velocities[:, k], window.accelerations[:, k])
+            window.valid[k], window.final[k], window.first_t[k] = stream.fill(self.time_us, window.samples[:, k])
             window.present[k] = 1.0
             window.step[k] = self.options.period_us / stream.interval_us
             window.interval[k] = stream.interval_us * 1e-6
@@ -500,12 +492,13 @@ class MachineSimulator:
         """Forget streams the firmware has finished or dropped."""
         if not any(self._streams):
             return
-        modes = self._modes()
+        modes = self._modes().astype(int).tolist()
+        now = self.time_us
         for k, stream in enumerate(self._streams):
             if stream is None:
                 continue
-            finished = stream.ended and self.time_us > stream.final_time_us()
-            if finished or modes[k] not in (State.IDLE, State.STREAMING):
+            finished = stream.ended and now > stream.final_time_us()
+            if finished or modes[k] not in _FOLLOWING:
                 self._streams[k] = None
 
     def _telemetry(self, table: np.ndarray) -> Telemetry:
