@@ -13,6 +13,8 @@ COMMANDS = {
     "echo": ("motion_control.echo", "main", "print a topic's messages as YAML (ros2 topic echo)"),
     "bag-info": ("motion_control.bag_info", "main", "describe a recording (ros2 bag info)"),
     "bag-recover": ("recording.recover", "main", "rescue the data of a recording cut short (SIGKILL)"),
+    "characterise": ("model_fitting.characterise", "main",
+                     "run, record and fit a characterisation routine (motor, chirp, rl)"),
     "models": ("machine_models.cli", "main_models",
                "plot the machine models; print model-derived trapezoid limits"),
 }
