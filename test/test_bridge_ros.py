@@ -156,6 +156,26 @@ def test_the_characterisation_services_measure_the_winding_and_drive_current(mac
         wait_ready(ros, {"a", "b"})                                       # position control again
 
 
+def test_a_job_that_would_start_with_a_step_is_a_fault_reported_with_the_job(machine_graph):
+    with RosNode(machine_graph) as ros:
+        reports = []
+        ros.node.create_subscription(DiagnosticStatus, "/motors/faults", reports.append, qos.STATUS)
+        publisher = ros.node.create_publisher(SetpointChunk, "/planner/setpoints", qos.SETPOINTS)
+        wait_ready(ros, {"a", "b"})
+        ros.spin_until(lambda: publisher.get_subscription_count() >= 2, "both bridges subscribed")
+        messages, _ = move_chunks(ros, "step-job")
+        messages[0].positions = [p + 5.0 for p in messages[0].positions]      # 5 rad from where the motors are
+        publisher.publish(messages[0])
+        ros.spin_until(lambda: {r.name for r in reports if r.level == DiagnosticStatus.ERROR} == {"a", "b"},
+                       "both faults")
+        for report in (r for r in reports if r.level == DiagnosticStatus.ERROR):
+            values = {item.key: item.value for item in report.values}
+            assert values["job_id"] == "step-job" and values["kind"] == "fault"
+            assert "starts at" in report.message and "step" in report.message
+        ros.spin_until(lambda: {r.name for r in reports if r.level == DiagnosticStatus.OK} == {"a", "b"},
+                       "both ready again")
+
+
 def test_a_bridge_refuses_a_motor_the_machine_does_not_have():
     completed = run_module(BRIDGE, ["--ros-args", "-p", "motor:=q"], fresh_domain_id())
     assert completed.returncode == 2
