@@ -193,12 +193,12 @@ def run_chunk(statics: Statics, layouts: Layouts, state_vector, constants_vector
     chunk_noise = jax.lax.dynamic_slice_in_dim(noise, first_tick, statics.chunk_ticks)
 
     def body(tick, carry):
-        sim, table = carry
+        vector, table = carry
+        sim = packing.unpack(layouts.state, vector)
         sim, telemetry, truth = position_tick(constants, config, window, contact, statics, tick, sim, chunk_noise[tick])
-        return sim, table.at[tick].set(jnp.concatenate([telemetry.ravel(), truth]))
+        return packing.pack(sim, jnp), table.at[tick].set(jnp.concatenate([telemetry.ravel(), truth]))
 
-    state, rows = jax.lax.fori_loop(0, n_ticks, body, (state, rows))
-    return packing.pack(state, jnp), rows
+    return jax.lax.fori_loop(0, n_ticks, body, (state_vector, rows))
 
 
 @functools.lru_cache(maxsize=None)
