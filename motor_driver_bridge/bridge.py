@@ -150,9 +150,8 @@ class DriverBridge:
 
     # ---- polling -------------------------------------------------------------------------
 
-    def poll(self, clock_offset_s: float = 0.0) -> list[Telemetry]:
-        """Connect, set up, follow the link's events; the telemetry batches that arrived.
-        clock_offset_s: schedule clock minus host clock, now."""
+    def poll(self) -> list[Telemetry]:
+        """Connect, set up, follow the link's events; the telemetry batches that arrived."""
         now = self.clock()
         if self.state == READY and now - self._ready_since > BACKOFF_RESET_S:
             self._failures = 0
@@ -420,9 +419,9 @@ class DriverBridge:
     # ---- characterisation ----------------------------------------------------------------
 
     def command_current(self, iq_a: float, duration_s: float) -> Future:
-        """Direct current iq_a for duration_s (a further command replaces it); then the driver is
-        disabled (the motor coasts) and set up again reconnect_period_s later. Only while no job
-        streams. The Future gives the driver's ACK."""
+        """Direct current iq_a for duration_s (a further command replaces it), then 0 A (the
+        motor coasts); reconnect_period_s later the driver is disabled and set up again. Only
+        while no job streams. The Future gives the driver's ACK."""
         if self.state != CHARACTERISING or self._measurement is not None:
             self._require_idle("direct current")
         future = self.link.command_current(iq_a, duration_s)
@@ -468,8 +467,9 @@ class DriverBridge:
             self._measurement = None
             self._retry_at = now + self.settings.reconnect_period_s
         elif self._current_until is not None and now >= self._current_until:
+            # the driver ends the command by itself (0 A); the set-up's DISABLE comes a while
+            # later, so that no late start of the command on the driver's side is cut short
             self._current_until = None
-            self._send_quietly(self.link.disable)
             self._retry_at = now + self.settings.reconnect_period_s
 
     def fail_job(self, job_id: str, reason: str) -> None:

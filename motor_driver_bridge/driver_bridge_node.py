@@ -11,7 +11,7 @@ is halted). Publishes /motors/<motor>/state (MotorState, every telemetry sample,
 kt * cur_q), /motors/faults (diagnostic_msgs/DiagnosticStatus: ERROR = a fault and the job it
 hit, OK = ready again) and /diagnostics (link quality, the clock mapping of the last stream).
 Services, for characterisation while no job streams: /motors/<motor>/command_current
-(CommandCurrent: iq for a time, then the driver is disabled and set up again) and
+(CommandCurrent: iq for a time, then 0 A; then the driver is disabled and set up again) and
 /motors/<motor>/measure_rl (MeasureMotor: the driver's R/L self-measurement of both phases).
 """
 from __future__ import annotations
@@ -166,7 +166,7 @@ class DriverBridgeNode(Node):
 
     def _on_command_current(self, request, response):
         try:
-            ack = self.bridge.command_current(request.iq_a, request.duration_s).result(COMMAND_WAIT_S)
+            self.bridge.command_current(request.iq_a, request.duration_s).result(COMMAND_WAIT_S)
         except (LinkError, TimeoutError, ValueError) as error:
             response.accepted, response.message = False, str(error)
             return response
@@ -195,7 +195,7 @@ class DriverBridgeNode(Node):
 
     def _poll(self) -> None:
         offset = self._clock_offset_s()
-        self.samples += [batch.samples for batch in self.bridge.poll(offset)]
+        self.samples += [batch.samples for batch in self.bridge.poll()]
         now = time.monotonic()
         if self.samples and now - self.last_state_s >= self.values["state_period_s"]:
             self.last_state_s = now

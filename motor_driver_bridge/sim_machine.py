@@ -19,6 +19,7 @@ from __future__ import annotations
 import errno
 import os
 import select
+import termios
 import threading
 import time
 from dataclasses import dataclass
@@ -89,6 +90,8 @@ class SimMachine:
             for driver in self.drivers:
                 driver.output.clear()
                 driver.boot()
+            for pair in self.ports.values():
+                termios.tcflush(pair.master_fd, termios.TCOFLUSH)   # nor is anything sent before
             self._boot_time = time.monotonic()
             self._held = set(self.hold_until_enabled)
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import select
+import termios
 import threading
 import time
 import tty
@@ -105,6 +106,7 @@ class PtyProxy:
         self.unplugged_at: float | None = None
         self._device = os.open(device_path, os.O_RDWR | os.O_NOCTTY)
         tty.setraw(self._device)
+        termios.tcflush(self._device, termios.TCIFLUSH)   # what the driver sent before is not ours
         self._host: PtyPair | None = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
