@@ -180,7 +180,7 @@ class SimulatedDriver:
             persisting |= Fault.OVER_VOLTAGE
         self.sim.clear_faults(self.index)
         if persisting:
-            latch_faults(self.sim, self.index, persisting)
+            self.sim.inject_faults(self.index, persisting)
             return Result.FAULT_ACTIVE, 0
         return Result.OK, 0
 
@@ -279,7 +279,7 @@ class SimulatedDriver:
 
     def _check_burst(self, now_us: int) -> None:
         if self._burst.update(self.endpoint.rejected, now_us) and not self.faults & Fault.CRC_BURST:
-            latch_faults(self.sim, self.index, Fault.CRC_BURST)
+            self.sim.inject_faults(self.index, Fault.CRC_BURST)
 
     def _report(self, now_us: int, reason: StatusReason | None = None) -> None:
         """STATUS on a state change, a newly latched fault, a stream's end."""
@@ -295,11 +295,3 @@ class SimulatedDriver:
         self.output += self.endpoint.send(Status(
             now_us, state, reason, faults, self.stream.next_sample, self.stream.fill,
             self.endpoint.rejected & 0xFFFF, self.supply_v))
-
-
-def latch_faults(sim, index: int, bits: int) -> None:
-    """Latch fault bits in the simulated firmware, which reacts on its next tick (hold, then
-    disable, for communication faults). MachineSimulator has no public call for a fault found
-    outside its loops (here: CRC_BURST from the frame decoder), so this sets its state."""
-    latched = int(sim.faults_of(index))
-    sim._edit(index, faults=latched | int(bits))
