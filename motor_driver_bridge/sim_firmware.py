@@ -20,7 +20,7 @@ from motor_driver_bridge.protocol import (
     SetTelemetry, State, Status, StatusReason, Telemetry, Version)
 from motor_driver_bridge.sim_measure import Measurement
 
-SETPOINT_CAPACITY = 1024      # samples: one second at 1 kHz
+SETPOINT_CAPACITY = 2048      # samples: two seconds at 1 kHz, room for a 1 s lead and the simulator's lag
 OVER_CURRENT_RATIO = 1.25     # trip above 1.25 x current_limit_a (spec section 9.3)
 ENCODER_COUNTS = 16384
 FIRMWARE = (0, 1, 0)

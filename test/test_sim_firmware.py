@@ -16,6 +16,7 @@ from motor_driver_bridge.protocol import (
     DRIVER_TO_HOST, HEADER, PROTOCOL_MAJOR, Ack, ClearFaults, Configure, CurrentCommand, Enable, Fault, GetVersion,
     Halt, Heartbeat, MeasureRL, MessageDecoder, Result, SetpointBlock, SetTelemetry, State, Status, StatusReason,
     Telemetry, Version, to_wire)
+from motor_driver_bridge.sim_firmware import SETPOINT_CAPACITY
 from motor_driver_bridge.sim_machine import SimMachine, enable_compile_cache
 
 MACHINE = load_machine("corexy_printer")
@@ -82,7 +83,7 @@ def test_the_handshake_answers_ack_then_version(rig):
     ack, version = host.send(GetVersion())
     assert isinstance(ack, Ack) and ack.result == Result.OK and ack.faults & Fault.NOT_CONFIGURED
     assert isinstance(version, Version) and version.protocol_major == PROTOCOL_MAJOR
-    assert version.max_frame == 1024 and version.setpoint_capacity == 1024 and version.encoder_counts == 16384
+    assert version.max_frame == 1024 and version.setpoint_capacity == SETPOINT_CAPACITY and version.encoder_counts == 16384
 
 
 def test_commands_are_checked_before_they_run(rig):
