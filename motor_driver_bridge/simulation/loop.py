@@ -110,8 +110,12 @@ def current_tick(constants: LoopConstants, config: fw.FirmwareConfig, plan: fw.T
     late_cos, late_sin = small_angle_cos_sin(plant_c.motors.pole_pairs * (state.speed - start.speed) * plant_c.dt)
     turn_cos = start.turn_cos * late_cos - start.turn_sin * late_sin
     turn_sin = start.turn_sin * late_cos + start.turn_cos * late_sin
+    voltage_d, voltage_q, integral_d, integral_q, true_d, true_q, turn_cos, turn_sin = materialised(
+        constants.identity, voltage_d, voltage_q, integral_d, integral_q, true_d, true_q, turn_cos, turn_sin)
     winding = pl.electrical_step(plant_c, state.current_d, state.current_q, true_d, true_q, state.speed,
                                  turn_cos, turn_sin, bridges_on)
+    kept = len(winding) if statics.energy_ledger else 3     # the energies are dead without the ledger
+    winding = pl.WindingStep(*materialised(constants.identity, *winding[:kept]), *winding[kept:])
     torque = plant_c.motors.kt_nm_per_a * winding.mean_q
     position, velocity, angle, speed, rotor_loss, axis_loss = pl.mechanical_step(plant_c, state, torque,
                                                                                  statics.with_detent)
