@@ -179,9 +179,11 @@ class BagRecorder(Node):
         self.recording[topic] = self.create_subscription(msg_class, topic, callback, qos, raw=True)
         self.recording_qos[topic] = qos
 
-    def _on_message(self, topic: str, data: bytes, info: dict) -> None:
-        timestamp = info.get("received_timestamp") or self._now_ns()
-        self.writer.write(topic, data, timestamp)
+    def _on_message(self, topic: str, data: bytes) -> None:
+        # Stamped with the node clock on arrival, as rosbag2's recorder does. (The middleware's
+        # receive time would need a MessageInfo callback, which rclpy 7.1.5's EventsExecutor,
+        # the one motion_control.ros.spin uses, fails on with a SystemError.)
+        self.writer.write(topic, data, self._now_ns())
 
     def report(self) -> None:
         """Once a second: flush the bag to disk and publish what was written."""

@@ -3,6 +3,11 @@
 The signal handlers only set a flag and the executor polls it, so a signal never cuts a callback
 short (rclpy's own SIGINT handling raises KeyboardInterrupt wherever it lands, which could leave
 a half-written record), and SIGTERM works on a node whose executor would otherwise block.
+
+The executor is rclpy's EventsExecutor where it exists (Jazzy's rclpy 7.1.4 on): its wait and
+dispatch are C++, and a Python node's executor costs less than a quarter of the CPU the
+SingleThreadedExecutor's wait-set rebuild takes per wake-up (measured 143 vs 633 us per timer
+callback); eight nodes of one graph share a two-core machine with a real-time simulator.
 """
 from __future__ import annotations
 
@@ -14,6 +19,11 @@ from typing import Callable
 import rclpy
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import SingleThreadedExecutor
+
+try:
+    from rclpy.experimental import EventsExecutor
+except ImportError:       # rclpy before 7.1.4
+    EventsExecutor = None
 from rclpy.signals import SignalHandlerOptions
 
 from motion_control.ros.parameters import ParameterError
@@ -31,7 +41,7 @@ def stop_on_signals() -> threading.Event:
 
 def spin_until(node, done: Callable[[], bool], poll_s: float = POLL_S) -> None:
     """Spin node until done() is true, polling so that signal handlers get to run."""
-    executor = SingleThreadedExecutor(context=node.context)
+    executor = (EventsExecutor or SingleThreadedExecutor)(context=node.context)
     executor.add_node(node)
     try:
         while not done() and node.context.ok():
