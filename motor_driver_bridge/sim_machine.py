@@ -5,8 +5,11 @@ bridge opens exactly as it would open a serial port.
 The loop thread keeps the simulator in step with the wall clock: it serves the ptys while it
 waits, and advances the simulator by one chunk of position ticks whenever the driver clock
 (microseconds since the machine booted) has passed the end of the next chunk. So the physics
-runs at most one chunk behind the clock the drivers stamp their frames with, and every command
-acts at the simulator's present time. step() runs the same ticks synchronously, as fast as the
+runs one chunk behind the clock the drivers stamp their frames with, and every command acts at
+the simulator's present time. When the computer is too busy for that (the simulator is a
+process among many; a real driver is not), the physics falls behind; it then advances by what
+it lags, up to CATCH_UP_TICKS at once, which costs far less per tick than chunk after chunk,
+so a stall is made good within a few chunks instead of piling up. step() runs the same ticks synchronously, as fast as the
 simulator goes, for tests that drive the firmware without a clock of their own.
 
 hold_until_enabled names drivers whose first ENABLE starts the physics: until then the machine
@@ -36,6 +39,7 @@ DEFAULT_COMPILE_CACHE = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path
 HELD_POLL_S = 0.01           # how often a still machine looks for its drivers' first ENABLE
 MAX_PENDING_BYTES = 1 << 18   # per port, some 3 s of telemetry: beyond this (nobody reads) new frames are dropped
 READ_SIZE = 4096
+CATCH_UP_TICKS = 100         # the most position ticks one advance makes good when behind
 
 
 def enable_compile_cache(directory: str = DEFAULT_COMPILE_CACHE) -> None:
@@ -50,6 +54,7 @@ def enable_compile_cache(directory: str = DEFAULT_COMPILE_CACHE) -> None:
 class LoopStats:
     chunks: int = 0
     busy_s: float = 0.0          # wall time spent advancing the simulator
+    lag_us: int = 0              # how far the simulator was behind the driver clock after the latest advance
     max_lag_us: int = 0          # furthest the simulator fell behind the driver clock
     max_advance_s: float = 0.0   # the longest single advance
     dropped_bytes: int = 0       # driver output nobody read (port not open on the host side)
@@ -140,13 +145,15 @@ class SimMachine:
                 self.sim.tick = self.driver_time_us() // self.sim.options.period_us
         return not self._held
 
-    def _next_ticks(self) -> int:
-        """A chunk as long as every driver allows, ending at no driver's unsafe time."""
+    def _next_ticks(self, behind_ticks: int = 0) -> int:
+        """A chunk as long as every driver allows, ending at no driver's unsafe time; when the
+        physics lags by behind_ticks, up to that many (CATCH_UP_TICKS at most)."""
         wanted = [w for w in (d.ticks_wanted() for d in self.drivers) if w is not None]
-        longest = min([self.sim.options.chunk_ticks, *wanted])
+        most = max(self.sim.options.chunk_ticks, min(behind_ticks, CATCH_UP_TICKS))
+        longest = min([most, *wanted])
         unsafe = {u for u in (d.unsafe_chunk_end_us() for d in self.drivers) if u is not None}
         period, now = self.sim.options.period_us, self.sim.time_us
-        for ticks in [*range(longest, 0, -1), *range(longest + 1, self.sim.options.chunk_ticks + 1)]:
+        for ticks in [*range(longest, 0, -1), *range(longest + 1, most + 1)]:
             if now + ticks * period not in unsafe:
                 return ticks
         return longest
@@ -190,12 +197,13 @@ class SimMachine:
                 now = self.driver_time_us()
                 if running and now >= chunk_end and not self._stop.is_set():
                     started = time.monotonic()
-                    self._advance(self._next_ticks(), now)
+                    self._advance(self._next_ticks((now - self.sim.time_us) // period_us), now)
                     took = time.monotonic() - started
                     self.stats.chunks += 1
                     self.stats.busy_s += took
                     self.stats.max_advance_s = max(self.stats.max_advance_s, took)
-                    self.stats.max_lag_us = max(self.stats.max_lag_us, now - self.sim.time_us)
+                    self.stats.lag_us = max(0, now - self.sim.time_us)
+                    self.stats.max_lag_us = max(self.stats.max_lag_us, self.stats.lag_us)
                 self._flush_all()
 
     def _serve(self, wait_s: float) -> None:

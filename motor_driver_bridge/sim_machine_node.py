@@ -7,17 +7,23 @@ ports.yaml (what a bridge in sim mode reads), and logged. Publishes /diagnostics
 """
 from __future__ import annotations
 
-from rclpy.node import Node
+import os
 
-from machine_models.config import load_machine
-from motion_control.ros.diagnostics import OK, WARN, DiagnosticsPublisher
-from motion_control.ros.parameters import ParamSpec, above, at_least, declare, non_empty
-from motion_control.ros.spin import run
-from motor_driver_bridge.driver_config import machine_problem
-from motor_driver_bridge.protocol import State
-from motor_driver_bridge.sim_firmware import SETPOINT_CAPACITY
-from motor_driver_bridge.sim_machine import DEFAULT_COMPILE_CACHE, SimMachine, enable_compile_cache
-from motor_driver_bridge.sim_ports import DEFAULT_PORT_DIR, clear_port_dir
+# Before JAX loads: the simulator's kernels are a few lanes wide, so XLA's intra-op threads only
+# add work, and on a busy two-core machine they wait for each other (benchmarks/bench_simulator.py
+# unpinned: 6.0x real time per CPU second with them, 8.6-10.6x without).
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+
+from rclpy.node import Node  # noqa: E402
+
+from machine_models.config import load_machine, machine_problem  # noqa: E402
+from motion_control.ros.diagnostics import OK, WARN, DiagnosticsPublisher  # noqa: E402
+from motion_control.ros.parameters import ParamSpec, above, at_least, declare, non_empty  # noqa: E402
+from motion_control.ros.spin import run  # noqa: E402
+from motor_driver_bridge.protocol import State  # noqa: E402
+from motor_driver_bridge.sim_firmware import SETPOINT_CAPACITY  # noqa: E402
+from motor_driver_bridge.sim_machine import DEFAULT_COMPILE_CACHE, SimMachine, enable_compile_cache  # noqa: E402
+from motor_driver_bridge.sim_ports import DEFAULT_PORT_DIR, clear_port_dir  # noqa: E402
 
 LAG_WARNING_US = 50_000   # the physics this far behind the driver clock: real time is not kept
 
@@ -75,14 +81,14 @@ class SimMachineNode(Node):
             stats = self.rig.stats
             values = {"sim_time_s": self.rig.sim.time_us * 1e-6, "chunks": stats.chunks,
                       "busy_fraction": stats.busy_s / max(self.rig.sim.time_us * 1e-6, 1e-9),
-                      "max_lag_ms": stats.max_lag_us / 1e3, "max_advance_ms": stats.max_advance_s * 1e3,
+                      "lag_ms": stats.lag_us / 1e3, "max_lag_ms": stats.max_lag_us / 1e3, "max_advance_ms": stats.max_advance_s * 1e3,
                       "dropped_bytes": stats.dropped_bytes}
             for driver in self.rig.drivers:
                 values[f"{driver.name}.state"] = State(driver.state).name
                 values[f"{driver.name}.faults"] = int(driver.faults)
                 values[f"{driver.name}.bad_frames"] = driver.endpoint.rejected
                 values[f"{driver.name}.port"] = self.rig.ports[driver.name].path
-        late = stats.max_lag_us > LAG_WARNING_US
+        late = stats.lag_us > LAG_WARNING_US
         self.diagnostics.publish(WARN if late else OK, "behind real time" if late else "running", values)
 
     def close(self) -> None:
