@@ -27,13 +27,13 @@ from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
-from machine_models.config import load_machine
+from machine_models.config import load_machine, machine_problem
 from motion_control.ros import qos
 from motion_control.ros.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from motion_control.ros.parameters import ParamSpec, above, at_least, declare, non_empty, one_of, within
 from motion_control.ros.spin import run
 from motor_driver_bridge.bridge import FAULTED, READY, BridgeSettings, Chunk, DriverBridge
-from motor_driver_bridge.driver_config import DriverTuning, configure_for, machine_problem
+from motor_driver_bridge.driver_config import DriverTuning, configure_for
 from motor_driver_bridge.link import LinkSettings
 from motor_driver_bridge.link import LinkError
 from motor_driver_bridge.protocol import MAX_TELEMETRY, MeasureStatus, Phase
@@ -69,7 +69,8 @@ SPECS = [
               within(0.0, 65.0), True),
     ParamSpec("heartbeat_interval_s", 0.05, "heartbeat period, s (at most a quarter of the watchdog)",
               above(0.0), True),
-    ParamSpec("retransmit_timeout_s", 0.03, "retransmit an unacknowledged frame after this long, s", above(0.0), True),
+    ParamSpec("retransmit_timeout_s", 0.03, "least retransmit timeout (it follows the measured round trips), s",
+              above(0.0), True),
     ParamSpec("link_timeout_s", 0.5, "no frame from the driver this long: link lost, s", above(0.0), True),
     ParamSpec("reconnect_period_s", 0.5, "retry period after a fault or a lost port, s", above(0.0), True),
     ParamSpec("state_period_s", 0.02, "MotorState and JointState publishing period, s", above(0.0), True),

@@ -58,7 +58,8 @@ class VersionMismatch(LinkError):
 
 @dataclass(frozen=True)
 class LinkSettings:
-    retransmit_timeout_s: float = 0.05
+    retransmit_timeout_s: float = 0.05  # the least retransmit timeout (RetransmitTimer)
+    retransmit_max_s: float = 0.4       # the most
     heartbeat_interval_s: float = 0.1
     link_timeout_s: float = 0.5       # no valid frame for this long: LINK_LOST
     command_timeout_s: float = 1.0    # a command not acknowledged by then fails
@@ -136,6 +137,33 @@ class ClockSync:
         return min(self._samples)[1]
 
 
+class RetransmitTimer:
+    """The retransmit timeout from the measured round trips, as TCP's (RFC 6298): smoothed RTT
+    plus four deviations, within [least, most]. A fixed timeout would resend every frame whose
+    ACK a busy host or driver delays past it, and the duplicates load both ends further just
+    when they are behind. Unlike TCP's, it does not double per attempt: a serial line has no
+    congestion to back off from, and a setpoint block must get through before it is due."""
+
+    def __init__(self, least_s: float, most_s: float):
+        self.least_s, self.most_s = least_s, max(least_s, most_s)
+        self.smoothed_s: float | None = None
+        self.deviation_s = 0.0
+
+    def add(self, rtt_s: float) -> None:
+        """A round trip of a frame sent once (Karn: a retransmitted frame's ACK is ambiguous)."""
+        if self.smoothed_s is None:
+            self.smoothed_s, self.deviation_s = rtt_s, rtt_s / 2
+            return
+        self.deviation_s = 0.75 * self.deviation_s + 0.25 * abs(self.smoothed_s - rtt_s)
+        self.smoothed_s = 0.875 * self.smoothed_s + 0.125 * rtt_s
+
+    def timeout_s(self) -> float:
+        """How long after its latest sending an unacknowledged frame is sent again."""
+        if self.smoothed_s is None:
+            return self.least_s
+        return min(max(self.smoothed_s + 4 * self.deviation_s, self.least_s), self.most_s)
+
+
 @dataclass
 class _Pending:
     """A sequenced frame awaiting its ACK (or, for kind 'version', its VERSION reply)."""
@@ -173,6 +201,7 @@ class Link:
         self._stats = LinkStats(rejected=self._decoder.errors)
         self._sync = ClockSync()
         self._synced = threading.Event()
+        self._retransmit = RetransmitTimer(settings.retransmit_timeout_s, settings.retransmit_max_s)
         self._seq = 1
         self._pending: dict[int, _Pending] = {}    # insertion order is seq order
         self._commands: deque[_Pending] = deque()  # waiting for the sequence window
@@ -494,6 +523,7 @@ class Link:
         else:
             if entry.attempts == 1:
                 self._stats.add_latency(now - entry.first_sent)
+                self._retransmit.add(now - entry.first_sent)
                 self._sync.add(entry.first_sent, now, ack.driver_time_us)
                 self._synced.set()
             self._settle(entry, ack, now)
@@ -613,7 +643,7 @@ class Link:
                 continue   # settled by a fault handled earlier in this pass
             if now >= entry.deadline:
                 self._expire(entry, now)
-            elif entry.retransmit and now - entry.last_sent >= self.settings.retransmit_timeout_s:
+            elif entry.retransmit and now - entry.last_sent >= self._retransmit.timeout_s():
                 self._transmit(entry, now)
         for seq, entry in list(self._measurements.items()):
             if now >= entry.deadline:

@@ -20,7 +20,7 @@ from motor_driver_bridge.device_side import (
     DeviceEndpoint, SetpointStream, admit, open_pty, write_all)
 from motor_driver_bridge.link import (
     DRIVER_FAULT, LINK_LOST, LINK_UP, SETPOINT_FAULT, STATUS, CommandFailed, Link, LinkError,
-    LinkSettings)
+    LinkSettings, RetransmitTimer)
 from motor_driver_bridge.protocol import (
     PROTOCOL_MAJOR, PROTOCOL_MINOR, SEQ_WINDOW, TELEMETRY_DTYPE, Configure, Disable, Enable, Fault,
     GetVersion, Halt, HeaderFlag, MeasureResult, MeasureRL, MeasureStatus, Result,
@@ -422,3 +422,18 @@ def test_unacknowledged_frames_hold_the_sequence_window(rig):
     responder.lose_incoming = never
     assert all(f.result(WAIT).result in (Result.OK, Result.DUPLICATE) for f in futures)
     assert responder.executed["SetTelemetry"] == SEQ_WINDOW + 8
+
+
+def test_the_retransmit_timeout_follows_the_round_trips():
+    timer = RetransmitTimer(least_s=0.03, most_s=0.4)
+    assert timer.timeout_s() == 0.03                       # nothing measured yet: the least
+    for _ in range(50):
+        timer.add(0.005)
+    assert timer.timeout_s() == 0.03                       # a fast link stays at the least
+    for rtt in [0.08, 0.12] * 25:
+        timer.add(rtt)
+    busy = timer.timeout_s()
+    assert 0.1 < busy < 0.4                                # a slow, jittery one waits longer
+    for _ in range(50):
+        timer.add(1.0)
+    assert timer.timeout_s() == 0.4                        # up to the most
