@@ -123,6 +123,15 @@ def load_machine(name_or_path: str) -> MachineConfig:
     return machine_from_parameters(read_parameters_file(path), source=path)
 
 
+def machine_problem(name_or_path: str) -> str | None:
+    """Why a `machine` parameter cannot be used (the loader's reason), None when it loads."""
+    try:
+        load_machine(name_or_path)
+    except (ConfigError, OSError) as error:
+        return f"machine: {error}"
+    return None
+
+
 def machine_from_yaml(text: str, source: str = "<text>") -> MachineConfig:
     """A machine from the text of its YAML file, e.g. the copy a recording holds."""
     return machine_from_parameters(parameters_from_yaml(text, source), source=source)

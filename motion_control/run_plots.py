@@ -10,21 +10,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from motion_control.run_summary import SetpointSeries, axis_states  # noqa: E402
+from motion_planner.plan import save_speed_plot  # noqa: E402
 
 
 def plot_speed(series: SetpointSeries, machine, path: str) -> str:
     _, axis_velocity, _ = axis_states(series, machine)
     speed = np.linalg.norm(axis_velocity[:, :3], axis=1)
-    figure, axes = plt.subplots(figsize=(10, 4))
-    axes.plot(series.time_s, speed * 1e3, linewidth=0.8)
-    axes.set_xlabel("time (s)")
-    axes.set_ylabel("speed along the path (mm/s)")
-    axes.set_title(f"{machine.name}: tool speed")
-    axes.grid(alpha=0.3)
-    figure.tight_layout()
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
-    return path
+    return save_speed_plot(path, series.time_s, speed, f"{machine.name}: tool speed")
 
 
 def plot_actuators(series: SetpointSeries, path: str) -> str:

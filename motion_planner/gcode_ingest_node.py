@@ -20,7 +20,7 @@ from motion_control_msgs.srv import LoadJob
 from nav_msgs.msg import Path
 from rclpy.node import Node
 
-from machine_models.config import ConfigError, load_machine
+from machine_models.config import load_machine, machine_problem
 from motion_control.ros import qos
 from motion_control.ros.diagnostics import ERROR, OK, DiagnosticsPublisher
 from motion_control.ros.parameters import ParamSpec, above, at_least, declare, one_of, within
@@ -47,18 +47,10 @@ SPECS = [
 ]
 
 
-def _machine_reason(values: dict) -> str | None:
-    try:
-        load_machine(values["machine"])
-    except (ConfigError, OSError) as error:
-        return f"machine: {error}"
-    return None
-
-
 class GcodeIngestNode(Node):
     def __init__(self):
         super().__init__("gcode_ingest")
-        self.values = declare(self, SPECS, extra_check=_machine_reason)
+        self.values = declare(self, SPECS, extra_check=lambda values: machine_problem(values["machine"]))
         self.machine = load_machine(self.values["machine"])
         self.trajectory_publisher = self.create_publisher(TargetTrajectory, "/job/trajectory", qos.TRAJECTORY)
         self.status_publisher = self.create_publisher(JobStatus, "/job/status", qos.LATCHED)

@@ -143,15 +143,21 @@ def speed_polyline(blocks: Blocks) -> tuple[np.ndarray, np.ndarray]:
 
 
 def plot_speed(path: str, machine: MachineConfig, blocks: Blocks) -> str:
+    times, speeds = speed_polyline(blocks)
+    title = f"{machine.name}: trapezoid plan, {len(blocks)} moves, {times[-1] if len(times) else 0:.1f} s"
+    return save_speed_plot(path, times, speeds, title)
+
+
+def save_speed_plot(path: str, time_s: np.ndarray, speed_m_s: np.ndarray, title: str) -> str:
+    """Tool speed (mm/s) over time as a PNG at path."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    times, speeds = speed_polyline(blocks)
     figure, axes = plt.subplots(figsize=(12, 4))
-    axes.plot(times, speeds * 1e3, linewidth=0.6)
+    axes.plot(time_s, speed_m_s * 1e3, linewidth=0.6)
     axes.set_xlabel("time (s)")
     axes.set_ylabel("tool speed (mm/s)")
-    axes.set_title(f"{machine.name}: trapezoid plan, {len(blocks)} moves, {times[-1] if len(times) else 0:.1f} s")
+    axes.set_title(title)
     axes.grid(alpha=0.3)
     figure.tight_layout()
     figure.savefig(path, dpi=120)

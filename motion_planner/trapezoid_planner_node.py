@@ -13,7 +13,7 @@ from motion_control_msgs.msg import JobStatus, ModelParams, PlannerStatus, Setpo
 from rclpy.duration import Duration
 from rclpy.node import Node
 
-from machine_models.config import ConfigError, load_machine
+from machine_models.config import load_machine, machine_problem
 from motion_control.ros import qos
 from motion_control.ros.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from motion_control.ros.model_messages import nominal_model_message
@@ -34,10 +34,9 @@ SPECS = [
 
 
 def _check(values: dict) -> str | None:
-    try:
-        load_machine(values["machine"])
-    except (ConfigError, OSError) as error:
-        return f"machine: {error}"
+    problem = machine_problem(values["machine"])
+    if problem:
+        return problem
     if values["chunk_duration_s"] < values["sample_interval_s"]:
         return "chunk_duration_s: must be at least one sample_interval_s"
     if values["lead_s"] < 2 * values["chunk_duration_s"]:

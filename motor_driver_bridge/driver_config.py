@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from machine_models.config import ConfigError, MachineConfig, load_machine
+from machine_models.config import MachineConfig
 from machine_models.motor import current_loop_gains
 from motor_driver_bridge.protocol import Configure, LoopMode
 
@@ -30,15 +30,6 @@ class DriverTuning:
     telemetry_batch: int = 10
     watchdog_timeout_ms: int = 250
     hold_time_ms: int = 500
-
-
-def machine_problem(name_or_path: str) -> str | None:
-    """Why a machine parameter cannot be used (the loader's reason), None when it loads."""
-    try:
-        load_machine(name_or_path)
-    except (ConfigError, OSError) as error:
-        return f"machine: {error}"
-    return None
 
 
 def actuator_inertia(machine: MachineConfig) -> np.ndarray:

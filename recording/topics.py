@@ -22,6 +22,7 @@ DEFAULT_TOPICS = (
     "/diagnostics",
     "/joint_states",
     "/motors/*/state",
+    "/motors/faults",
 )
 
 
