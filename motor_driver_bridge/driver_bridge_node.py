@@ -73,7 +73,10 @@ SPECS = [
               above(0.0), True),
     ParamSpec("link_timeout_s", 0.5, "no frame from the driver this long: link lost, s", above(0.0), True),
     ParamSpec("reconnect_period_s", 0.5, "retry period after a fault or a lost port, s", above(0.0), True),
-    ParamSpec("state_period_s", 0.02, "MotorState and JointState publishing period, s", above(0.0), True),
+    ParamSpec("state_period_s", 0.02, "MotorState publishing period (each message a batch of every sample since "
+              "the last), s", above(0.0), True),
+    ParamSpec("joint_state_period_s", 0.01, "least period of JointState (the latest sample) on /joint_states, s",
+              above(0.0), True),
     ParamSpec("diagnostics_period_s", 1.0, "diagnostics period, s", above(0.0)),
 ]
 
@@ -114,6 +117,7 @@ class DriverBridgeNode(Node):
         self.samples: list[np.ndarray] = []
         self.sequence = 0
         self.last_state_s = 0.0
+        self.last_joint_s = 0.0
         self.last_diagnostics_s = 0.0
         self.reported_state = ""
         self.create_timer(POLL_S, self._poll)
@@ -196,8 +200,12 @@ class DriverBridgeNode(Node):
 
     def _poll(self) -> None:
         offset = self._clock_offset_s()
-        self.samples += [batch.samples for batch in self.bridge.poll()]
+        batches = [batch.samples for batch in self.bridge.poll()]
+        self.samples += batches
         now = time.monotonic()
+        if batches and now - self.last_joint_s >= self.values["joint_state_period_s"]:
+            self.last_joint_s = now
+            self._publish_joint(batches[-1][-1], offset)
         if self.samples and now - self.last_state_s >= self.values["state_period_s"]:
             self.last_state_s = now
             self._publish_state(np.concatenate(self.samples), offset)
@@ -220,7 +228,8 @@ class DriverBridgeNode(Node):
             setattr(state, name, array.array("f", samples[name].astype(np.float32).tobytes()))
         self.state_publisher.publish(state)
         self.sequence += 1
-        last = samples[-1]
+
+    def _publish_joint(self, last: np.void, offset: float) -> None:
         joint = JointState(name=[self.motor], position=[float(last["obsv_position"])],
                            velocity=[float(last["obsv_velocity"])], effort=[self.kt * float(last["cur_q"])])
         sample_time = self.bridge.schedule_time(int(last["timestamp_us"]), offset)

@@ -113,6 +113,9 @@ def test_the_watchdog_holds_position_then_disables_when_the_host_falls_silent(ma
                       "the driver disabled")
     states = [s.state for s in driver.bridge.statuses]
     assert states.index(State.HOLDING) < len(states) - 1 and states[-1] == State.DISABLED
+    disabled_us = driver.bridge.statuses[-1].driver_time_us   # telemetry of the disabled driver follows
+    driver.poll_until(lambda: driver.telemetry and driver.samples()["timestamp_us"][-1] > disabled_us + 50_000,
+                      "telemetry after the disable")
     samples = driver.samples()
     moving = np.flatnonzero(samples["maxl_velocity"] != 0)
     held = samples[moving[-1] + 1:]

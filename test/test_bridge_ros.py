@@ -107,11 +107,14 @@ def test_motor_state_and_joint_states_arrive_at_the_telemetry_rate_with_names_an
             assert np.max(np.abs(position)) == pytest.approx(abs(columns[0, -1, k]), abs=0.05)
             current = np.concatenate([np.asarray(m.cur_q) for m in received])
             own = [j for j in joints if j.name == [motor]]
-            assert len(own) >= 10
-            last = own[-1]
-            match = np.flatnonzero(position == last.position[0])
-            assert len(match) == 1                                       # the latest obsv_position, rad
-            assert last.effort[0] == pytest.approx(kt * current[match[0]])   # N*m = kt * iq
+            assert len(own) >= max(10, len(received))           # at least as often as the batches
+            # each the latest sample then (rad, N*m = kt * iq); the last few may be newer than
+            # the last MotorState batch
+            matches = [(j, np.flatnonzero(position == j.position[0])) for j in own]
+            matched = [(j, match[0]) for j, match in matches if len(match) == 1]
+            assert len(matched) >= len(own) - 3
+            for joint, index in matched:
+                assert joint.effort[0] == pytest.approx(kt * current[index])
         assert {tuple(j.name) for j in joints} == {("a",), ("b",)}
 
 

@@ -18,5 +18,6 @@
     retransmit_timeout_s: 0.03
     link_timeout_s: 2.0
     reconnect_period_s: 0.5
-    state_period_s: 0.05      # MotorState / JointState publishing period
+    state_period_s: 0.05      # MotorState period (each a batch of every sample since the last)
+    joint_state_period_s: 0.01   # least JointState period (the latest sample; telemetry frames come every 14 ms)
     diagnostics_period_s: 1.0
