@@ -89,6 +89,29 @@ def current_bounds(motor: MotorParams, speed, margin=1.0):
     return jnp.maximum(lower, margin * lower), jnp.minimum(upper, margin * upper)
 
 
+def dq_current_bounds(motor: MotorParams, speed, current_d=0.0, voltage=None):
+    """(I_q min, I_q max) in A a dq current loop can hold in steady state at rotor speed w with
+    d current I_d, the voltage vector within |v| <= voltage (default: the supply).
+
+    Steady state of the dq winding: v_d = R I_d - X I_q, v_q = R I_q + X I_d + E (X = w_e L,
+    E = ke w), so |v|^2 <= V^2 is Z^2 I_q^2 + 2 R E I_q + R^2 I_d^2 + (X I_d + E)^2 - V^2 <= 0.
+    Unlike current_bounds (the seed's amplitude model) this is the q current itself: at speed
+    the reactance takes most of the voltage, and braking is as limited as driving (w_e L I
+    alone is 56 V at 150 rad/s and 2.5 A on a 3 mH, 50 pole-pair stepper). Where no I_q
+    satisfies it (E beyond about V Z / X with I_d = 0: only field weakening would help) both
+    bounds are the I_q of the smallest voltage, -R E / Z^2. Clipped to the current limit."""
+    supply = motor.supply_voltage_v if voltage is None else voltage
+    resistance = motor.resistance_ohm
+    reactance = electrical_speed(motor, speed) * motor.inductance_h
+    emf = motor.ke_v_s_per_rad * jnp.asarray(speed)
+    z2 = resistance * resistance + reactance * reactance
+    rest = (resistance * current_d) ** 2 + (reactance * current_d + emf) ** 2 - supply * supply
+    half_width = jnp.sqrt(jnp.maximum((resistance * emf) ** 2 - z2 * rest, 0.0)) / z2
+    centre = -resistance * emf / z2
+    limit = motor.current_limit_a
+    return jnp.clip(centre - half_width, -limit, limit), jnp.clip(centre + half_width, -limit, limit)
+
+
 def _smooth_bound(motor: MotorParams, voltage, speed):
     """One side of eq. 5.6 for a signed supply voltage (+V for I_max, -V for I_min).
 

@@ -33,11 +33,6 @@ from model_fitting.kinematic_fit import moved_motors
 from model_fitting.motor_program import motor_test
 from model_fitting.report import summary_lines, write_report
 
-# The simulated driver's current loop, with its decoupling feedforward on, leaves regulation and
-# trips OVER_CURRENT near the back-EMF-limited terminal speed of the motor test; without it the
-# loop holds. A simulated motor test therefore runs its driver with decoupling off.
-SIM_MOTOR_TEST_DRIVER = {"decoupling": False}
-
 
 def _csv_floats(text: str) -> list[float]:
     try:
@@ -164,7 +159,6 @@ def command_motor(args) -> int:
         from motor_driver_bridge.simulation import MachineSimulator
         bench = flywheel_bench(machine, args.motor, args.flywheel_inertia)
         sim = MachineSimulator(bench, seed=args.seed)
-        sim.configure(args.motor, **SIM_MOTOR_TEST_DRIVER)
         records = sim_run.run_motor_test(sim, test)
         sim_run.write_run(bag, bench, bench_yaml(machine, args.motor, args.flywheel_inertia), record, records,
                           [args.motor], args.storage)

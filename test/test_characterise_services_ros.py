@@ -20,7 +20,6 @@ from motion_control_msgs.msg import MotorState
 from motion_control_msgs.srv import CommandCurrent
 
 from machine_models.config import load_machine
-from model_fitting.characterise import SIM_MOTOR_TEST_DRIVER
 from model_fitting.flywheel_bench import flywheel_bench
 from model_fitting.recording_io import MOTOR_STATE_TYPE, motor_state_message, state_topic
 from motion_control.ros import qos
@@ -40,7 +39,6 @@ class BenchService:
 
     def __init__(self, ros: RosNode):
         self.sim = MachineSimulator(flywheel_bench(MACHINE, "a", FLYWHEEL))
-        self.sim.configure("a", **SIM_MOTOR_TEST_DRIVER)
         self.store = default_typestore()
         self.commands = []
         self.sequence = 0

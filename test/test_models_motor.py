@@ -138,3 +138,40 @@ def test_per_actuator_arrays_broadcast_against_time_series():
     lower, upper = motor.current_bounds(pair, jnp.zeros((7, 2)))
     assert upper.shape == (7, 2)
     np.testing.assert_allclose(upper[0], [2.5, 1.0])
+
+
+def steady_dq_voltage(m, speed, current_d, current_q):
+    """|v| of the dq winding in steady state: v_d = R i_d - X i_q, v_q = R i_q + X i_d + ke w."""
+    reactance = m.pole_pairs * speed * m.inductance_h
+    v_d = m.resistance_ohm * current_d - reactance * current_q
+    v_q = m.resistance_ohm * current_q + reactance * current_d + m.ke_v_s_per_rad * speed
+    return np.hypot(v_d, v_q)
+
+
+@pytest.mark.parametrize("speed", [20.0, 60.0, -60.0, 100.0])
+@pytest.mark.parametrize("current_d", [0.0, -0.5])
+def test_dq_current_bounds_put_the_steady_voltage_on_the_supply(speed, current_d):
+    wide = NEMA17._replace(current_limit_a=100.0)          # no clipping: the voltage alone binds
+    lower, upper = (float(b) for b in motor.dq_current_bounds(wide, speed, current_d))
+    assert lower < upper
+    for bound in (lower, upper):
+        assert steady_dq_voltage(NEMA17, speed, current_d, bound) == pytest.approx(24.0, rel=1e-5)   # float32
+    assert steady_dq_voltage(NEMA17, speed, current_d, 0.5 * (lower + upper)) < 24.0
+
+
+def test_dq_current_bounds_are_the_current_limit_at_rest_and_limit_braking_at_speed():
+    assert [float(b) for b in motor.dq_current_bounds(NEMA17, 0.0)] == [-2.5, 2.5]
+    lower, upper = (float(b) for b in motor.dq_current_bounds(NEMA17, 100.0))
+    amplitude_lower, amplitude_upper = (float(b) for b in motor.current_bounds(NEMA17, 100.0))
+    assert 0.0 < amplitude_upper < upper           # the seed's amplitude model is conservative driving,
+    assert amplitude_lower < lower < -0.5          # optimistic braking: the reactance takes w_e L |i_q|
+    # field weakening (negative d current) widens what q can do
+    _, weakened = motor.dq_current_bounds(NEMA17, 100.0, -1.0)
+    assert float(weakened) > upper
+
+
+def test_dq_current_bounds_collapse_to_the_least_voltage_point_past_the_no_load_speed():
+    speed = 1.05 * NO_LOAD
+    lower, upper = (float(b) for b in motor.dq_current_bounds(NEMA17, speed))
+    reactance = 50 * speed * 0.003
+    assert lower == upper == pytest.approx(-1.5 * 0.17 * speed / (1.5 ** 2 + reactance ** 2))

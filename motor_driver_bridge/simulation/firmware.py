@@ -21,11 +21,19 @@ import numpy as np
 
 from machine_models.friction import SMOOTH_RAD_S, coulomb_friction_force
 from machine_models.inverse_model import Plant, required_torques
-from machine_models.motor import current_loop_gains
+from machine_models.motor import current_loop_gains, dq_current_bounds
+from machine_models.params import MotorParams
 from motor_driver_bridge.protocol import DISABLE_AT_ONCE, HOLD_THEN_DISABLE, Fault, LoopMode, State
 from motor_driver_bridge.simulation.observer import ObserverState, observe, steady_state_gain
 from motor_driver_bridge.simulation.phasor import rotate_back
 from motor_driver_bridge.simulation.spline import Reference, interpolate
+
+VOLTAGE_HEADROOM = 0.95    # the q current target is held to what 95% of the supply drives
+# OVER_CURRENT above 1.25 x current_limit_a (protocol spec 9.3): the targets never exceed the
+# limit, so only a fault (a loop that lost the current, a shorted or misconfigured winding)
+# reaches the trip; it lies below the H-bridge's own limit (SimulationOptions.bridge_limit_ratio
+# 1.3), which would otherwise hold the current under the trip
+OVER_CURRENT_RATIO = 1.25
 
 
 @dataclass(frozen=True)
@@ -58,7 +66,7 @@ class DriverSettings:
     hold_time_ms: int = 500            # fault reaction: hold this long, then disable
     loop_mode: int = LoopMode.POSITION
     observer_bandwidth_hz: float = 250.0   # the Kalman filter's natural frequency (observer.py)
-    decoupling: bool = True            # feed forward -w_e L i_q, w_e L i_d + ke w
+    decoupling: bool = True            # feed forward -w_e L i_q*, w_e L i_d* + ke w (section on current_loop)
 
     def current_gains(self) -> tuple[float, float]:
         """(kp, ki) of the current PI: as set, or kp = wc L, ki = wc R from the nominal R, L.
@@ -135,7 +143,7 @@ def default_settings(nominal: Plant, position_bandwidth_hz: float, current_bandw
             position_kp=3 * w * w * per_amp, position_ki=w ** 3 * per_amp, position_kd=3 * w * per_amp,
             velocity_kp=3 * w * per_amp, velocity_ki=3 * w * w * per_amp,
             ff_inertia_a_s2_per_rad=per_amp, ff_viscous_a_s_per_rad=viscous[k] / kt,
-            ff_coulomb_a=coulomb[k] / kt, current_limit_a=limit, over_current_a=1.2 * limit,
+            ff_coulomb_a=coulomb[k] / kt, current_limit_a=limit, over_current_a=OVER_CURRENT_RATIO * limit,
             supply_nominal_v=float(motors.supply_voltage_v[k]),
             supply_min_v=0.5 * float(motors.supply_voltage_v[k]),
             supply_max_v=1.25 * float(motors.supply_voltage_v[k]),
@@ -158,11 +166,13 @@ def changed(settings: DriverSettings, **changes) -> DriverSettings:
 
 class FirmwareConfig(NamedTuple):
     """Per-driver arrays (n_drivers,) the jitted loops read: DriverSettings, resolved."""
+    resistance_ohm: jnp.ndarray
     inductance_h: jnp.ndarray
     ke_v_s_per_rad: jnp.ndarray
     pole_pairs: jnp.ndarray
     current_kp: jnp.ndarray
     current_ki: jnp.ndarray
+    current_tracking: jnp.ndarray  # 1/s: the PI integrators' anti-windup tracking rate, ki / kp
     position_kp: jnp.ndarray
     position_ki: jnp.ndarray
     position_kd: jnp.ndarray
@@ -188,10 +198,15 @@ def firmware_config(settings: list[DriverSettings], position_period_s: float) ->
         return jnp.asarray([float(getattr(s, name)) for s in settings])
     gains = np.array([s.current_gains() for s in settings])
     period_ms = position_period_s * 1e3
+    # back-calculation tracks with the PI's own time constant kp / ki (= L / R with the default
+    # gains); a PI without kp (pure I) tracks within one current tick
+    tracking = np.where(gains[:, 0] > 0, gains[:, 1] / np.where(gains[:, 0] > 0, gains[:, 0], 1.0), 1e12)
     return FirmwareConfig(
-        inductance_h=column("inductance_h"), ke_v_s_per_rad=column("ke_v_s_per_rad"),
+        resistance_ohm=column("resistance_ohm"), inductance_h=column("inductance_h"),
+        ke_v_s_per_rad=column("ke_v_s_per_rad"),
         pole_pairs=column("pole_pairs"), current_kp=jnp.asarray(gains[:, 0]),
-        current_ki=jnp.asarray(gains[:, 1]), position_kp=column("position_kp"),
+        current_ki=jnp.asarray(gains[:, 1]), current_tracking=jnp.asarray(tracking),
+        position_kp=column("position_kp"),
         position_ki=column("position_ki"), position_kd=column("position_kd"),
         velocity_kp=column("velocity_kp"), velocity_ki=column("velocity_ki"),
         ff_inertia=column("ff_inertia_a_s2_per_rad"), ff_viscous=column("ff_viscous_a_s_per_rad"),
@@ -284,12 +299,14 @@ def stream_targets(window: StreamWindow, tick):
 class TickPlan(NamedTuple):
     """What the position tick hands to the current ticks that follow it."""
     target_d: jnp.ndarray      # A
-    target_q: jnp.ndarray      # A (cur_cmd in the position modes)
+    target_q: jnp.ndarray      # A: cur_cmd, the position loop's output or the CURRENT target
+    held_q: jnp.ndarray        # A: target_q held to what the supply drives: the q PI's target
     bridges_on: jnp.ndarray    # 1.0 or 0.0
     open_loop: jnp.ndarray     # 1.0 in MEASURING: the PI is off, open_d/q are written
     open_d: jnp.ndarray        # V
     open_q: jnp.ndarray        # V
-    speed_estimate: jnp.ndarray  # rad/s, the observer's, for the decoupling feedforward
+    feed_d: jnp.ndarray        # V: the d-q decoupling and back-EMF feedforward, from the targets
+    feed_q: jnp.ndarray        #    and the observer's speed (0 with decoupling off)
 
 
 def new_faults(state: FirmwareState, config: FirmwareConfig, supply_v, since_contact):
@@ -351,12 +368,13 @@ def position_tick(state: FirmwareState, config: FirmwareConfig, window: StreamWi
     direct = (mode == State.CURRENT) & commanding
     limit = config.current_limit_a
     open_loop = (mode == State.MEASURING) & commanding
-    plan = TickPlan(target_d=jnp.where(direct, jnp.clip(state.command_d, -limit, limit), 0.0),
-                    target_q=jnp.where(position_mode, loop_current,
-                                       jnp.where(direct, jnp.clip(state.command_q, -limit, limit), 0.0)),
+    target_d = jnp.where(direct, jnp.clip(state.command_d, -limit, limit), 0.0)
+    wanted_q = jnp.where(position_mode, loop_current, jnp.where(direct, jnp.clip(state.command_q, -limit, limit), 0.0))
+    held_q, feed_d, feed_q = current_references(config, target_d, wanted_q, observer.velocity, supply_v)
+    plan = TickPlan(target_d=target_d, target_q=wanted_q, held_q=held_q,
                     bridges_on=jnp.where(disabled, 0.0, 1.0), open_loop=jnp.where(open_loop, 1.0, 0.0),
                     open_d=jnp.where(open_loop, state.command_d, 0.0),
-                    open_q=jnp.where(open_loop, state.command_q, 0.0), speed_estimate=observer.velocity)
+                    open_q=jnp.where(open_loop, state.command_q, 0.0), feed_d=feed_d, feed_q=feed_q)
     new_state = state._replace(
         mode=mode, faults=faults, observer=observer, reference=reference, hold_position=hold_position,
         loop_integral=jnp.where(position_mode, loop_integral, 0.0), since_contact=since_contact,
@@ -391,26 +409,53 @@ def measure_current(current_d, current_q, error_cos, error_sin, noise_d, noise_q
     return measured_d + noise_d, measured_q + noise_q
 
 
+def current_references(config: FirmwareConfig, target_d, target_q, speed, supply_v):
+    """(q current target, d feedforward V, q feedforward V) for the current ticks of one
+    position tick, at the observer's speed and the measured supply.
+
+    The q target is held to what the supply can drive in steady state at this speed with the
+    d target (machine_models.motor.dq_current_bounds on the nominal R, L, ke, within
+    VOLTAGE_HEADROOM of the supply, which leaves the PI room to regulate). Near the no-load speed
+    a stepper's reactance takes most of the voltage (w_e L = 22 ohm at 150 rad/s on 3 mH and 50
+    pole pairs), so beyond that bound neither driving nor braking current can be held: asked
+    for anyway, the loops saturate with the q error at its largest, and the voltage they then
+    write rings the winding at w_e into a trip. The decoupling feedforward is computed from these
+    targets, not the measured currents: a measured q current the saturated loop lost would feed
+    back through -w_e L i_q into the d voltage and starve q further."""
+    nominal = MotorParams(config.resistance_ohm, config.inductance_h, config.pole_pairs, config.ke_v_s_per_rad,
+                          0.0, 0.0, 0.0, 0.0, supply_v, config.current_limit_a)
+    lower, upper = dq_current_bounds(nominal, speed, target_d, VOLTAGE_HEADROOM * supply_v)
+    target_q = jnp.clip(target_q, lower, upper)
+    reactance = config.pole_pairs * speed * config.inductance_h
+    feed_d = -config.decoupling * reactance * target_q
+    feed_q = config.decoupling * (reactance * target_d + config.ke_v_s_per_rad * speed)
+    return target_q, feed_d, feed_q
+
+
 def current_loop(config: FirmwareConfig, plan: TickPlan, measured_d, measured_q, integral_d, integral_q,
                  supply_v, bridges_on, dt):
     """One 10 kHz tick of the d/q PI loops: (v_d, v_q, integral_d, integral_q), firmware frame.
 
-    |v| <= supply (the PWM limit), d first: the d voltage carries the decoupling that keeps
-    i_d at 0 at speed. Anti-windup by back-calculation: the integrator absorbs what the clamp
-    cut off. MEASURING writes its commanded voltages with the PI off."""
-    speed_e = config.pole_pairs * plan.speed_estimate
-    feed_d = -config.decoupling * speed_e * config.inductance_h * measured_q
-    feed_q = config.decoupling * (speed_e * config.inductance_h * measured_d + config.ke_v_s_per_rad * plan.speed_estimate)
-    error_d, error_q = plan.target_d - measured_d, plan.target_q - measured_q
-    closed_d = config.current_kp * error_d + integral_d + feed_d
-    closed_q = config.current_kp * error_q + integral_q + feed_q
+    PI plus the plan's feedforward. |v| <= supply (the PWM limit): a longer vector is scaled
+    back whole, keeping the direction the two loops asked for (giving d priority would let a
+    large d demand take all the voltage and leave q none against the back-EMF). Anti-windup by
+    back-calculation at the tracking rate ki / kp: while the clamp acts, each integrator
+    settles on the voltage actually written less the feedforward, never on minus the
+    proportional term, and it is clamped to the supply, so that it cannot run away and hands
+    back a voltage the winding can take when saturation ends. MEASURING writes its commanded
+    voltages with the PI off."""
+    error_d, error_q = plan.target_d - measured_d, plan.held_q - measured_q
+    closed_d = config.current_kp * error_d + integral_d + plan.feed_d
+    closed_q = config.current_kp * error_q + integral_q + plan.feed_q
     wanted_d = closed_d + plan.open_loop * (plan.open_d - closed_d)
     wanted_q = closed_q + plan.open_loop * (plan.open_q - closed_q)
-    voltage_d = jnp.clip(wanted_d, -supply_v, supply_v)
-    room = jnp.sqrt(jnp.maximum(supply_v * supply_v - voltage_d * voltage_d, 0.0))
-    voltage_q = jnp.clip(wanted_q, -room, room)
+    length2 = wanted_d * wanted_d + wanted_q * wanted_q
+    scale = jnp.minimum(1.0, supply_v * jax.lax.rsqrt(jnp.maximum(length2, 1e-30)))
+    voltage_d, voltage_q = scale * wanted_d, scale * wanted_q
     keep = bridges_on * (1.0 - plan.open_loop)
-    integral_d = keep * (integral_d + config.current_ki * dt * error_d + voltage_d - wanted_d)
-    integral_q = keep * (integral_q + config.current_ki * dt * error_q + voltage_q - wanted_q)
+    tracking = jnp.minimum(config.current_tracking * dt, 1.0)
+    integral_d = integral_d + config.current_ki * dt * error_d + tracking * (voltage_d - wanted_d)
+    integral_q = integral_q + config.current_ki * dt * error_q + tracking * (voltage_q - wanted_q)
+    integral_d = keep * jnp.clip(integral_d, -supply_v, supply_v)
+    integral_q = keep * jnp.clip(integral_q, -supply_v, supply_v)
     return voltage_d * bridges_on, voltage_q * bridges_on, integral_d, integral_q
-
