@@ -32,7 +32,7 @@ from motor_driver_bridge import link as link_events
 from motor_driver_bridge.link import Link, LinkError, LinkSettings, LinkStats
 from motor_driver_bridge.link import fail, settle
 from motor_driver_bridge.protocol import (Configure, Fault, MeasureRL, Phase, State, Status, StatusReason,
-                                          Telemetry)
+                                          Telemetry, configure_unsupported)
 
 LOG = logging.getLogger(__name__)
 
@@ -218,7 +218,16 @@ class DriverBridge:
         """DISABLE (CONFIGURE needs it), CLEAR_FAULTS, CONFIGURE, ENABLE."""
         self._clearing = True
         return [("disable", self.link.disable), ("clear_faults", self.link.clear_faults),
-                ("configure", lambda: self.link.configure(self.configure)), ("enable", self.link.enable)]
+                ("configure", self._send_configure), ("enable", self.link.enable)]
+
+    def _send_configure(self) -> Future:
+        """CONFIGURE, unless the driver's protocol version would ignore part of it (a 1.0
+        driver knows no control_flags): then the set-up fails with the reason."""
+        version = self.link.version
+        problem = configure_unsupported(self.configure, version.protocol_minor) if version is not None else None
+        if problem is not None:
+            raise LinkError(problem)
+        return self.link.configure(self.configure)
 
     def _setup_failed(self, error: BaseException, now: float) -> None:
         """A handshake nobody answers: try the port again later. A driver that answers but

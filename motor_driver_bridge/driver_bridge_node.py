@@ -63,6 +63,8 @@ SPECS = [
               "position would start with a step: it is refused (a fault), rad", above(0.0), True),
     ParamSpec("current_bandwidth_hz", 1000.0, "current loop bandwidth (kp = wc L, ki = wc R), Hz", above(0.0), True),
     ParamSpec("position_bandwidth_hz", 40.0, "position loop bandwidth (triple pole), Hz", above(0.0), True),
+    ParamSpec("current_decoupling", True, "current loop d-q decoupling and back-EMF feedforward "
+              "(CONFIGURE control_flags: needs a protocol 1.1 driver when off)", None, True),
     ParamSpec("watchdog_timeout_s", 0.25, "driver watchdog: no host frame this long is a fault, s",
               within(0.001, 65.0), True),
     ParamSpec("hold_time_s", 0.5, "after a communication fault the driver holds this long, then disables, s",
@@ -123,7 +125,8 @@ class DriverBridgeNode(Node):
             current_bandwidth_hz=values["current_bandwidth_hz"], position_bandwidth_hz=values["position_bandwidth_hz"],
             setpoint_interval_us=round(values["setpoint_interval_s"] * 1e6),
             telemetry_interval_us=round(1e6 / values["telemetry_rate_hz"]), telemetry_batch=values["telemetry_batch"],
-            watchdog_timeout_ms=round(values["watchdog_timeout_s"] * 1e3), hold_time_ms=round(values["hold_time_s"] * 1e3))
+            watchdog_timeout_ms=round(values["watchdog_timeout_s"] * 1e3), hold_time_ms=round(values["hold_time_s"] * 1e3),
+            decoupling=values["current_decoupling"])
 
     def _settings(self) -> BridgeSettings:
         values = self.values

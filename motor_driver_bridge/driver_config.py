@@ -2,7 +2,8 @@
 
 Current PI (kp = wc L, ki = wc R: the zero cancels the winding's pole; the seed's section 5.4
 swaps the two), position PID by pole placement on the inertia the actuator feels, the motor's
-current limit and supply, and the host's timing (setpoint and telemetry intervals, watchdog).
+current limit and supply, the host's timing (setpoint and telemetry intervals, watchdog), and
+the current loop's control flags (the decoupling feedforward, on unless the tuning turns it off).
 ROS-free: the driver_bridge node and the tests build the same message.
 """
 from __future__ import annotations
@@ -14,7 +15,7 @@ import numpy as np
 
 from machine_models.config import ConfigError, MachineConfig, load_machine
 from machine_models.motor import current_loop_gains
-from motor_driver_bridge.protocol import Configure, LoopMode
+from motor_driver_bridge.protocol import Configure, ControlFlag, LoopMode
 
 SUPPLY_MIN_FRACTION = 0.5    # brown-out below half the nominal supply
 SUPPLY_MAX_FRACTION = 1.25   # a 24 V rail above 30 V is a fault
@@ -30,6 +31,7 @@ class DriverTuning:
     telemetry_batch: int = 10
     watchdog_timeout_ms: int = 250
     hold_time_ms: int = 500
+    decoupling: bool = True    # the current PI's d-q decoupling and back-EMF feedforward (protocol 1.1)
 
 
 def machine_problem(name_or_path: str) -> str | None:
@@ -78,7 +80,8 @@ def configure_for(machine: MachineConfig, actuator: str, tuning: DriverTuning = 
         halt_decel_rad_s2=max(float(halt_deceleration(machine)[k]), 1.0),
         setpoint_interval_us=tuning.setpoint_interval_us, telemetry_interval_us=tuning.telemetry_interval_us,
         watchdog_timeout_ms=tuning.watchdog_timeout_ms, hold_time_ms=tuning.hold_time_ms,
-        loop_mode=LoopMode.POSITION, telemetry_batch=tuning.telemetry_batch)
+        loop_mode=LoopMode.POSITION, telemetry_batch=tuning.telemetry_batch,
+        control_flags=0 if tuning.decoupling else int(ControlFlag.NO_DECOUPLING))
     problem = config.problem()
     if problem is not None:
         raise ValueError(f"driver {actuator}: CONFIGURE.{problem} = {getattr(config, problem)!r} is invalid")

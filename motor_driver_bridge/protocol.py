@@ -18,7 +18,7 @@ import numpy as np
 from motor_driver_bridge import framing
 
 PROTOCOL_MAJOR = 1
-PROTOCOL_MINOR = 0
+PROTOCOL_MINOR = 1              # 1.1: CONFIGURE's control_flags (section 5.2)
 
 HEADER = struct.Struct("<BBHH")  # type, flags, seq, ack
 assert HEADER.size == framing.HEADER_SIZE
@@ -142,8 +142,8 @@ class ProtocolError(ValueError):
 
 # ---- field declarations: the struct code of each field lives in its metadata ------------------
 
-def u8():
-    return field(metadata={"fmt": "B"})
+def u8(**options):
+    return field(metadata={"fmt": "B"}, **options)
 
 
 def u16():
@@ -247,7 +247,13 @@ class GetVersion(FixedMessage):
     """Starts a session: the driver resets its duplicate window, then replies ACK and VERSION."""
 
 
-@fixed(MsgType.CONFIGURE, pad=2)
+class ControlFlag(IntFlag):
+    """Bits of CONFIGURE's control_flags (protocol 1.1; a 1.0 driver ignores the byte). 0 keeps
+    the 1.0 behaviour."""
+    NO_DECOUPLING = 0x01   # current PI without the d-q decoupling and back-EMF feedforward
+
+
+@fixed(MsgType.CONFIGURE, pad=1)
 class Configure(FixedMessage):
     resistance_ohm: float = f32()          # phase resistance
     inductance_h: float = f32()            # phase inductance
@@ -270,6 +276,12 @@ class Configure(FixedMessage):
     hold_time_ms: int = u16()              # fault reaction: hold this long, then disable
     loop_mode: int = u8()                  # LoopMode
     telemetry_batch: int = u8()            # samples per TELEMETRY frame, 1..MAX_TELEMETRY
+    control_flags: int = u8(default=0)     # ControlFlag bits; the others reserved, 0
+
+    @property
+    def decoupling(self) -> bool:
+        """The current PI feeds forward -w_e L i_q*, w_e L i_d* + ke w (the default)."""
+        return not self.control_flags & ControlFlag.NO_DECOUPLING
 
     def problem(self) -> str | None:
         """Name of the first invalid field (the driver nacks BAD_VALUE), None when valid."""
@@ -295,6 +307,15 @@ class Configure(FixedMessage):
             return derive_current_gains(self.resistance_ohm, self.inductance_h,
                                         self.current_bandwidth_hz)
         return self.current_kp, self.current_ki
+
+
+def configure_unsupported(config: Configure, protocol_minor: int) -> str | None:
+    """Why a driver of protocol 1.protocol_minor would not do what config asks (it ignores the
+    fields of later minor versions), None when it would."""
+    if config.control_flags and protocol_minor < 1:
+        return (f"CONFIGURE control_flags {config.control_flags:#04x} need protocol 1.1; "
+                f"the driver speaks 1.{protocol_minor} and would ignore them")
+    return None
 
 
 def derive_current_gains(resistance_ohm: float, inductance_h: float,

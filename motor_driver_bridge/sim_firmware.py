@@ -6,7 +6,8 @@ time. After every advance the driver takes its telemetry at the configured inter
 in batches, follows its setpoint buffer, and sends STATUS on every state change, new fault and
 stream end. The watchdog, the setpoint gap, over-current and the fault reactions run inside the
 simulator's firmware loops; CRC_BURST is counted here, where the frames are decoded.
-What CONFIGURE does not carry (feedforward gains, observer bandwidth) keeps the simulator's
+CONFIGURE's control_flags choose the current loop's decoupling feedforward (protocol 1.1); what
+CONFIGURE does not carry (feedforward gains, observer bandwidth) keeps the simulator's
 defaults, derived from the nominal model.
 """
 from __future__ import annotations
@@ -19,9 +20,9 @@ from motor_driver_bridge.protocol import (
     Enable, Fault, GetVersion, Halt, Heartbeat, MAX_TELEMETRY, MeasureRL, Result, SetpointBlock,
     SetTelemetry, State, Status, StatusReason, Telemetry, Version)
 from motor_driver_bridge.sim_measure import Measurement
+from motor_driver_bridge.simulation.firmware import OVER_CURRENT_RATIO   # trip above 1.25 x current_limit_a (spec 9.3)
 
 SETPOINT_CAPACITY = 2048      # samples: two seconds at 1 kHz, room for a 1 s lead and the simulator's lag
-OVER_CURRENT_RATIO = 1.25     # trip above 1.25 x current_limit_a (spec section 9.3)
 ENCODER_COUNTS = 16384
 FIRMWARE = (0, 1, 0)
 BOARD = "sim-foc"
@@ -112,7 +113,7 @@ class SimulatedDriver:
             supply_nominal_v=config.supply_nominal_v, supply_min_v=config.supply_min_v,
             supply_max_v=config.supply_max_v, halt_decel_rad_s2=config.halt_decel_rad_s2,
             setpoint_interval_us=config.setpoint_interval_us, watchdog_timeout_ms=config.watchdog_timeout_ms,
-            hold_time_ms=config.hold_time_ms, loop_mode=config.loop_mode)
+            hold_time_ms=config.hold_time_ms, loop_mode=config.loop_mode, decoupling=config.decoupling)
         self.configured = True
         self.stream = SetpointStream(self.capacity, config.setpoint_interval_us)
         self._set_telemetry(config.telemetry_interval_us, config.telemetry_batch)

@@ -2,11 +2,14 @@
 current and the driver's R/L self-measurement, and the way back to position control after both."""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
 from bridge_rig import MACHINE, WAIT_S, line, machine, move  # noqa: F401 (fixtures)
-from motor_driver_bridge.bridge import CHARACTERISING, READY
+from motor_driver_bridge.bridge import CHARACTERISING, READY, BridgeSettings, DriverBridge
+from motor_driver_bridge.driver_config import DriverTuning, configure_for
 from motor_driver_bridge.link import LinkError
 from motor_driver_bridge.protocol import MeasureStatus, Phase, Result, State
 
@@ -62,3 +65,26 @@ def test_characterisation_is_refused_while_a_job_streams(machine, line):
     assert refused == [3]
     driver.poll_until(lambda: driver.bridge.stream is None, "the end of the stream")
     assert driver.faults() == []
+
+
+def test_the_bridge_configures_the_decoupling_its_tuning_asks_for(machine, line):
+    _, connect = line
+    index = machine.sim.driver_index("a")
+    connect(configure_for(MACHINE, "a", DriverTuning(decoupling=False)))
+    assert machine.sim.settings[index].decoupling is False
+
+
+def test_a_1_0_driver_is_not_configured_with_control_flags_it_would_ignore():
+    sent = []
+    link = SimpleNamespace(version=SimpleNamespace(protocol_minor=0), configure=sent.append)
+    bridge = DriverBridge(BridgeSettings("a"), configure_for(MACHINE, "a", DriverTuning(decoupling=False)), lambda: None)
+    bridge.link = link
+    with pytest.raises(LinkError, match="need protocol 1.1"):
+        bridge._send_configure()
+    assert sent == []
+    bridge.configure = configure_for(MACHINE, "a")          # flags 0: what a 1.0 driver does anyway
+    bridge._send_configure()
+    link.version.protocol_minor = 1
+    bridge.configure = configure_for(MACHINE, "a", DriverTuning(decoupling=False))
+    bridge._send_configure()
+    assert [c.control_flags for c in sent] == [0, 1]

@@ -135,6 +135,13 @@ def test_worked_examples_of_the_specification():
         "02 05 03 03 01 01 02 3e 01 01 04 70 3d 4d 01 01 01 01 03 e8 03 01 02 02 01 01 01 01 "
         "01 01 01 04 40 8f 40 01 03 80 3f 01 01 01 09 5e ba 49 0c 02 40 8f 40 01 03 80 3f 01 "
         "01 01 03 49 72 00")
+    configure = valid_configure(resistance_ohm=1.5, inductance_h=0.003, position_kd=0.25, velocity_kp=0.25,
+                                supply_min_v=12.0, watchdog_timeout_ms=250,
+                                control_flags=protocol.ControlFlag.NO_DECOUPLING)
+    assert to_wire(configure, 0x0104).hex(" ") == (
+        "02 02 03 04 01 01 01 01 07 c0 3f a6 9b 44 3b 01 03 7a 44 01 01 01 01 01 01 01 01 01 03 a0 41 01 01 "
+        "01 01 01 03 80 3e 01 03 80 3e 01 03 80 3f 01 03 20 40 01 03 c0 41 01 03 40 41 01 03 f0 41 01 05 fa "
+        "43 e8 03 01 03 e8 03 01 02 fa 03 f4 01 03 0a 01 03 3c 0c 00")
 
 
 def test_positions_keep_sub_encoder_resolution_far_from_zero():
@@ -182,6 +189,20 @@ def test_configure_problem_names_the_field():
     assert valid_configure(loop_mode=2).problem() == "loop_mode"
     assert Configure.offset_of("setpoint_interval_us") == 60
     assert Configure.offset_of("telemetry_batch") == 73
+    assert Configure.offset_of("control_flags") == 74
+
+
+def test_configure_control_flags_carry_the_decoupling_in_a_byte_1_0_reserved():
+    default = valid_configure()
+    assert default.control_flags == 0 and default.decoupling
+    off = valid_configure(control_flags=protocol.ControlFlag.NO_DECOUPLING)
+    assert not off.decoupling and off.problem() is None
+    assert len(off.body()) == len(default.body()) == BODY_SIZES[MsgType.CONFIGURE]
+    assert off.body()[74:] == b"\x01\x00" and default.body()[74:] == b"\x00\x00"
+    # a 1.0 driver ignores the byte: a host must not send it flags it would not honour
+    assert protocol.configure_unsupported(default, 0) is None
+    assert "1.1" in protocol.configure_unsupported(off, 0)
+    assert protocol.configure_unsupported(off, 1) is None
 
 
 def test_current_gains_are_derived_when_not_given():

@@ -10,10 +10,11 @@ import pytest
 from cobs import cobs
 
 from machine_models.config import load_machine
-from motor_driver_bridge.driver_config import configure_for
+from motor_driver_bridge.driver_config import DriverTuning, configure_for
 from motor_driver_bridge.framing import encode_frame
 from motor_driver_bridge.protocol import (
-    DRIVER_TO_HOST, HEADER, PROTOCOL_MAJOR, Ack, ClearFaults, Configure, CurrentCommand, Enable, Fault, GetVersion,
+    DRIVER_TO_HOST, HEADER, PROTOCOL_MAJOR, PROTOCOL_MINOR, Ack, ClearFaults, Configure, ControlFlag, CurrentCommand,
+    Disable, Enable, Fault, GetVersion,
     Halt, Heartbeat, MeasureRL, MessageDecoder, Result, SetpointBlock, SetTelemetry, State, Status, StatusReason,
     Telemetry, Version, to_wire)
 from motor_driver_bridge.sim_firmware import SETPOINT_CAPACITY
@@ -84,6 +85,23 @@ def test_the_handshake_answers_ack_then_version(rig):
     assert isinstance(ack, Ack) and ack.result == Result.OK and ack.faults & Fault.NOT_CONFIGURED
     assert isinstance(version, Version) and version.protocol_major == PROTOCOL_MAJOR
     assert version.max_frame == 1024 and version.setpoint_capacity == SETPOINT_CAPACITY and version.encoder_counts == 16384
+
+
+def test_configure_chooses_the_current_loop_s_decoupling(rig):
+    host = Host(rig)
+    _, version = host.send(GetVersion())
+    assert (version.protocol_major, version.protocol_minor) == (PROTOCOL_MAJOR, PROTOCOL_MINOR) == (1, 1)
+    index = rig.sim.driver_index("a")
+    sent = replace(configure_for(MACHINE, "a", DriverTuning(decoupling=False)))
+    assert sent.control_flags == ControlFlag.NO_DECOUPLING and not sent.decoupling
+    host.ready(control_flags=sent.control_flags)
+    assert rig.sim.settings[index].decoupling is False
+    host.send(Disable())
+    host.ready()                                       # the machine's default: flags 0, decoupling on
+    assert configure_for(MACHINE, "a").control_flags == 0
+    assert rig.sim.settings[index].decoupling is True
+    # the trip the firmware applies is the specification's, 1.25 x the configured limit
+    assert rig.sim.settings[index].over_current_a == pytest.approx(1.25 * configure_for(MACHINE, "a").current_limit_a)
 
 
 def test_commands_are_checked_before_they_run(rig):

@@ -12,6 +12,7 @@
     start_tolerance_rad: 0.2  # a job starting farther than this from the motor's position is refused
     current_bandwidth_hz: 1000.0
     position_bandwidth_hz: 40.0
+    current_decoupling: true  # d-q decoupling and back-EMF feedforward in the current loop (CONFIGURE control_flags)
     watchdog_timeout_s: 1.0   # generous: the graph and the simulated machine share a busy computer
     hold_time_s: 0.5
     heartbeat_interval_s: 0.2
