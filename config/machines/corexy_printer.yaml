@@ -47,6 +47,11 @@
         rotor_inertia_kg_m2: [5.4e-6, 5.4e-6, 6.5e-6, 5.4e-6]   # Z adds the 8 mm screw and coupler
         supply_voltage_v: [24.0, 24.0, 24.0, 24.0]
         current_limit_a: [2.5, 2.5, 2.5, 2.5]
+        # ^ the driver's limit on its current target (CONFIGURE current_limit_a): the rated current of
+        # a 2.5 A class NEMA17, about what a DRV8251A bridge gives (docs/driver-protocol.md 5.2).
+        # OVER_CURRENT trips above 1.25 x the limit (3.1 A, driver-protocol.md 9.3): only a fault
+        # gets there, as the targets never exceed the limit and near the no-load speed are held to
+        # what the supply drives. The simulator's H-bridge limits at 1.3 x the true limit, above it.
       axes:
         moving_mass_kg: [0.45, 1.1, 1.6, 0.0]
         coulomb_friction_n: [2.0, 3.0, 4.0, 0.0]
