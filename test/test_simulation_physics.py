@@ -164,14 +164,18 @@ def test_encoder_readings_are_whole_counts_of_the_erroneous_angle(encoder):
     np.testing.assert_allclose(np.max(np.abs(error)), np.radians(0.13), atol=np.radians(0.04))
 
 
-def test_encoder_error_by_angle_addition_equals_the_direct_sum(encoder):
+def test_the_encoder_error_within_a_tick_is_its_taylor_series(encoder):
+    """Third order about the tick start: within A (h d)^4 / 24 of the direct sum."""
     with jax.enable_x64(True):
         theta0 = jnp.asarray([0.5, 10.0, -7.0])
-        theta = theta0 + jnp.asarray([0.3, -0.45, 0.01])
-        basis = enc.harmonic_basis(encoder, theta0)
-        near = np.asarray(enc.calibration_error_near(encoder, basis, theta0, theta))
-        direct = np.asarray(enc.calibration_error(encoder, theta))
-    np.testing.assert_allclose(near, direct, atol=1e-12)
+        moved = jnp.asarray([0.3, -0.3, 0.01])
+        taylor = enc.error_taylor(encoder, theta0)
+        near = np.asarray(enc.calibration_error_near(encoder, taylor, theta0, theta0 + moved))
+        direct = np.asarray(enc.calibration_error(encoder, theta0 + moved))
+        bound = np.sum(np.asarray(encoder.amplitudes) * (np.asarray(encoder.orders) * np.abs(np.asarray(moved))[:, None])
+                       ** 4 / 24, axis=-1)
+    assert np.all(np.abs(near - direct) <= bound)
+    assert np.max(bound) < 0.01 * 2 * np.pi / 16384
 
 
 def quintic(t):

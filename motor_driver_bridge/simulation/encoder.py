@@ -18,8 +18,6 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from motor_driver_bridge.simulation.phasor import small_angle_cos_sin
-
 
 class EncoderModel(NamedTuple):
     count_rad: jnp.ndarray      # q, rad per count (scalar)
@@ -47,23 +45,23 @@ def calibration_error(encoder: EncoderModel, theta):
     return jnp.sum(encoder.amplitudes * jnp.sin(angle), axis=-1)
 
 
-def harmonic_basis(encoder: EncoderModel, theta):
-    """cos and sin of every harmonic at theta, (n_motors, n_harmonics) each: the start point
-    from which calibration_error_near turns the harmonics without calling sin again."""
+def error_taylor(encoder: EncoderModel, theta):
+    """e and its first three derivatives at theta, (n_motors,) each: the start from which
+    calibration_error_near evaluates e within a position tick without a sin per reading."""
     angle = encoder.orders * theta[:, None] + encoder.phases
-    return jnp.cos(angle), jnp.sin(angle)
+    sin, cos = jnp.sin(angle), jnp.cos(angle)
+    a, h = encoder.amplitudes, encoder.orders
+    return (jnp.sum(a * sin, axis=-1), jnp.sum(a * h * cos, axis=-1), -jnp.sum(a * h * h * sin, axis=-1),
+            -jnp.sum(a * h ** 3 * cos, axis=-1))
 
 
-def calibration_error_near(encoder: EncoderModel, basis, theta_at_basis, theta):
-    """e(theta) by angle addition from harmonic_basis(theta_at_basis); exact to 3.1e-7 * A while
-    every h_k |theta - theta_at_basis| <= 1 rad (a 1 ms tick below 1000 / h_k rad/s)."""
-    cos0, sin0 = basis
-    moved = theta - theta_at_basis
-    error = jnp.zeros_like(theta)
-    for k in range(encoder.orders.shape[0]):  # a few harmonics: unrolled, no reduction op
-        turn_cos, turn_sin = small_angle_cos_sin(encoder.orders[k] * moved)
-        error = error + encoder.amplitudes[:, k] * (sin0[:, k] * turn_cos + cos0[:, k] * turn_sin)
-    return error
+def calibration_error_near(encoder: EncoderModel, taylor, theta_at_taylor, theta):
+    """e(theta) by its third-order Taylor series about theta_at_taylor (error_taylor there):
+    within sum_k A_k (h_k d)^4 / 24 of e, d = theta - theta_at_taylor; over a 1 ms tick at
+    300 rad/s (d = 0.3 rad) that is under 1 % of a count for the default 0.1 deg + 0.03 deg."""
+    e0, e1, e2, e3 = taylor
+    moved = theta - theta_at_taylor
+    return e0 + moved * (e1 + moved * (0.5 * e2 + moved * e3 / 6.0))
 
 
 def unwrapped_count(encoder: EncoderModel, theta, error):

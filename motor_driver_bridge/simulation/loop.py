@@ -4,10 +4,12 @@
 
 is a pure function: a loop over up to chunk_ticks position ticks (the trip count is traced, so
 advancing by any number of ticks reuses one compilation), each with its current ticks unrolled;
-every motor is a lane of the same arrays. On the CPU the cost is the number of
-operations per current tick, not their width, so the inner tick avoids library sin/cos: the
-harmonics of the encoder error and the rotor's turn over the tick are taken exactly once per
-position tick and advanced by small-angle rotations (phasor.py).
+every motor is a lane of the same arrays. On the CPU the cost is the number of kernels
+and operations per current tick, not their width, so the inner tick avoids library sin/cos: the
+encoder error and the rotor's turn over the tick are taken exactly once per position tick, and
+followed within it by a Taylor series and small-angle rotations (encoder.py, phasor.py); and
+values with many consumers go through `materialised`, since XLA's CPU fusion otherwise
+recomputes them in each (the tick's arithmetic was three times what it needs).
 """
 from __future__ import annotations
 
@@ -71,14 +73,14 @@ class TickStart(NamedTuple):
     """What the inner ticks take from the position tick's start."""
     theta: jnp.ndarray
     speed: jnp.ndarray
-    basis: tuple
+    taylor: tuple              # the encoder error's Taylor coefficients (encoder.error_taylor)
     turn_cos: jnp.ndarray
     turn_sin: jnp.ndarray
 
 
 def commutation_error(constants: LoopConstants, start: TickStart, theta):
     """(encoder count, cos and sin of the firmware's electrical-angle error) at angle theta."""
-    error = enc.calibration_error_near(constants.encoder, start.basis, start.theta, theta)
+    error = enc.calibration_error_near(constants.encoder, start.taylor, start.theta, theta)
     count = enc.unwrapped_count(constants.encoder, theta, error)
     electrical = constants.plant.motors.pole_pairs * (count * constants.encoder.count_rad - theta)
     cos, sin = small_angle_cos_sin(electrical)
@@ -150,7 +152,7 @@ def position_tick(constants: LoopConstants, config: fw.FirmwareConfig, window: f
     plant = pl.synchronised(plant_c, state.plant)
     theta, speed = plant.angle, plant.speed
     turn = plant_c.motors.pole_pairs * speed * plant_c.dt
-    start = TickStart(theta, speed, enc.harmonic_basis(constants.encoder, theta), jnp.cos(turn), jnp.sin(turn))
+    start = TickStart(theta, speed, enc.error_taylor(constants.encoder, theta), jnp.cos(turn), jnp.sin(turn))
     count, err_cos, err_sin = commutation_error(constants, start, theta)
     measured_d, measured_q = fw.measure_current(plant.current_d, plant.current_q, err_cos, err_sin,
                                                 noise[0, :, 0], noise[0, :, 1])
@@ -207,8 +209,12 @@ def run_chunk(statics: Statics, layouts: Layouts, state_vector, constants_vector
 
 @functools.lru_cache(maxsize=None)
 def compiled_chunk(statics: Statics, layouts: Layouts):
-    """One jitted run_chunk per set of statics and layouts, shared by every simulator."""
-    return jax.jit(functools.partial(run_chunk, statics, layouts))
+    """One jitted run_chunk per set of statics and layouts, shared by every simulator.
+
+    Eigen's thread pool off: each tick's small products would otherwise be handed to a pool
+    thread and waited for (a quarter of the chunk's time, even with one core to run on)."""
+    return jax.jit(functools.partial(run_chunk, statics, layouts),
+                   compiler_options={"xla_cpu_multi_thread_eigen": False})
 
 
 def current_noise(key, ticks: int, sub_ticks: int, n_motors: int, std_a: float):

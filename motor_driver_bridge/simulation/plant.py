@@ -228,7 +228,8 @@ def mechanical_step(constants: PlantConstants, state: PlantState, motor_torque, 
     if with_detent:
         torque = torque + detent_torque(constants, state.angle)
     axis_friction = axis_friction_force(constants.axes, state.velocity)
-    accel = constants.accel_map @ jnp.concatenate([torque, axis_friction]) + constants.gravity_accel
+    # a broadcast product and sum, not a dot: XLA fuses it with its neighbours
+    accel = jnp.sum(constants.accel_map * jnp.concatenate([torque, axis_friction]), axis=1) + constants.gravity_accel
     n_axes = state.position.shape[0]
     velocity = state.velocity + constants.dt * accel[:n_axes]
     speed = state.speed + constants.dt * accel[n_axes:]
