@@ -141,15 +141,9 @@ class SimMachine:
         return not self._held
 
     def _next_ticks(self) -> int:
-        """A chunk as long as every driver allows, ending at no driver's unsafe time."""
+        """A chunk as long as every driver allows."""
         wanted = [w for w in (d.ticks_wanted() for d in self.drivers) if w is not None]
-        longest = min([self.sim.options.chunk_ticks, *wanted])
-        unsafe = {u for u in (d.unsafe_chunk_end_us() for d in self.drivers) if u is not None}
-        period, now = self.sim.options.period_us, self.sim.time_us
-        for ticks in [*range(longest, 0, -1), *range(longest + 1, self.sim.options.chunk_ticks + 1)]:
-            if now + ticks * period not in unsafe:
-                return ticks
-        return longest
+        return min([self.sim.options.chunk_ticks, *wanted])
 
     # ---- running -------------------------------------------------------------------------
 

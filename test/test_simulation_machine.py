@@ -205,6 +205,22 @@ def test_a_starved_stream_is_a_setpoint_gap(printer):
         (State.STREAMING, Fault(0)), (State.HOLDING, Fault.SETPOINT_GAP), (State.DISABLED, Fault.SETPOINT_GAP)]
 
 
+def test_a_stream_ending_between_ticks_ends_cleanly_however_chunked(printer):
+    """The final sample falls between two ticks: the tick after it executes it, also when a
+    chunk ends just before that tick; then the stream is gone and a new one may start."""
+    sim = simulator(printer)
+    sim.enable("e")
+    start = sim.truth()["actuator_angle"][3]
+    sim.push_setpoints("e", 0, np.full(20, start), np.zeros(20), np.zeros(20),
+                       start_time_us=sim.time_us + 1500, end_of_stream=True)
+    final_us = sim.time_us + 1500 + 19 * 1000
+    sim.advance(ticks=(final_us - sim.time_us) // sim.options.period_us + 1)   # up to the tick before it
+    assert sim.state_of("e") == State.STREAMING
+    sim.advance(ticks=3)
+    assert sim.state_of("e") == State.IDLE and not sim.faults_of("e")
+    assert sim.push_setpoints("e", 0, np.full(5, start), np.zeros(5), np.zeros(5), end_of_stream=True) == 5
+
+
 def test_over_current_disables_at_once(printer):
     sim = simulator(printer)
     sim.configure("e", over_current_a=0.5)

@@ -489,15 +489,17 @@ class MachineSimulator:
         return self._window_vector
 
     def _retire_streams(self) -> None:
-        """Forget streams the firmware has finished or dropped."""
+        """Forget streams the firmware has dropped, or finished: its final sample due by the
+        last tick run, and the driver out of STREAMING (a final sample between two ticks is
+        the next tick's to execute, whenever the chunk ends)."""
         if not any(self._streams):
             return
         modes = self._modes().astype(int).tolist()
-        now = self.time_us
+        last_tick_us = self.time_us - self.options.period_us
         for k, stream in enumerate(self._streams):
             if stream is None:
                 continue
-            finished = stream.ended and now > stream.final_time_us()
+            finished = stream.ended and last_tick_us >= stream.final_time_us() and modes[k] != State.STREAMING
             if finished or modes[k] not in _FOLLOWING:
                 self._streams[k] = None
 
