@@ -80,9 +80,12 @@ class Telemetry(NamedTuple("TelemetryFields", [(name, np.ndarray) for name in TE
     def records(self, driver: int) -> np.ndarray:
         """One driver's samples as protocol.TELEMETRY_DTYPE records (a TELEMETRY frame's body)."""
         out = np.empty(len(self.timestamp_us), TELEMETRY_DTYPE)
-        for name in TELEMETRY_DTYPE.names:
-            out[name] = getattr(self, name)[:, driver]
+        for name, column in zip(TELEMETRY_DTYPE.names, self):
+            out[name] = column[:, driver]
         return out
+
+
+assert Telemetry._fields == ("timestamp_us", *loop.TELEMETRY_FIELDS)   # MachineSimulator._telemetry relies on it
 
 
 class Truth(NamedTuple):
@@ -127,13 +130,15 @@ class _Stream:
         """Write the samples from the one the interval of now_us starts with (never past the
         last sample) into window (rows, 3); returns (valid, final, first_t)."""
         elapsed = (now_us - self.epoch_us) / self.interval_us
-        start = min(max(math.floor(elapsed), self.first), self.next_index - 1)
+        held = len(self.samples)
+        start = min(max(math.floor(elapsed), self.first), self.first + held - 1)
         if start > self.first:
             self.samples = self.samples[start - self.first:]
+            held -= start - self.first
             self.first = start
-        valid = min(len(window), len(self.samples))
+        valid = min(len(window), held)
         window[:valid] = self.samples[:valid]
-        return valid, self.ended and self.first + valid == self.next_index, elapsed - start
+        return valid, self.ended and valid == held, elapsed - start
 
 
 _FOLLOWING = frozenset({int(State.IDLE), int(State.STREAMING)})   # states that keep a stream
@@ -422,11 +427,15 @@ class MachineSimulator:
 
     def advance(self, seconds: float | None = None, ticks: int | None = None) -> Telemetry:
         """Run for seconds (rounded to ticks) or ticks; the telemetry of every tick."""
-        return self.advance_with_truth(seconds, ticks)[0]
+        return self._telemetry(self._run(self._tick_count(seconds, ticks)))
+
+    def advance_with_truth(self, seconds: float | None = None, ticks: int | None = None) -> tuple[Telemetry, Truth]:
+        table = self._run(self._tick_count(seconds, ticks))
+        return self._telemetry(table), self._truth_series(table)
 
     @_x64
-    def advance_with_truth(self, seconds: float | None = None, ticks: int | None = None) -> tuple[Telemetry, Truth]:
-        total = self._tick_count(seconds, ticks)
+    def _run(self, total: int) -> np.ndarray:
+        """Run total ticks; their rows (loop.run_chunk)."""
         block_ticks = self.options.noise_block_ticks
         rows = []
         done = 0
@@ -443,8 +452,7 @@ class MachineSimulator:
             self.tick += count
             done += count
             self._retire_streams()
-        table = np.concatenate(rows) if rows else np.zeros((0, self._row_width()))
-        return self._telemetry(table), self._truth_series(table)
+        return np.concatenate(rows) if rows else np.zeros((0, self._row_width()))
 
     def _noise_for(self, tick: int) -> int:
         """Load the noise block holding tick; the tick's row in it. Block b is drawn with
@@ -479,12 +487,13 @@ class MachineSimulator:
         """Each driver's samples reachable from now, written into the packed window vector."""
         window = self._window_views
         window.present[:] = 0.0
+        now, period = self.time_us, self.options.period_us
         for k, stream in enumerate(self._streams):
             if stream is None:
                 continue
-            window.valid[k], window.final[k], window.first_t[k] = stream.fill(self.time_us, window.samples[:, k])
+            window.valid[k], window.final[k], window.first_t[k] = stream.fill(now, window.samples[:, k])
             window.present[k] = 1.0
-            window.step[k] = self.options.period_us / stream.interval_us
+            window.step[k] = period / stream.interval_us
             window.interval[k] = stream.interval_us * 1e-6
         return self._window_vector
 
@@ -505,13 +514,11 @@ class MachineSimulator:
 
     def _telemetry(self, table: np.ndarray) -> Telemetry:
         n, total = self.n_drivers, len(table)
+        # (field, sample, driver) views of the table, fields in Telemetry's order after the stamps
         columns = table[:, :len(loop.TELEMETRY_FIELDS) * n].reshape(total, len(loop.TELEMETRY_FIELDS), n)
-        stamps = (self.tick - total + np.arange(total))[:, None] * self.options.period_us
-        fields = {"timestamp_us": np.repeat(stamps, n, axis=1).astype(np.uint64)}
-        for column, name in enumerate(loop.TELEMETRY_FIELDS):
-            fields[name] = columns[:, column, :]
-        fields["encoder_raw"] = fields["encoder_raw"].astype(np.uint16)
-        return Telemetry(**fields)
+        columns = columns.transpose(1, 0, 2)
+        stamps = np.arange(self.tick - total, self.tick, dtype=np.uint64) * np.uint64(self.options.period_us)
+        return Telemetry(np.repeat(stamps[:, None], n, axis=1), columns[0].astype(np.uint16), *columns[1:])
 
     def _truth_series(self, table: np.ndarray) -> Truth:
         n, n_axes = self.n_drivers, self.machine.n_axes
