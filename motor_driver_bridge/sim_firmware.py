@@ -204,20 +204,6 @@ class SimulatedDriver:
         """How many ticks may run before this driver must act again (None: any)."""
         return None if self.measurement is None else self.measurement.step.ticks
 
-    def unsafe_chunk_end_us(self) -> int | None:
-        """A simulator time at which an advance must not end: the tick that executes the last
-        sample of a stream whose final sample falls between ticks. MachineSimulator forgets a
-        finished stream once its clock has passed the last sample's time; ending a chunk just
-        before that tick would make it forget the stream before the firmware ended it, and the
-        firmware would find its stream gone (SETPOINT_GAP)."""
-        if not self.stream.active or self.stream.end_index is None:
-            return None
-        period = self.sim.options.period_us
-        final_us = self.stream.time_of(self.stream.end_index - 1)
-        if final_us % period == 0:
-            return None
-        return (final_us // period + 1) * period
-
     def before_advance(self) -> None:
         """Feed the watchdog if the host was heard at or after the time this chunk starts: when
         the simulator runs behind the clock, frames spread over the lag arrive together, and the

@@ -146,17 +146,10 @@ class SimMachine:
         return not self._held
 
     def _next_ticks(self, behind_ticks: int = 0) -> int:
-        """A chunk as long as every driver allows, ending at no driver's unsafe time; when the
-        physics lags by behind_ticks, up to that many (CATCH_UP_TICKS at most)."""
+        """A chunk as long as every driver allows; when the physics lags by behind_ticks, up to
+        that many (CATCH_UP_TICKS at most)."""
         wanted = [w for w in (d.ticks_wanted() for d in self.drivers) if w is not None]
-        most = max(self.sim.options.chunk_ticks, min(behind_ticks, CATCH_UP_TICKS))
-        longest = min([most, *wanted])
-        unsafe = {u for u in (d.unsafe_chunk_end_us() for d in self.drivers) if u is not None}
-        period, now = self.sim.options.period_us, self.sim.time_us
-        for ticks in [*range(longest, 0, -1), *range(longest + 1, most + 1)]:
-            if now + ticks * period not in unsafe:
-                return ticks
-        return longest
+        return min([max(self.sim.options.chunk_ticks, min(behind_ticks, CATCH_UP_TICKS)), *wanted])
 
     # ---- running -------------------------------------------------------------------------
 
