@@ -6,7 +6,13 @@ The process pins itself to one core before JAX starts (JAX sizes its thread pool
 affinity): the budget is one core, and on a shared two-core machine XLA would otherwise spread
 each tick's small kernels over both. Prints the figures, then one JSON line. Each chunk size is
 timed in several short runs: the best is what the simulator does with the core to itself, the
-median what it did under the load at the time (printed)."""
+median what it did under the load at the time (printed).
+
+Last measured (2-core shared machine, best of 6, chunk 10 / 20 / 50 ticks; the load moves these
+by a factor of two, so compare runs of one session): 24.7x / 24.2x / 30.8x at load 0.4, and
+24.1x / 27.8x / 19.1x at load 1.4, where the code before the Taylor encoder error, fused
+mechanics and single-threaded Eigen (4af2983) made 17.3x / 18.5x / 20.6x at load 1.5. Unpinned
+the same process runs at about half that: XLA then spreads each tick's kernels over both cores."""
 from __future__ import annotations
 
 import json
