@@ -1,6 +1,6 @@
 """The jitted heart of the simulator: a chunk of position ticks, each with its current ticks.
 
-    run_chunk(state, constants, config, window, noise, first_tick, contact, n_ticks) -> (state, rows)
+    run_chunk(state, constants, config, inputs, noise) -> (state, rows)
 
 is a pure function: a loop over up to chunk_ticks position ticks (the trip count is traced, so
 advancing by any number of ticks reuses one compilation), each with its current ticks unrolled;
@@ -172,31 +172,42 @@ def position_tick(constants: LoopConstants, config: fw.FirmwareConfig, window: f
     return SimState(sub.plant, sub.energy, settle(firmware, config, sub)), telemetry, truth
 
 
+class ChunkInputs(NamedTuple):
+    """What the host sets afresh for every chunk, packed into one float vector: each numpy
+    argument of a jitted call is a transfer of its own."""
+    window: fw.StreamWindow
+    contact: jnp.ndarray        # (n,) 1.0: the host was heard since the last chunk
+    first_tick: jnp.ndarray     # the chunk's first row of the noise block
+    n_ticks: jnp.ndarray        # position ticks to run, <= chunk_ticks
+
+
 class Layouts(NamedTuple):
     """How each jit argument vector unpacks (static: part of the compilation key)."""
     state: packing.Layout
     constants: packing.Layout
     config: packing.Layout
-    window: packing.Layout
+    inputs: packing.Layout
 
 
-def run_chunk(statics: Statics, layouts: Layouts, state_vector, constants_vector, config_vector, window_vector,
-              noise, first_tick, contact, n_ticks):
-    """n_ticks (<= chunk_ticks) position ticks from state_vector (a packed SimState).
+def run_chunk(statics: Statics, layouts: Layouts, state_vector, constants_vector, config_vector, inputs_vector,
+              noise):
+    """inputs.n_ticks (<= chunk_ticks) position ticks from state_vector (a packed SimState).
 
     noise: current-sense noise (n_block_ticks, sub_ticks, n_motors, 2) of which this chunk uses
-    the rows from first_tick on. Returns the new state vector and rows (chunk_ticks, n_columns):
-    telemetry (n_fields x n_motors, field-major) then truth, of which the first n_ticks are filled."""
+    the rows from inputs.first_tick on. Returns the new state vector and rows (chunk_ticks,
+    n_columns): telemetry (n_fields x n_motors, field-major) then truth, of which the first
+    n_ticks are filled."""
     state = packing.unpack(layouts.state, state_vector)
     constants = packing.unpack(layouts.constants, constants_vector)
     config = packing.unpack(layouts.config, config_vector)
-    window = packing.unpack(layouts.window, window_vector)
+    inputs = packing.unpack(layouts.inputs, inputs_vector)
+    window, contact = inputs.window, inputs.contact > 0.5
     n_motors = state.plant.current_d.shape[0]
     n_axes = state.plant.position.shape[0]
     width = len(TELEMETRY_FIELDS) * n_motors + len(TRUTH_FIELDS) * n_motors + 2 * n_axes
     rows = jnp.zeros((statics.chunk_ticks, width))
 
-    chunk_noise = jax.lax.dynamic_slice_in_dim(noise, first_tick, statics.chunk_ticks)
+    chunk_noise = jax.lax.dynamic_slice_in_dim(noise, inputs.first_tick.astype(jnp.int32), statics.chunk_ticks)
 
     def body(tick, carry):
         vector, table = carry
@@ -204,7 +215,7 @@ def run_chunk(statics: Statics, layouts: Layouts, state_vector, constants_vector
         sim, telemetry, truth = position_tick(constants, config, window, contact, statics, tick, sim, chunk_noise[tick])
         return packing.pack(sim, jnp), table.at[tick].set(jnp.concatenate([telemetry.ravel(), truth]))
 
-    return jax.lax.fori_loop(0, n_ticks, body, (state_vector, rows))
+    return jax.lax.fori_loop(0, inputs.n_ticks.astype(jnp.int32), body, (state_vector, rows))
 
 
 @functools.lru_cache(maxsize=None)

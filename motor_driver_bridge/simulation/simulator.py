@@ -206,11 +206,13 @@ class MachineSimulator:
         energy = pl.EnergyLedger(zeros, zeros, zeros, still)
         state = loop.SimState(plant, energy, fw.initial_state(theta))
         config = fw.firmware_config(self.settings, self.period_s)
+        n = self.n_drivers
+        inputs = loop.ChunkInputs(self._empty_window(), np.zeros(n), np.zeros(()), np.zeros(()))
         self._layouts = loop.Layouts(packing.layout_of(state), packing.layout_of(constants),
-                                     packing.layout_of(config), packing.layout_of(self._empty_window()))
-        self._window_vector = packing.pack(self._empty_window())
+                                     packing.layout_of(config), packing.layout_of(inputs))
+        self._inputs_vector = packing.pack(inputs)
         self._mode_slice = _leaf_slice(self._layouts.state, state, state.firmware.mode)
-        self._window_views = packing.views(self._layouts.window, self._window_vector)
+        self._inputs = packing.views(self._layouts.inputs, self._inputs_vector)
         self._state_vector = jnp.asarray(packing.pack(state))
         self._constants_vector = jnp.asarray(packing.pack(constants))
         self._config_vector = jnp.asarray(packing.pack(config))
@@ -442,11 +444,14 @@ class MachineSimulator:
         while done < total:
             offset = self._noise_for(self.tick)
             count = min(self.options.chunk_ticks, total - done, block_ticks - offset)
-            contact = self._contact.copy()
+            self._fill_window()
+            inputs = self._inputs
+            inputs.contact[:] = self._contact
+            inputs.first_tick[...] = offset
+            inputs.n_ticks[...] = count
             self._contact[:] = False
-            self._state_vector, table = self._chunk(
-                self._state_vector, self._constants_vector, self._config_vector, self._stream_window(),
-                self._noise_block, np.int32(offset), contact, np.int32(count))
+            self._state_vector, table = self._chunk(self._state_vector, self._constants_vector, self._config_vector,
+                                                    self._inputs_vector, self._noise_block)
             self._host = None
             rows.append(np.asarray(table)[:count])
             self.tick += count
@@ -483,9 +488,9 @@ class MachineSimulator:
         n = self.n_drivers
         return fw.StreamWindow(np.zeros((self._window, n, 3)), *(np.zeros(n) for _ in range(5)), np.ones(n))
 
-    def _stream_window(self) -> np.ndarray:
-        """Each driver's samples reachable from now, written into the packed window vector."""
-        window = self._window_views
+    def _fill_window(self) -> None:
+        """Each driver's samples reachable from now, written into the packed inputs vector."""
+        window = self._inputs.window
         window.present[:] = 0.0
         now, period = self.time_us, self.options.period_us
         for k, stream in enumerate(self._streams):
@@ -495,7 +500,6 @@ class MachineSimulator:
             window.present[k] = 1.0
             window.step[k] = period / stream.interval_us
             window.interval[k] = stream.interval_us * 1e-6
-        return self._window_vector
 
     def _retire_streams(self) -> None:
         """Forget streams the firmware has dropped, or finished: its final sample due by the
