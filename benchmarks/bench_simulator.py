@@ -8,11 +8,12 @@ each tick's small kernels over both. Prints the figures, then one JSON line. Eac
 timed in several short runs: the best is what the simulator does with the core to itself, the
 median what it did under the load at the time (printed).
 
-Last measured (2-core shared machine, best of 6, chunk 10 / 20 / 50 ticks; the load moves these
-by a factor of two, so compare runs of one session): 24.7x / 24.2x / 30.8x at load 0.4, and
-24.1x / 27.8x / 19.1x at load 1.4, where the code before the Taylor encoder error, fused
-mechanics and single-threaded Eigen (4af2983) made 17.3x / 18.5x / 20.6x at load 1.5. Unpinned
-the same process runs at about half that: XLA then spreads each tick's kernels over both cores."""
+Last measured (2-core shared machine, best of 6, chunk 10 / 20 / 50 ticks; compare runs of one
+session, the load moves these by up to two times): 28.5x / 32.2x / 36.4x (median at chunk 10:
+27.7x) at load 1.2, where the code before this branch's speed work (4af2983) made 18.9x / 20.6x /
+20.1x (median 18.6x) just before; at load 2.4-2.7 the default chunk made 14-16x (4af2983: 6-10x).
+Unpinned, the same process runs at about half that: XLA spreads each tick's kernels over both
+cores (XLA_FLAGS do not change that; pinning does)."""
 from __future__ import annotations
 
 import json
