@@ -7,23 +7,16 @@ ports.yaml (what a bridge in sim mode reads), and logged. Publishes /diagnostics
 """
 from __future__ import annotations
 
-import os
+from rclpy.node import Node
 
-# Before JAX loads: the simulator's kernels are a few lanes wide, so XLA's intra-op threads only
-# add work, and on a busy two-core machine they wait for each other (benchmarks/bench_simulator.py
-# unpinned: 6.0x real time per CPU second with them, 8.6-10.6x without).
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
-
-from rclpy.node import Node  # noqa: E402
-
-from machine_models.config import load_machine, machine_problem  # noqa: E402
-from motion_control.ros.diagnostics import OK, WARN, DiagnosticsPublisher  # noqa: E402
-from motion_control.ros.parameters import ParamSpec, above, at_least, declare, non_empty  # noqa: E402
-from motion_control.ros.spin import run  # noqa: E402
-from motor_driver_bridge.protocol import State  # noqa: E402
-from motor_driver_bridge.sim_firmware import SETPOINT_CAPACITY  # noqa: E402
-from motor_driver_bridge.sim_machine import DEFAULT_COMPILE_CACHE, SimMachine, enable_compile_cache  # noqa: E402
-from motor_driver_bridge.sim_ports import DEFAULT_PORT_DIR, clear_port_dir  # noqa: E402
+from machine_models.config import load_machine, machine_problem
+from motion_control.ros.diagnostics import OK, WARN, DiagnosticsPublisher
+from motion_control.ros.parameters import ParamSpec, above, at_least, declare, non_empty
+from motion_control.ros.spin import run
+from motor_driver_bridge.protocol import State
+from motor_driver_bridge.sim_firmware import SETPOINT_CAPACITY
+from motor_driver_bridge.sim_machine import DEFAULT_COMPILE_CACHE, SimMachine, enable_compile_cache
+from motor_driver_bridge.sim_ports import DEFAULT_PORT_DIR, clear_port_dir
 
 LAG_WARNING_US = 50_000   # the physics this far behind the driver clock: real time is not kept
 
