@@ -52,6 +52,23 @@ def test_corrupted_and_dropped_frames_are_repaired_without_losing_or_reordering_
     assert stats.retransmissions >= len(lost_blocks) > 0        # every lost block went again
 
 
+def test_a_slow_line_delivers_every_setpoint_and_the_retransmit_timeout_follows_it(machine, line):
+    proxy, connect = line
+    proxy.to_device.delay_s = proxy.to_host.delay_s = 0.05     # 100 ms round trip, LEAD_S 300 ms
+    driver = connect()
+    columns = move()
+    driver.stream(columns)
+    driver.poll_until(lambda: driver.bridge.stream is None, "the end of the stream")
+    assert driver.faults() == []
+    starts, positions = received(machine)
+    assert np.array_equal(positions, columns[0])                # every sample, once, in order
+    stats = driver.bridge.link.stats()
+    assert stats.latency_min_s >= 0.1
+    # a fixed 30 ms timeout would send every frame again, some twice; the timeout learnt from
+    # the round trips leaves the ones sent before it was known
+    assert stats.retransmissions < 0.2 * stats.frames_sent
+
+
 def test_a_gap_that_cannot_be_repaired_is_a_fault_and_the_driver_stops(machine, line):
     proxy, connect = line
     driver = connect()
