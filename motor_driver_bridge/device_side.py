@@ -160,6 +160,15 @@ def admit(message: Message, state: int, faults: int) -> tuple[Result, int]:
     return (Result.OK if state in ALLOWED_STATES[msg_type] else Result.WRONG_STATE), 0
 
 
+def admit_command(command: Command, state: int, faults: int) -> tuple[Result, int]:
+    """admit() for a decoded frame: a frame the decoder nacked, or a duplicate, never runs."""
+    if command.nack is not None:
+        return command.nack, 0
+    if command.duplicate:
+        return Result.DUPLICATE, 0
+    return admit(command.message, state, faults)
+
+
 class SetpointStream:
     """The driver's setpoint buffer: samples held contiguously from the next one to execute.
 

@@ -1,7 +1,7 @@
 """The simulated driver's protocol firmware: one per actuator, all on one MachineSimulator.
 
 Host frames arrive as bytes; each command is checked the way the specification says
-(device_side.admit, the SetpointStream's rules) and acts on the simulator at the present driver
+(device_side.admit_command, the SetpointStream's rules) and acts on the simulator at the present driver
 time. After every advance the driver takes its telemetry at the configured interval and sends it
 in batches, follows its setpoint buffer, and sends STATUS on every state change, new fault and
 stream end. The watchdog, the setpoint gap, over-current and the fault reactions run inside the
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from motor_driver_bridge.device_side import BurstDetector, Command, DeviceEndpoint, SetpointStream, admit
+from motor_driver_bridge.device_side import BurstDetector, Command, DeviceEndpoint, SetpointStream, admit_command
 from motor_driver_bridge.protocol import (
     PROTOCOL_MAJOR, PROTOCOL_MINOR, TELEMETRY_DTYPE, ClearFaults, Configure, CurrentCommand, Disable,
     Enable, Fault, GetVersion, Halt, Heartbeat, MAX_TELEMETRY, MeasureRL, Result, SetpointBlock,
@@ -90,15 +90,10 @@ class SimulatedDriver:
         self._check_burst(now_us)
 
     def _execute(self, command: Command, now_us: int) -> tuple[Result, int]:
-        if command.nack is not None:
-            return command.nack, 0
-        if command.duplicate:
-            return Result.DUPLICATE, 0
-        message = command.message
-        result, detail = admit(message, self.state, self.faults)
+        result, detail = admit_command(command, self.state, self.faults)
         if result != Result.OK:
             return result, detail
-        return self._HANDLERS[type(message)](self, message, command.seq, now_us)
+        return self._HANDLERS[type(command.message)](self, command.message, command.seq, now_us)
 
     def _configure(self, config: Configure, seq: int, now_us: int) -> tuple[Result, int]:
         if config.setpoint_interval_us < self.sim.options.min_setpoint_interval_us:

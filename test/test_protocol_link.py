@@ -17,7 +17,7 @@ from cobs import cobs
 
 from motor_driver_bridge.framing import crc16
 from motor_driver_bridge.device_side import (
-    DeviceEndpoint, SetpointStream, admit, open_pty, write_all)
+    DeviceEndpoint, SetpointStream, admit_command, open_pty, write_all)
 from motor_driver_bridge.link import (
     DRIVER_FAULT, LINK_LOST, LINK_UP, SETPOINT_FAULT, STATUS, CommandFailed, Link, LinkError,
     LinkSettings, RetransmitTimer)
@@ -111,12 +111,8 @@ class Responder:
             self._reply(command, result)
 
     def _execute(self, command) -> tuple[Result, int]:
-        if command.nack is not None:
-            return command.nack, 0
-        if command.duplicate:
-            return Result.DUPLICATE, 0
         message = command.message
-        result, detail = admit(message, self.state, self.faults)
+        result, detail = admit_command(command, self.state, self.faults)
         if result == Result.OK and isinstance(message, SetpointBlock):
             result = self.stream.offer(message, now_us())
         if result == Result.OK:
