@@ -76,8 +76,12 @@ def current_bounds(motor: MotorParams, speed, margin=1.0):
     I_max(-w) = -I_min(w).
 
     (V - ke w)/Z is the seed's magnitude model. For an ideal dq current loop with Id = 0 the
-    exact steady-state condition is (R I + ke w)^2 + (w_e L I)^2 <= V^2, which this bound always
-    satisfies (R <= Z): the seed's model is conservative against ideal FOC, never optimistic.
+    exact steady-state condition is (R I + ke w)^2 + (w_e L I)^2 <= V^2 (dq_current_bounds).
+    Driving (I > 0 at w > 0) this bound satisfies it (R <= Z); braking it does not: the back-EMF
+    helps only through R, while the reactance w_e L I takes voltage either way, so I_min is
+    optimistic at speed (-2.5 A allowed at 100 rad/s where -1.24 A can be held on the printer's
+    motors). The simulated firmware limits with dq_current_bounds; the planners still judge
+    with this one (noted for the optimizing planner).
 
     margin in (0, 1] keeps a reserve: each bound moves towards zero by that factor when it has
     its usual sign, and stays put when over-speed has flipped it, so the margined interval always
@@ -178,3 +182,13 @@ def current_loop_gains(motor: MotorParams, bandwidth_hz):
     bandwidth was asked for, with an uncancelled pole."""
     crossover = 2.0 * jnp.pi * bandwidth_hz
     return crossover * motor.inductance_h, crossover * motor.resistance_ohm
+
+
+def position_loop_gains(inertia_kg_m2, kt_nm_per_a, bandwidth_hz) -> dict:
+    """Gains of the driver's position PID (A/rad, A/(rad s), A/(rad/s)) and velocity PI by pole
+    placement on J theta'' = kt i: a triple pole at w = 2 pi f gives kp = 3 w^2 J/kt,
+    ki = w^3 J/kt, kd = 3 w J/kt; the velocity PI is the PID's PD part."""
+    w = 2.0 * jnp.pi * bandwidth_hz
+    per_amp = inertia_kg_m2 / kt_nm_per_a
+    return {"position_kp": 3 * w * w * per_amp, "position_ki": w ** 3 * per_amp, "position_kd": 3 * w * per_amp,
+            "velocity_kp": 3 * w * per_amp, "velocity_ki": 3 * w * w * per_amp}

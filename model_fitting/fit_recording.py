@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from machine_models.config import MachineConfig, machine_from_yaml
+from machine_models.envelope import no_load_speed
 from machine_models.inverse_model import plant_from_machine
 from model_fitting.characterisation import motor_index, one_motor
 from model_fitting.kinematic_fit import axis_motion, fit_axis_friction, moved_motors, predicted_currents, with_friction
@@ -97,7 +98,7 @@ def fit_motor_record(machine: MachineConfig, record: dict, series: dict[str, Mot
                                   mechanics.coulomb_friction_nm, inertia)
     ke_args = (fitted_motor, resistance, inductance, data.time_s, data.vcc_d, data.vcc_q, data.cur_q, speed)
     ke = fit_ke(*ke_args)
-    low_speed = LOW_SPEED_FRACTION * nominal.supply_voltage_v / nominal.ke_v_s_per_rad
+    low_speed = LOW_SPEED_FRACTION * no_load_speed(nominal)
     ke_low = fit_ke(*ke_args, max_speed_rad_s=low_speed)
     fitted = {"kt_nm_per_a": mechanics.kt_nm_per_a, "kd_nm_s_per_rad": mechanics.kd_nm_s_per_rad,
               "coulomb_friction_nm": mechanics.coulomb_friction_nm, "ke_v_s_per_rad": ke.ke_v_s_per_rad,
@@ -135,7 +136,7 @@ def apply_motor_fits(plant, machine: MachineConfig, motor_fits: dict[str, dict])
     return plant._replace(motors=plant.motors._replace(**motors))
 
 
-def aligned_times(machine: MachineConfig, series: dict[str, MotorSeries], recorded, stream) -> dict[str, np.ndarray]:
+def aligned_times(series: dict[str, MotorSeries], recorded, stream) -> dict[str, np.ndarray]:
     """Each recorded motor's sample times on one base: stream time (s from the stream's sample 0)
     when the recording holds the stream, else host time."""
     if stream is None:
@@ -158,7 +159,7 @@ def _aligned_motion(machine: MachineConfig, series: dict[str, MotorSeries], need
     recorded = [name for name in machine.actuator_names if name in series and len(series[name])]
     for name in needed:
         _series_of(series, name)
-    times = aligned_times(machine, series, recorded, stream)
+    times = aligned_times(series, recorded, stream)
     base = common_time_base(times, recorded)
     columns = {"speed": [], "acceleration": [], "current": []}
     for name in machine.actuator_names:

@@ -8,17 +8,14 @@ ROS-free: the driver_bridge node and the tests build the same message.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from machine_models.config import MachineConfig
-from machine_models.motor import current_loop_gains
-from motor_driver_bridge.protocol import Configure, ControlFlag, LoopMode
-
-SUPPLY_MIN_FRACTION = 0.5    # brown-out below half the nominal supply
-SUPPLY_MAX_FRACTION = 1.25   # a 24 V rail above 30 V is a fault
+from machine_models.inverse_model import actuator_inertia, plant_from_machine
+from machine_models.motor import current_loop_gains, position_loop_gains
+from motor_driver_bridge.protocol import SUPPLY_MAX_FRACTION, SUPPLY_MIN_FRACTION, Configure, ControlFlag, LoopMode
 
 
 @dataclass(frozen=True)
@@ -32,15 +29,6 @@ class DriverTuning:
     watchdog_timeout_ms: int = 250
     hold_time_ms: int = 500
     decoupling: bool = True    # the current PI's d-q decoupling and back-EMF feedforward (protocol 1.1)
-
-
-def actuator_inertia(machine: MachineConfig) -> np.ndarray:
-    """Inertia each actuator feels alone (kg m^2): rotor plus the axis masses moved through
-    the kinematics, the diagonal of J_r + M+^T m M+ (theta = M x, so x = M+ theta)."""
-    inverse = np.linalg.pinv(np.asarray(machine.kinematic_params.matrix, dtype=float))
-    masses = np.asarray(machine.axes.moving_mass_kg, dtype=float)
-    reflected = np.einsum("j,jk,jk->k", masses, inverse, inverse)
-    return np.asarray(machine.motors.rotor_inertia_kg_m2, dtype=float) + reflected
 
 
 def halt_deceleration(machine: MachineConfig) -> np.ndarray:
@@ -57,15 +45,13 @@ def configure_for(machine: MachineConfig, actuator: str, tuning: DriverTuning = 
     k = machine.actuator_names.index(actuator)
     motor = type(machine.motors)(*(np.asarray(field, dtype=float)[k] for field in machine.motors))
     current_kp, current_ki = (float(g) for g in current_loop_gains(motor, tuning.current_bandwidth_hz))
-    # Triple pole at w on J theta'' = kt i: kp = 3 w^2 J/kt, kd = 3 w J/kt, ki = w^3 J/kt.
-    w = 2.0 * math.pi * tuning.position_bandwidth_hz
-    per_amp = float(actuator_inertia(machine)[k]) / float(motor.kt_nm_per_a)
+    inertia = float(actuator_inertia(plant_from_machine(machine))[k])
+    gains = position_loop_gains(inertia, float(motor.kt_nm_per_a), tuning.position_bandwidth_hz)
     supply = float(motor.supply_voltage_v)
     config = Configure(
         resistance_ohm=float(motor.resistance_ohm), inductance_h=float(motor.inductance_h),
         current_bandwidth_hz=tuning.current_bandwidth_hz, current_kp=current_kp, current_ki=current_ki,
-        position_kp=3 * w * w * per_amp, position_ki=w ** 3 * per_amp, position_kd=3 * w * per_amp,
-        velocity_kp=3 * w * per_amp, velocity_ki=3 * w * w * per_amp,
+        **{name: float(gain) for name, gain in gains.items()},
         current_limit_a=float(motor.current_limit_a), supply_nominal_v=supply,
         supply_min_v=SUPPLY_MIN_FRACTION * supply, supply_max_v=SUPPLY_MAX_FRACTION * supply,
         halt_decel_rad_s2=max(float(halt_deceleration(machine)[k]), 1.0),

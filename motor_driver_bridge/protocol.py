@@ -107,6 +107,12 @@ CRC_BURST_WINDOW_US = 1_000_000
 SEQ_WINDOW = 32
 
 
+# The supply window a host configures around the nominal supply (CONFIGURE supply_min_v and
+# supply_max_v): brown-out below half of it; a 24 V rail above 30 V is a fault.
+SUPPLY_MIN_FRACTION = 0.5
+SUPPLY_MAX_FRACTION = 1.25
+
+
 class StatusReason(IntEnum):
     PERIODIC = 0
     STATE_CHANGE = 1

@@ -8,7 +8,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from machine_models.config import load_machine
-from machine_models.inverse_model import plant_from_machine, required_torques
+from machine_models.inverse_model import actuator_inertia, plant_from_machine, required_torques
 from machine_models.motor import current_loop_gains
 from motor_driver_bridge.protocol import derive_current_gains
 from motor_driver_bridge.simulation import encoder as enc
@@ -243,7 +243,7 @@ def test_actuator_inertia_is_rotor_plus_reflected_mass(machine):
     nominal = plant_from_machine(machine)
     jac = np.linalg.inv(machine.kinematic_params.matrix)
     reflected = np.diag(jac.T @ np.diag(machine.axes.moving_mass_kg) @ jac)
-    np.testing.assert_allclose(fw.actuator_inertia(nominal), machine.motors.rotor_inertia_kg_m2 + reflected,
+    np.testing.assert_allclose(actuator_inertia(nominal), machine.motors.rotor_inertia_kg_m2 + reflected,
                                rtol=1e-5)
 
 

@@ -20,10 +20,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from machine_models.friction import SMOOTH_RAD_S, coulomb_friction_force
-from machine_models.inverse_model import Plant, required_torques
-from machine_models.motor import current_loop_gains, dq_current_bounds
+from machine_models.inverse_model import Plant, actuator_inertia
+from machine_models.motor import current_loop_gains, dq_current_bounds, position_loop_gains
 from machine_models.params import MotorParams
-from motor_driver_bridge.protocol import DISABLE_AT_ONCE, HOLD_THEN_DISABLE, Fault, LoopMode, State
+from motor_driver_bridge.protocol import (DISABLE_AT_ONCE, HOLD_THEN_DISABLE, SUPPLY_MAX_FRACTION, SUPPLY_MIN_FRACTION,
+                                          Fault, LoopMode, State)
 from motor_driver_bridge.simulation.observer import ObserverState, observe, steady_state_gain
 from motor_driver_bridge.simulation.phasor import rotate_back
 from motor_driver_bridge.simulation.spline import Reference, interpolate
@@ -97,20 +98,6 @@ class DriverSettings:
         return next((name for name, ok in checks.items() if not ok), None)
 
 
-def actuator_inertia(plant: Plant) -> np.ndarray:
-    """Inertia each actuator feels when it alone accelerates (kg m^2): J_r + (J^T m J)_kk.
-
-    Column k of the actuator-space inertia is the torque the inverse model asks for a unit
-    acceleration of actuator k alone, less what it asks at rest (gravity)."""
-    matrix = np.asarray(plant.kinematics.matrix)
-    unit_axis_accel = np.linalg.pinv(matrix).T            # row k: axis accelerations of theta_dd = e_k
-    zero = np.zeros_like(unit_axis_accel)
-    with jax.enable_x64(True):
-        wide = jax.tree.map(lambda a: jnp.asarray(np.asarray(a), dtype=jnp.float64), plant)
-        torques = np.asarray(required_torques(wide, zero, unit_axis_accel) - required_torques(wide, zero, zero))
-    return np.diag(torques).copy()
-
-
 def reflected_friction(plant: Plant) -> tuple[np.ndarray, np.ndarray]:
     """(Coulomb N*m, viscous N*m s/rad) each actuator feels when it alone moves."""
     jac = np.abs(np.linalg.pinv(np.asarray(plant.kinematics.matrix)))   # |dx / dtheta|
@@ -124,13 +111,11 @@ def default_settings(nominal: Plant, position_bandwidth_hz: float, current_bandw
                      setpoint_interval_us: int) -> list[DriverSettings]:
     """Settings a host would derive from the nominal (planner's) model, one per driver.
 
-    Position PID by pole placement on J theta_dd = kt i, a triple pole at w: kp = 3 w^2 J / kt,
-    kd = 3 w J / kt, ki = w^3 J / kt; the velocity PI (velocity loop mode) is its PD part.
-    Feedforward: inertia J / kt, the actuator's own friction over kt."""
+    Position PID and velocity PI by pole placement (machine_models.motor.position_loop_gains);
+    feedforward: inertia J / kt, the actuator's own friction over kt."""
     motors = nominal.motors
     inertia = actuator_inertia(nominal)
     coulomb, viscous = reflected_friction(nominal)
-    w = 2.0 * math.pi * position_bandwidth_hz
     settings = []
     for k in range(len(inertia)):
         kt = float(motors.kt_nm_per_a[k])
@@ -140,13 +125,12 @@ def default_settings(nominal: Plant, position_bandwidth_hz: float, current_bandw
             resistance_ohm=float(motors.resistance_ohm[k]), inductance_h=float(motors.inductance_h[k]),
             ke_v_s_per_rad=float(motors.ke_v_s_per_rad[k]), pole_pairs=int(motors.pole_pairs[k]),
             current_bandwidth_hz=current_bandwidth_hz,
-            position_kp=3 * w * w * per_amp, position_ki=w ** 3 * per_amp, position_kd=3 * w * per_amp,
-            velocity_kp=3 * w * per_amp, velocity_ki=3 * w * w * per_amp,
+            **{name: float(gain) for name, gain in position_loop_gains(inertia[k], kt, position_bandwidth_hz).items()},
             ff_inertia_a_s2_per_rad=per_amp, ff_viscous_a_s_per_rad=viscous[k] / kt,
             ff_coulomb_a=coulomb[k] / kt, current_limit_a=limit, over_current_a=OVER_CURRENT_RATIO * limit,
             supply_nominal_v=float(motors.supply_voltage_v[k]),
-            supply_min_v=0.5 * float(motors.supply_voltage_v[k]),
-            supply_max_v=1.25 * float(motors.supply_voltage_v[k]),
+            supply_min_v=SUPPLY_MIN_FRACTION * float(motors.supply_voltage_v[k]),
+            supply_max_v=SUPPLY_MAX_FRACTION * float(motors.supply_voltage_v[k]),
             setpoint_interval_us=setpoint_interval_us))
     return settings
 
