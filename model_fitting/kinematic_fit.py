@@ -35,12 +35,6 @@ class FrictionFit:
     rms_current_residual_start_a: float     # with the friction the fit started from
     samples: int
 
-    def as_dict(self) -> dict:
-        return {"axes": list(self.axes), "coulomb_friction_n": list(self.coulomb_friction_n),
-                "viscous_friction_n_s_per_m": list(self.viscous_friction_n_s_per_m),
-                "motors": list(self.motors), "rms_current_residual_a": self.rms_current_residual_a,
-                "rms_current_residual_start_a": self.rms_current_residual_start_a, "samples": self.samples}
-
 
 _currents = jax.jit(required_currents)
 

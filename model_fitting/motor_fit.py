@@ -13,7 +13,7 @@ Residuals are reported in amperes: the current that would explain the misfit.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import jax
 import numpy as np
@@ -37,18 +37,12 @@ class KtKdFit:
     rms_current_residual_a: float
     samples: int
 
-    def as_dict(self) -> dict:
-        return asdict(self)
-
 
 @dataclass(frozen=True)
 class KeFit:
     ke_v_s_per_rad: float
     rms_current_residual_a: float
     samples: int
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 def speed_weights(speed: np.ndarray, bins: int = SPEED_BINS) -> np.ndarray:

@@ -50,10 +50,6 @@ class MotorTest:
     steps: tuple[CurrentStep, ...]
     predicted_terminal_rad_s: tuple[float, ...]   # per step, nominal model (0 for the coasts)
 
-    @property
-    def duration_s(self) -> float:
-        return sum(step.duration_s for step in self.steps)
-
     def as_dict(self) -> dict:
         return asdict(self)
 

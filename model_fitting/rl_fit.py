@@ -14,7 +14,7 @@ current prediction, whose residual (A) is the fit error.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -30,9 +30,6 @@ class RLFit:
     samples: int
     channel: str                 # which telemetry pair carried the measurement: d or q
     voltage_lag_samples: int     # 0: V[k] drove the period ending at k; 1: V[k-1] did
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 def driven_span(voltage_d, voltage_q) -> slice:

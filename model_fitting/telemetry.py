@@ -12,7 +12,7 @@ reads as viscous friction on a chirp.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -56,10 +56,6 @@ class MotorSeries:
 
     def __len__(self) -> int:
         return len(self.timestamp_us)
-
-    def select(self, mask) -> MotorSeries:
-        values = {f.name: getattr(self, f.name) for f in fields(self)}
-        return MotorSeries(**{k: (v if k == "name" else v[mask]) for k, v in values.items()})
 
 
 def series_from_batches(name: str, batches: list[tuple[int, object]]) -> MotorSeries:

@@ -202,16 +202,15 @@ class DriverBridgeNode(Node):
     # ---- driver out ------------------------------------------------------------------------
 
     def _poll(self) -> None:
-        offset = self._clock_offset_s()
         batches = [batch.samples for batch in self.bridge.poll()]
         self.samples += batches
         now = time.monotonic()
         if batches and now - self.last_joint_s >= self.values["joint_state_period_s"]:
             self.last_joint_s = now
-            self._publish_joint(batches[-1][-1], offset)
+            self._publish_joint(batches[-1][-1], self._clock_offset_s())
         if self.samples and now - self.last_state_s >= self.values["state_period_s"]:
             self.last_state_s = now
-            self._publish_state(np.concatenate(self.samples), offset)
+            self._publish_state(np.concatenate(self.samples))
             self.samples = []
         while self.bridge.reports:
             self._publish_fault(self.bridge.reports.popleft())
@@ -219,7 +218,7 @@ class DriverBridgeNode(Node):
         if changed or now - self.last_diagnostics_s >= self.values["diagnostics_period_s"]:
             self._publish_diagnostics(now)
 
-    def _publish_state(self, samples: np.ndarray, offset: float) -> None:
+    def _publish_state(self, samples: np.ndarray) -> None:
         state = MotorState(actuator_name=self.motor, sequence=self.sequence)
         state.header.stamp = self.get_clock().now().to_msg()
         state.timestamp_us = array.array("Q", samples["timestamp_us"].astype(np.uint64).tobytes())

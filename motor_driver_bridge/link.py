@@ -638,12 +638,13 @@ class Link:
 
     def _service(self, now: float) -> None:
         self._check_alive(now)
+        timeout = self._retransmit.timeout_s()
         for entry in list(self._pending.values()):
             if entry.seq not in self._pending:
                 continue   # settled by a fault handled earlier in this pass
             if now >= entry.deadline:
                 self._expire(entry, now)
-            elif entry.retransmit and now - entry.last_sent >= self._retransmit.timeout_s():
+            elif entry.retransmit and now - entry.last_sent >= timeout:
                 self._transmit(entry, now)
         for seq, entry in list(self._measurements.items()):
             if now >= entry.deadline:

@@ -270,11 +270,6 @@ class MachineSimulator:
         """The encoders' model (its error phases are drawn at reset): encoder.calibration_error."""
         return self._constants.encoder
 
-    def next_sample(self, driver: int | str) -> int:
-        """The first stream index not yet received (0 with no stream), as an ACK reports."""
-        stream = self._streams[self.driver_index(driver)]
-        return 0 if stream is None else stream.next_index
-
     def truth(self) -> dict[str, np.ndarray]:
         """The true machine now: axis and actuator states, true dq currents; with the option
         energy_ledger, energies since reset (J): supplied to and lost in each winding, friction,
