@@ -18,10 +18,10 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 from scipy.signal import savgol_filter
 
+from motor_driver_bridge.protocol import TELEMETRY_DTYPE
+
 STATE_TOPIC = re.compile(r"^/motors/([^/]+)/state$")
-FIELDS = ("timestamp_us", "encoder_raw", "maxl_position", "maxl_velocity", "maxl_accel", "maxl_jerk",
-          "obsv_position", "obsv_velocity", "obsv_accel", "vcc_rails", "vcc_d", "vcc_q", "cur_cmd",
-          "cur_d", "cur_q")
+FIELDS = TELEMETRY_DTYPE.names   # MotorState's per-sample arrays are the telemetry record's fields
 MOTION_SOURCES = ("observer", "position")
 SMOOTHING_SAMPLES = 21     # Savitzky-Golay window for derivatives of position (21 ms at 1 kHz)
 SMOOTHING_ORDER = 3

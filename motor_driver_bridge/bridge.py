@@ -100,27 +100,15 @@ def fault_names(bits: int) -> str:
     return "|".join(f.name for f in Fault if bits & f) or "none"
 
 
-def open_serial(url: str, baud: int, settings: LinkSettings) -> Link:
-    """A started link on a serial port or pty; bytes left in the port from before are dropped
-    (a previous session's ACKs would otherwise answer this one's sequence numbers)."""
-    port = serial.serial_for_url(url, baudrate=baud, timeout=settings.poll_s, write_timeout=1.0)
-    try:
-        port.reset_input_buffer()
-    except (serial.SerialException, OSError):
-        pass
-    return Link(port, settings, owns_port=True).start()
-
-
 class DriverBridge:
     def __init__(self, settings: BridgeSettings, configure: Configure, port: Callable[[], str | None],
-                 clock=time.monotonic, opener=open_serial):
+                 clock=time.monotonic):
         """port() gives the port to open, or None while there is none (sim mode waits for the
         simulated machine to publish it)."""
         self.settings = settings
         self.configure = configure
         self.port = port
         self.clock = clock
-        self.opener = opener
         self.link: Link | None = None
         self.state = DISCONNECTED
         self.reports: deque[FaultReport] = deque()
@@ -172,7 +160,7 @@ class DriverBridge:
         if not url:
             return
         try:
-            self.link = self.opener(url, self.settings.baud, self.settings.link)
+            self.link = Link.open(url, self.settings.baud, self.settings.link)
         except (serial.SerialException, OSError, ValueError) as error:
             LOG.debug("%s: cannot open %s: %s", self.settings.motor, url, error)
             return

@@ -225,6 +225,10 @@ class Link:
         """A started link on a serial port or pty path (anything serial_for_url takes)."""
         port = serial.serial_for_url(url, baudrate=baudrate, timeout=settings.poll_s,
                                      write_timeout=1.0)
+        try:   # bytes left from before: a previous session's ACKs would answer this one's seqs
+            port.reset_input_buffer()
+        except (serial.SerialException, OSError):
+            pass
         return cls(port, settings, owns_port=True, **kwargs).start()
 
     def start(self) -> Link:
