@@ -3,7 +3,11 @@
 Topics: publishes /job/trajectory (TargetTrajectory) and /job/status (JobStatus, latched);
 subscribes /planner/status (flow control, progress, completion), /job/path (nav_msgs/Path,
 a job from points) and /motors/faults (a driver bridge's fault fails the job it hit).
-Service: ~/load_job (LoadJob).
+Services: ~/load_job (LoadJob); job control ~/pause, ~/resume, ~/cancel (std_srvs/Trigger) and
+~/set_feed_override (SetFeedOverride). The job's states are motion_planner.job_states: a cancel
+or a fault first goes to STOPPING, while the planner halts on the path, and ends once the planner
+reports the stop executed (or after stop_timeout_s). /emergency_stop (std_msgs/Bool, latched)
+fails the running job at once: the drivers have halted by themselves.
 
 Flow control: at most `window_chunks` chunks beyond the newest one the planner reports taken in
 (PlannerStatus.last_trajectory_sequence), so the planner is never starved and never flooded.
@@ -17,15 +21,18 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from motion_control_msgs.msg import JobStatus, PlannerStatus, TargetTrajectory
 from motion_control_msgs.srv import LoadJob
+from motion_control_msgs.srv import SetFeedOverride
 from nav_msgs.msg import Path
 from rclpy.node import Node
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
 
 from machine_models.config import load_machine, machine_problem
 from motion_control.ros import qos
 from motion_control.ros.diagnostics import ERROR, OK, DiagnosticsPublisher
 from motion_control.ros.parameters import ParamSpec, above, at_least, declare, one_of, within
 from motion_control.ros.spin import run
-from motion_planner import ingest
+from motion_planner import ingest, job_states
 from motion_planner.job_stream import chunks
 from motion_planner.trajectory_messages import to_message
 
@@ -44,6 +51,8 @@ SPECS = [
     ParamSpec("didt_scale", 1.0, "fraction of available dI/dt the planner may use", within(0.0, 1.0)),
     ParamSpec("path_feed_m_s", 0.05, "feed for jobs that arrive as nav_msgs/Path, m/s", above(0.0)),
     ParamSpec("status_period_s", 0.5, "JobStatus and diagnostics period while running, s", above(0.0)),
+    ParamSpec("stop_timeout_s", 3.0, "a stop the planner has not confirmed by then fails the job, s",
+              above(0.0)),
 ]
 
 
@@ -57,9 +66,16 @@ class GcodeIngestNode(Node):
         self.create_subscription(PlannerStatus, "/planner/status", self._on_planner_status, qos.STATUS)
         self.create_subscription(Path, "/job/path", self._on_path, qos.TRAJECTORY)
         self.create_subscription(DiagnosticStatus, "/motors/faults", self._on_motor_fault, qos.STATUS)
+        self.create_subscription(Bool, "/emergency_stop", self._on_emergency_stop, qos.LATCHED)
         self.create_service(LoadJob, "~/load_job", self._on_load_job)
+        for event in ("pause", "resume", "cancel"):
+            self.create_service(Trigger, f"~/{event}", self._job_request(event))
+        self.create_service(SetFeedOverride, "~/set_feed_override", self._on_feed_override)
         self.diagnostics = DiagnosticsPublisher(self)
-        self.status = JobStatus(state=JobStatus.IDLE)
+        self.status = JobStatus(state=JobStatus.IDLE, feed_override=1.0)
+        self.stop_cause = ""          # "cancel" or "fault" while STOPPING
+        self.stopping_since = 0.0
+        self.emergency_stop = False
         self.stream = None
         self.sent_sequence = -1
         self.acked_sequence = -1
@@ -76,11 +92,18 @@ class GcodeIngestNode(Node):
                                     current_scale=self.values["current_scale"],
                                     didt_scale=self.values["didt_scale"])
 
+    def _busy(self) -> str | None:
+        if self.emergency_stop:
+            return "the emergency stop is engaged: reset it first"
+        if self.status.state in job_states.ACTIVE:
+            return f"job {self.status.job_id} is {job_states.NAMES[self.status.state]}"
+        return None
+
     def load_file(self, path: str, start: bool) -> JobStatus:
-        if self.status.state == JobStatus.RUNNING:
-            return self._refuse(f"job {self.status.job_id} is running")
+        if busy := self._busy():
+            return self._refuse(busy)
         job_id = f"{os.path.splitext(os.path.basename(path))[0]}-{int(time.time())}"
-        self.status = JobStatus(job_id=job_id, source=path)
+        self.status = JobStatus(job_id=job_id, source=path, feed_override=self.status.feed_override)
         try:
             result = ingest.validate_job(path, self.machine, self._options())
         except OSError as error:
@@ -90,15 +113,18 @@ class GcodeIngestNode(Node):
         self.status.errors = [str(e) for e in result.errors]
         if not result.ok:
             return self._fail(f"{len(result.errors)} error(s) in {path}; nothing was run")
+        if result.move_count == 0:
+            return self._fail(f"{path} holds no moves; nothing to run")
         self.get_logger().info(f"job {job_id}: {path} valid, {result.move_count} moves, "
                                f"{result.path_length_m:.3f} m")
         moves = ingest.iter_moves(path, self.machine, self._options())
         return self._loaded(moves, start)
 
     def load_points(self, positions: np.ndarray, source: str) -> JobStatus:
-        if self.status.state == JobStatus.RUNNING:
-            return self._refuse(f"job {self.status.job_id} is running")
-        self.status = JobStatus(job_id=f"path-{int(time.time())}", source=source)
+        if busy := self._busy():
+            return self._refuse(busy)
+        self.status = JobStatus(job_id=f"path-{int(time.time())}", source=source,
+                                feed_override=self.status.feed_override)
         try:
             moves = ingest.moves_from_points(positions, self.values["path_feed_m_s"], self.machine,
                                              self._options())
@@ -128,9 +154,10 @@ class GcodeIngestNode(Node):
         self.get_logger().warning(f"load refused: {reason}")
         return refused
 
-    def _fail(self, reason: str) -> JobStatus:
+    def _fail(self, reason: str, fault: str = "") -> JobStatus:
         self.status.state = JobStatus.FAILED
         self.status.reason = reason
+        self.status.fault = fault or self.status.fault
         self.stream = None
         self.get_logger().error(f"job {self.status.job_id} failed: {reason}")
         for error in self.status.errors[:20]:
@@ -153,33 +180,99 @@ class GcodeIngestNode(Node):
         self.load_points(positions, source="/job/path")
 
     def _on_planner_status(self, message: PlannerStatus) -> None:
-        if message.job_id != self.status.job_id or self.status.state != JobStatus.RUNNING:
+        if message.job_id != self.status.job_id or self.status.state not in job_states.ACTIVE:
             return
         self.acked_sequence = max(self.acked_sequence, message.last_trajectory_sequence)
         self.status.current_line = message.executing_line
         if self.status.total_lines:
             self.status.progress = min(1.0, message.executing_line / self.status.total_lines)
         if message.error:
-            self._fail(f"planner: {message.error}")
-        elif message.job_finished:
-            self.status.state = JobStatus.DONE
+            self._fail(f"planner: {message.error}", fault=message.planner or "planner")
+        elif message.job_finished and self.status.state == JobStatus.STOPPING:
+            self._end_stop()
+        elif message.job_finished and self.status.state == JobStatus.RUNNING:
+            self.status.state = job_states.next_state(self.status.state, "finished")
             self.status.progress = 1.0
             self.get_logger().info(f"job {self.status.job_id} done")
             self._publish_status()
 
     def _on_motor_fault(self, message: DiagnosticStatus) -> None:
-        """A driver bridge's fault (level ERROR) fails the running job it hit, or the running
-        job when it hit none yet: that motor cannot follow. The bridges have stopped already."""
-        if message.level != DiagnosticStatus.ERROR or self.status.state != JobStatus.RUNNING:
+        """A driver bridge's fault (level ERROR) stops the job it hit, or the active job when it
+        hit none yet: that motor cannot follow. The faulted driver holds by itself; the planner
+        halts the others on the path (STOPPING), then the job is FAILED."""
+        if message.level != DiagnosticStatus.ERROR or self.status.state not in job_states.ACTIVE:
             return
         job_id = next((item.value for item in message.values if item.key == "job_id"), "")
         if job_id in ("", self.status.job_id):
-            self._fail(f"motor {message.name}: {message.message}")
+            self.stop_job("fault", f"motor {message.name}: {message.message}", fault=message.name)
+
+    def _on_emergency_stop(self, message: Bool) -> None:
+        self.emergency_stop = bool(message.data)
+        if self.emergency_stop and self.status.state in job_states.ACTIVE + (JobStatus.LOADED,):
+            self._fail("emergency stop", fault="emergency_stop")
+
+    # --- job control ---------------------------------------------------------------------
+    def _job_request(self, event: str):
+        def serve(_request, response):
+            response.success, response.message = self.control(event)
+            return response
+        return serve
+
+    def control(self, event: str) -> tuple[bool, str]:
+        """An operator's pause, resume or cancel: (accepted, what happened or why not)."""
+        if event == "cancel":
+            return self.stop_job("cancel", "cancelled by the operator")
+        try:
+            self.status.state = job_states.next_state(self.status.state, event)
+        except job_states.TransitionError as error:
+            return False, str(error)
+        self.get_logger().info(f"job {self.status.job_id}: {event}")
+        self._publish_status()
+        return True, f"job {self.status.job_id} {job_states.NAMES[self.status.state]}"
+
+    def stop_job(self, cause: str, reason: str, fault: str = "") -> tuple[bool, str]:
+        """Halt the job on its path (cause 'cancel' or 'fault'); it ends once the planner has
+        brought the machine to rest. A job that never started ends at once."""
+        try:
+            state = job_states.next_state(self.status.state, cause)
+        except job_states.TransitionError as error:
+            return False, str(error)
+        if self.status.state != JobStatus.STOPPING:
+            self.stop_cause, self.stopping_since = cause, time.monotonic()
+            self.status.reason, self.status.fault = reason, fault
+        self.status.state = state
+        self.stream = None
+        self.get_logger().warning(f"job {self.status.job_id}: {reason}")
+        if state != JobStatus.STOPPING:
+            self._publish_status()
+            return True, f"job {self.status.job_id} {job_states.NAMES[state]}"
+        self._publish_status()
+        return True, f"job {self.status.job_id} stopping on its path"
+
+    def _end_stop(self) -> None:
+        self.status.state = job_states.stopped_state(self.stop_cause)
+        self.get_logger().warning(f"job {self.status.job_id} {job_states.NAMES[self.status.state]}: "
+                                  f"{self.status.reason}")
+        self._publish_status()
+
+    def _on_feed_override(self, request, response):
+        factor = float(request.factor)
+        if not 0.0 <= factor <= 2.0:
+            response.accepted, response.message = False, f"factor must be within [0, 2], got {factor!r}"
+            return response
+        self.status.feed_override = factor
+        self._publish_status()
+        response.accepted, response.message = True, f"feed override {factor * 100:.0f}%"
+        return response
 
     # --- streaming -------------------------------------------------------------------------
     def _pump(self) -> None:
         if self.stream is not None:
             self._send_window()
+        if (self.status.state == JobStatus.STOPPING
+                and time.monotonic() - self.stopping_since > self.values["stop_timeout_s"]):
+            self._fail(f"{self.status.reason}; the planner did not confirm the stop within "
+                       f"{self.values['stop_timeout_s']} s", fault=self.status.fault or "planner")
         now = time.monotonic()
         if now - self.last_status_time >= self.values["status_period_s"]:
             self._publish_status()
@@ -212,6 +305,7 @@ class GcodeIngestNode(Node):
         self.status_publisher.publish(self.status)
         failed = self.status.state == JobStatus.FAILED
         self.diagnostics.publish(ERROR if failed else OK, self.status.reason or "ok", {
+            "state_name": job_states.NAMES[self.status.state], "fault": self.status.fault,
             "job_id": self.status.job_id, "state": self.status.state,
             "sent_sequence": self.sent_sequence, "acked_sequence": self.acked_sequence,
             "progress": float(self.status.progress)})

@@ -18,6 +18,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/CommandCurrent.srv"
   "srv/LoadJob.srv"
   "srv/MeasureMotor.srv"
+  "srv/SetFeedOverride.srv"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 
