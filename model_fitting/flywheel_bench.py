@@ -48,7 +48,7 @@ def bench_parameters(machine: MachineConfig, motor: str, flywheel_inertia_kg_m2:
         "limits": {"source": "config", "max_velocity_m_s": [1000.0] * 3, "max_accel_m_s2": [1e5] * 3,
                    "actuator_max_velocity_rad_s": [0.0] * 3, "actuator_max_accel_rad_s2": [0.0] * 3,
                    "rapid_velocity_m_s": 1000.0, "junction_deviation_m": 0.0,
-                   "square_corner_velocity_m_s": 0.0},
+                   "square_corner_velocity_m_s": 0.0, "blend_tolerance_m": 1e-5},
         "motors": _motor_section(machine.motors, index),
         "true_motors": _motor_section(machine.true_motors, index),
         "axes": axes,

@@ -30,6 +30,10 @@
         rapid_velocity_m_s: 0.04
         junction_deviation_m: 0.00002
         square_corner_velocity_m_s: 0.0
+        # Optimizing planner: each corner becomes an arc that leaves the corner by at most this
+        # (LinuxCNC's G64 P). 0.02 mm is within the usual +-0.05 mm of a small mill's part
+        # tolerance with room to spare for tool deflection, and tighter than the printer's.
+        blend_tolerance_m: 0.00002
       motors:
         resistance_ohm: [1.5, 1.5, 1.5]
         inductance_h: [0.0030, 0.0030, 0.0030]

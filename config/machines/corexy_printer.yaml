@@ -36,6 +36,10 @@
         rapid_velocity_m_s: 0.30
         junction_deviation_m: 0.00005
         square_corner_velocity_m_s: 0.0   # > 0: Klipper's square_corner_velocity instead of junction_deviation_m
+        # Optimizing planner: each corner becomes an arc that leaves the corner by at most this
+        # (LinuxCNC's G64 P). 0.05 mm is a quarter of a 0.2 mm layer and an eighth of a 0.4 mm
+        # bead: invisible in a print, yet a 90 degree corner gets a 0.12 mm radius instead of a stop.
+        blend_tolerance_m: 0.00005
       motors:                           # nominal: what the planner believes
         resistance_ohm: [1.5, 1.5, 1.5, 1.5]
         inductance_h: [0.0030, 0.0030, 0.0030, 0.0030]

@@ -1,0 +1,481 @@
+"""The blended path the optimizing planner follows: straight pieces and corner arcs, streamed.
+
+Corner policy (LinuxCNC's G64 P): each corner between two moves that both have xyz length is
+replaced by the circular arc tangent to both moves that leaves the corner by at most
+`machine.limits.blend_tolerance_m` and uses at most half of each move. The path is then
+tangent-continuous, so at the setpoint rate the direction turns over many samples and the
+solver sees the corner's centripetal load as curvature (1/r) at grid points, instead of a
+direction change inside one 1 ms sample that no speed at step ds shows. A tessellated curve of
+short segments (half of each segment per blend) becomes a chain of arcs of about the curve's
+own radius. Junctions that turn less than STRAIGHT_RAD are joined as they are.
+
+The path comes to rest (speed limit 0) where no blend makes sense: at a stop row or a dwell,
+before and after an extruder-only move (a retraction; its path parameter is |de|), at a
+reversal (turning more than REVERSAL_RAD, where the arc would be a fraction of a micrometre),
+at the start and end of the job, and, until more moves arrive, at the end of the known path.
+
+The path parameter s is xyz arc length along the blended path (|de| on extruder-only pieces).
+The extruder column moves linearly in s within each piece and is continuous across pieces: a
+blend arc takes the extrusion of the two move parts it replaces, so no filament is lost or
+gained and e never jumps. (Its de/ds is that of the moves times 2 tan(q/2)/q for a turn q: 1.27
+on a right angle, 1.0006 on a 5 degree facet of a tessellated circle.)
+
+Streaming: add() MoveBatches, finish() at the job end. The last move's end blend depends on the
+next move, so the geometry is final only up to `final_s`; drop_before() forgets the consumed
+head so memory stays bounded on a file of any size.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from machine_models.config import MachineConfig
+from motion_planner.ingest.moves import MoveBatch
+from motion_planner.optimizer.grid import PathGrid, empty_grid
+from motion_planner.trapezoid.limits import component_limit, to_actuators
+from motion_planner.trapezoid.lookahead import MIN_XYZ_LENGTH_M
+from motion_planner.trapezoid.records import Records
+
+# A turn below this is joined without an arc: at 0.3 m/s the direction step changes the
+# velocity by 3e-5 m/s, far below anything the motors feel.
+STRAIGHT_RAD = 1e-4
+# A turn above this is a reversal and comes to rest: the arc allowed by a 0.05 mm tolerance
+# would have a radius under 0.4 um and a speed near 0 anyway.
+REVERSAL_RAD = math.radians(179.0)
+# Pieces shorter than this (rounding left over where two blends each take half of a move)
+# are dropped; points closer than this are one point.
+MIN_PIECE_M = 1e-12
+
+
+@dataclass
+class Pieces(Records):
+    """Lines and arcs of the blended path, one row per piece, in path order.
+
+    A line runs start + unit * u for u in [0, length]. An arc of radius r starts at `start`
+    with tangent unit[:3], turning towards -radial: xyz(u) = start + r (cos(u/r) - 1) radial
+    + r sin(u/r) unit[:3]. On both, e = start_e + unit_e * u."""
+    s_begin: np.ndarray        # (n,) path parameter at the piece's start, m
+    length: np.ndarray         # (n,) m; 0 only on stop rows
+    start: np.ndarray          # (n, n_axes) m
+    unit: np.ndarray           # (n, n_axes) direction (arcs: at the start); e column de/ds
+    radial: np.ndarray         # (n, 3) arcs: unit vector from the centre to the start; 0 on lines
+    radius: np.ndarray         # (n,) m; 0 on lines
+    feed: np.ndarray           # (n,) m/s: the G-code feed (rapids: the machine's rapid velocity)
+    rest_end: np.ndarray       # (n,) bool: the path is at rest at the piece's end
+    dwell: np.ndarray          # (n,) s at rest at the piece's end
+    line: np.ndarray           # (n,) int64 source line
+    current_scale: np.ndarray  # (n,)
+    didt_scale: np.ndarray     # (n,)
+
+    @property
+    def s_end(self) -> np.ndarray:
+        return self.s_begin + self.length
+
+
+class PathState(NamedTuple):
+    position: np.ndarray   # (n, n_axes) m
+    tangent: np.ndarray    # (n, n_axes) dx/ds
+    curvature: np.ndarray  # (n, n_axes) d2x/ds2, 1/m
+    line: np.ndarray       # (n,) int64
+
+
+class Horizon(NamedTuple):
+    grid: PathGrid
+    s: np.ndarray          # (n_points,) path parameter of every point; padding repeats the last
+
+
+@dataclass(frozen=True)
+class GridSettings:
+    """max_ds_m: longest step (lines). max_turn_deg: most an arc turns in one step, so the solver
+    resolves its centripetal acceleration. horizon_m: path length of one horizon (the seed's
+    defaults: 0.5 m on the printer, 0.3 m on the mill; the planner's parameter)."""
+    max_ds_m: float = 5e-4
+    max_turn_deg: float = 3.0
+    horizon_m: float = 0.5
+
+    def __post_init__(self):
+        if not (math.isfinite(self.max_ds_m) and self.max_ds_m > 0.0):
+            raise ValueError(f"max_ds_m must be > 0, got {self.max_ds_m!r}")
+        if not 0.0 < self.max_turn_deg <= 90.0:
+            raise ValueError(f"max_turn_deg must be in (0, 90], got {self.max_turn_deg!r}")
+        if not (math.isfinite(self.horizon_m) and self.horizon_m > 0.0):
+            raise ValueError(f"horizon_m must be > 0, got {self.horizon_m!r}")
+
+
+class BlendedPath:
+    def __init__(self, machine: MachineConfig):
+        self.machine = machine
+        self.n_axes = machine.n_axes
+        self.tolerance = float(machine.limits.blend_tolerance_m)
+        if not self.tolerance > 0.0:
+            raise ValueError(f"machine.limits.blend_tolerance_m must be > 0, got {self.tolerance!r}")
+        self._actuator_velocity = np.asarray(machine.limits.actuator_max_velocity_rad_s, float)
+        self._final = _no_pieces(self.n_axes)
+        self._final_end = 0.0                # s at the end of the final pieces
+        self._open: MoveBatch | None = None  # the last move, its end blend still unknown
+        self._open_trim = 0.0                # what the blend before it took of its start
+        self._start = np.asarray(machine.start_position_m, float)[:self.n_axes].copy()
+        self._started = False
+        self._finished = False
+        self._pieces: Pieces | None = None   # final + provisional tail, rebuilt on change
+
+    # ---- streaming input ------------------------------------------------------------------
+
+    def add(self, batch: MoveBatch) -> None:
+        if self._finished:
+            raise RuntimeError("add() after finish(): the job has ended")
+        if len(batch) == 0:
+            return
+        if not self._started:
+            self._start = np.asarray(batch.start[0, :self.n_axes], float).copy()
+            self._started = True
+        moves = batch if self._open is None else self._open.concatenate(batch)
+        self._extend(moves, self._open_trim, close=False)
+
+    def finish(self) -> None:
+        """The job ends: the last move ends at rest and the whole path is final."""
+        if self._finished:
+            return
+        self._finished = True
+        if self._open is not None:
+            self._extend(self._open, self._open_trim, close=True)
+
+    @property
+    def finished(self) -> bool:
+        return self._finished
+
+    @property
+    def start_s(self) -> float:
+        """The first path parameter still held (0 until drop_before())."""
+        pieces = self.pieces
+        return float(pieces.s_begin[0]) if len(pieces) else self._final_end
+
+    @property
+    def end_s(self) -> float:
+        """End of the known path (provisional: until more moves arrive the path rests there)."""
+        pieces = self.pieces
+        return float(pieces.s_end[-1]) if len(pieces) else self._final_end
+
+    @property
+    def final_s(self) -> float:
+        """The geometry up to here cannot change: past it lies the half of the last move that
+        the blend with the next move may still take."""
+        if self._open is None:
+            return self.end_s
+        length = float(self._open_length())
+        return self._final_end + max(0.0, 0.5 * length - self._open_trim)
+
+    def drop_before(self, s: float) -> None:
+        """Forget pieces that end at or before s (nothing after s is ever asked for again)."""
+        keep = np.searchsorted(self._final.s_end, s, side="left")
+        keep = min(int(keep), max(0, len(self._final) - 1))
+        if keep > 0:
+            self._final = self._final.slice(keep)
+            self._pieces = None
+
+    # ---- geometry -------------------------------------------------------------------------
+
+    @property
+    def pieces(self) -> Pieces:
+        """The final pieces and, while a move is open, its provisional tail (ending at rest)."""
+        if self._pieces is None:
+            self._pieces = self._final
+            if self._open is not None:
+                tail = self._line_pieces(self._open, np.array([self._open_trim]), np.zeros(1),
+                                         np.ones(1, bool))
+                tail.s_begin = np.array([self._final_end])
+                self._pieces = Pieces.concatenate([self._final, tail])
+        return self._pieces
+
+    def evaluate(self, s, lo=None, hi=None) -> PathState:
+        """Position, tangent, curvature and source line at path parameters s (any array).
+
+        At a piece boundary the piece starting there is used, unless lo/hi (the ends of the
+        step each s lies in) say otherwise: the piece is kept within [piece after lo, piece
+        before hi], so a step ending at a rest corner is evaluated on its own side."""
+        s = np.asarray(s, float)
+        pieces = self.pieces
+        if not len(pieces):  # nothing yet: the machine rests where it starts
+            rest = np.broadcast_to(self._start, s.shape + (self.n_axes,)).copy()
+            zero = np.zeros_like(rest)
+            return PathState(rest, zero, zero.copy(), np.zeros(s.shape, np.int64))
+        index = self._index(s, "right")
+        if lo is not None:
+            index = np.maximum(index, self._index(np.asarray(lo, float), "right"))
+        if hi is not None:
+            index = np.minimum(index, self._index(np.asarray(hi, float), "left"))
+        return self._state(pieces, index, s)
+
+    def speed_limit(self, s) -> np.ndarray:
+        """Most the path speed may be at s: feeds and actuator velocity limits of the pieces on
+        either side of s, and 0 where the path rests.
+
+        The model-derived per-axis limits (machine.limits.max_velocity_m_s, max_accel_m_s2)
+        are NOT applied: they are the trapezoid's stand-in for the motor model, which the
+        solver uses itself."""
+        s = np.asarray(s, float)
+        pieces = self.pieces
+        if not len(pieces):
+            return np.zeros(s.shape)
+        limit = np.full(s.shape, np.inf)
+        for side in ("left", "right"):
+            index = self._index(s, side)
+            state = self._state(pieces, index, s)
+            rates = to_actuators(self.machine, state.tangent.reshape(-1, self.n_axes))
+            actuator = component_limit(self._actuator_velocity, rates).reshape(s.shape)
+            limit = np.minimum(limit, np.minimum(pieces.feed[index], actuator))
+        return np.where(self.rest_at(s), 0.0, limit)
+
+    def rest_at(self, s) -> np.ndarray:
+        """True where the path comes to rest: the job start, stops, unblendable corners, the
+        end of the known path."""
+        s = np.asarray(s, float)
+        pieces = self.pieces
+        rest_s = np.concatenate([[0.0], pieces.s_end[pieces.rest_end]])
+        return _sum_near(s, rest_s, np.ones(len(rest_s))) > 0.0
+
+    def dwell_at(self, s) -> np.ndarray:
+        """Seconds of dwell at each s (0 where none; several stop rows at one point add up)."""
+        pieces = self.pieces
+        waits = pieces.dwell > 0.0
+        return _sum_near(np.asarray(s, float), pieces.s_end[waits], pieces.dwell[waits])
+
+    # ---- grid -----------------------------------------------------------------------------
+
+    def horizon(self, s0: float, n_points: int, settings: GridSettings | None = None) -> Horizon:
+        """The grid for one horizon from s0: every piece boundary and rest point a grid point,
+        steps at most max_ds_m (on arcs at most max_turn_deg of turning), up to horizon_m of
+        path or n_points, whichever comes first; padding after."""
+        settings = settings or GridSettings()
+        if n_points < 2:
+            raise ValueError(f"n_points must be >= 2, got {n_points}")
+        pieces = self.pieces
+        if not (self.start_s - MIN_PIECE_M <= s0 <= self.end_s + MIN_PIECE_M):
+            raise ValueError(f"s0 = {s0!r} lies outside the held path [{self.start_s}, {self.end_s}]")
+        s = self._grid_points(pieces, float(s0), min(float(s0) + settings.horizon_m, self.end_s),
+                              settings)[:n_points]
+        grid, count = empty_grid(n_points, self.n_axes), len(s)
+        if not len(pieces):  # no moves yet: one point, at rest where the machine starts
+            grid.position[:] = self._start
+            grid.valid[0] = True
+            return Horizon(grid, np.zeros(n_points))
+        right, left = self._index(s, "right"), self._index(s, "left")
+        own = right.copy()
+        own[-1] = left[-1]  # the last point carries the piece it ends
+        state = self._state(pieces, own, s)
+        # Where a line meets an arc the curvature jumps; the point takes the larger side, so
+        # the arc's load is seen at both of its ends.
+        before, after = (self._state(pieces, index, s).curvature for index in (left, right))
+        larger = np.linalg.norm(before, axis=1) > np.linalg.norm(after, axis=1)
+        fields = dict(
+            ds=np.append(np.diff(s), 0.0), position=state.position, tangent=state.tangent,
+            curvature=np.where(larger[:, None], before, after), speed_limit=self.speed_limit(s),
+            current_scale=np.minimum(pieces.current_scale[right], pieces.current_scale[left]),
+            didt_scale=np.minimum(pieces.didt_scale[right], pieces.didt_scale[left]),
+            valid=np.ones(count, bool), line=state.line)
+        padded = {name: _pad(value, getattr(grid, name)) for name, value in fields.items()}
+        return Horizon(PathGrid(**padded), np.concatenate([s, np.full(n_points - count, s[-1])]))
+
+    # ---- internals ------------------------------------------------------------------------
+
+    def _index(self, s: np.ndarray, side: str) -> np.ndarray:
+        """Piece of each s: the last starting at or before s (side right) or before s (left).
+        Zero-length stop pieces are never chosen when a real piece is at hand."""
+        pieces = self.pieces
+        index = np.searchsorted(pieces.s_begin, s, side=side) - 1
+        return np.clip(index, 0, len(pieces) - 1)
+
+    def _state(self, pieces: Pieces, index: np.ndarray, s: np.ndarray) -> PathState:
+        u = np.clip(s - pieces.s_begin[index], 0.0, pieces.length[index])
+        start, unit = pieces.start[index], pieces.unit[index]
+        radius = pieces.radius[index]
+        arc = radius > 0.0
+        r = np.where(arc, radius, 1.0)
+        phi = np.where(arc, u / r, 0.0)
+        radial = pieces.radial[index]
+        cos, sin = np.cos(phi)[..., None], np.sin(phi)[..., None]
+        position = start + unit * u[..., None]
+        tangent = unit.copy()
+        curvature = np.zeros_like(unit)
+        arc_xyz = (start[..., :3] - 2.0 * r[..., None] * np.sin(0.5 * phi)[..., None] ** 2 * radial
+                   + r[..., None] * sin * unit[..., :3])
+        position[..., :3] = np.where(arc[..., None], arc_xyz, position[..., :3])
+        tangent[..., :3] = np.where(arc[..., None], -sin * radial + cos * unit[..., :3], unit[..., :3])
+        curvature[..., :3] = np.where(arc[..., None],
+                                      -(cos * radial + sin * unit[..., :3]) / r[..., None], 0.0)
+        return PathState(position, tangent, curvature, pieces.line[index])
+
+    def _grid_points(self, pieces: Pieces, s0: float, s1: float, settings: GridSettings) -> np.ndarray:
+        if not len(pieces) or s1 <= s0:
+            return np.array([s0])
+        first, last = int(self._index(np.array(s0), "right")), int(self._index(np.array(s1), "left"))
+        span = pieces.slice(first, last + 1)
+        a = np.maximum(span.s_begin, s0)
+        b = np.minimum(span.s_end, s1)
+        width = np.maximum(b - a, 0.0)
+        step = np.where(span.radius > 0.0,
+                        np.minimum(settings.max_ds_m, span.radius * math.radians(settings.max_turn_deg)),
+                        settings.max_ds_m)
+        steps = np.where(width > MIN_PIECE_M, np.ceil(width / step - 1e-9), 0).astype(np.int64)
+        steps = np.where(width > MIN_PIECE_M, np.maximum(steps, 1), 0)
+        owner = np.repeat(np.arange(len(span)), steps)
+        k = np.arange(len(owner)) - np.repeat(np.cumsum(steps) - steps, steps)
+        points = a[owner] + width[owner] * (k / np.maximum(steps[owner], 1))
+        points = np.concatenate([[s0], points, [s1]])
+        points = points[np.concatenate([[True], np.diff(points) > MIN_PIECE_M])]
+        points[-1] = s1  # the end stays exact (a boundary within MIN_PIECE_M of it was kept)
+        return points if len(points) > 1 else np.array([s0])
+
+    def _open_length(self) -> float:
+        return float(np.linalg.norm(self._open.end[0, :3] - self._open.start[0, :3]))
+
+    def _extend(self, moves: MoveBatch, trim_in: float, close: bool) -> None:
+        """Pieces of moves (the first starting `trim_in` into its length); the last move stays
+        open unless close, or unless it ends at rest whatever follows."""
+        prepared = _Prepared(self, moves)
+        n = len(moves)
+        trim, arcs, junction_rest = prepared.junctions(self.tolerance)
+        hold = not close and prepared.xyz[-1] and not prepared.rests[-1]
+        emitted = n - 1 if hold else n
+        trim_start = np.concatenate([[trim_in], trim])
+        rest_end = prepared.rests | np.append(junction_rest, True)
+        lines = self._line_pieces(moves.slice(0, emitted), trim_start[:emitted],
+                                  np.append(trim, 0.0)[:emitted], rest_end[:emitted])
+        pieces = _interleave(lines, prepared.arc_pieces(arcs, trim), arcs)
+        pieces = _select(pieces, (pieces.length > MIN_PIECE_M) | pieces.rest_end)
+        # Sequential sums, so each piece's s_begin + length is exactly the next one's s_begin.
+        pieces.s_begin = np.cumsum(np.concatenate([[self._final_end], pieces.length]))[:-1]
+        if len(pieces):
+            self._final = Pieces.concatenate([self._final, pieces])
+            self._final_end = float(pieces.s_begin[-1] + pieces.length[-1])
+        self._open = moves.slice(n - 1) if hold else None
+        self._open_trim = float(trim_start[-1]) if hold else 0.0
+        self._pieces = None
+
+    def _line_pieces(self, moves: MoveBatch, trim_start, trim_end, rest_end) -> Pieces:
+        prepared = _Prepared(self, moves)
+        length = np.maximum(prepared.length - trim_start - trim_end, 0.0)
+        n = len(moves)
+        return Pieces(s_begin=np.zeros(n), length=length,
+                      start=prepared.start + prepared.unit * trim_start[:, None],
+                      unit=prepared.unit, radial=np.zeros((n, 3)), radius=np.zeros(n),
+                      feed=prepared.feed, rest_end=np.asarray(rest_end, bool),
+                      dwell=np.asarray(moves.dwell, float), line=np.asarray(moves.line, np.int64),
+                      current_scale=np.asarray(moves.current_scale, float),
+                      didt_scale=np.asarray(moves.didt_scale, float))
+
+
+class _Prepared:
+    """Lengths, directions, feeds and the corner blends of a run of consecutive moves."""
+
+    def __init__(self, path: BlendedPath, moves: MoveBatch):
+        n_axes = path.n_axes
+        self.moves = moves
+        self.start = np.asarray(moves.start[:, :n_axes], float)
+        self.end = np.asarray(moves.end[:, :n_axes], float)
+        delta = self.end - self.start
+        xyz = np.linalg.norm(delta[:, :3], axis=1)
+        extrude = np.abs(delta[:, 3]) if n_axes > 3 else np.zeros(len(xyz))
+        self.xyz = xyz > MIN_XYZ_LENGTH_M
+        self.length = np.where(self.xyz, xyz, extrude)
+        moving = self.length > 0.0
+        self.unit = np.divide(delta, self.length[:, None], out=np.zeros_like(delta),
+                              where=moving[:, None])
+        rapid = path.machine.limits.rapid_velocity_m_s
+        self.feed = np.where(moves.rapid | np.isinf(moves.feed), rapid, moves.feed)
+        stalled = moving & ~(self.feed > 0.0)
+        if stalled.any():
+            row = int(np.argmax(stalled))
+            raise ValueError(f"line {int(moves.line[row])}: a move needs a feed > 0, got {self.feed[row]!r}")
+        # e-only moves, stop rows and dwells end at rest whatever follows.
+        self.rests = ~self.xyz | (np.asarray(moves.dwell) > 0.0)
+
+    def junctions(self, tolerance: float):
+        """Per junction between move j and j + 1: (trim: what the arc takes of each move,
+        arc: an arc replaces the corner, rest: the path stops there)."""
+        u1, u2 = self.unit[:-1, :3], self.unit[1:, :3]
+        direction1 = _normalised(u1)
+        direction2 = _normalised(u2)
+        blendable = self.xyz[:-1] & self.xyz[1:] & ~self.rests[:-1]
+        turn = 2.0 * np.arctan2(np.linalg.norm(direction2 - direction1, axis=1),
+                                np.linalg.norm(direction2 + direction1, axis=1))
+        arc = blendable & (turn >= STRAIGHT_RAD) & (turn <= REVERSAL_RAD)
+        joined = blendable & (turn < STRAIGHT_RAD)
+        half = np.where(arc, 0.5 * turn, 0.25)
+        # Deviation from the corner r (1/cos(q/2) - 1) <= tolerance; 1 - cos(x) = 2 sin^2(x/2).
+        by_tolerance = tolerance * np.cos(half) / (2.0 * np.sin(0.5 * half) ** 2)
+        by_length = 0.5 * np.minimum(self.length[:-1], self.length[1:]) / np.tan(half)
+        radius = np.where(arc, np.minimum(by_tolerance, by_length), 0.0)
+        trim = np.where(arc, np.minimum(radius * np.tan(half),
+                                        0.5 * np.minimum(self.length[:-1], self.length[1:])), 0.0)
+        self.turn, self.radius, self.direction1, self.direction2 = turn, radius, direction1, direction2
+        return trim, arc, ~(arc | joined)
+
+    def arc_pieces(self, arcs: np.ndarray, trim: np.ndarray) -> Pieces:
+        """One arc per junction (rows where arcs is False are placeholders, dropped later)."""
+        m = len(arcs)
+        u1, u2 = self.direction1[:m], self.direction2[:m]
+        radius, turn, trim = self.radius[:m], self.turn[:m], trim[:m]
+        inward = u2 - np.sum(u1 * u2, axis=1)[:, None] * u1
+        inward = _normalised(inward)
+        start = self.end[:m] - self.unit[:m] * trim[:, None]
+        finish = self.start[1:m + 1] + self.unit[1:m + 1] * trim[:, None]
+        length = radius * turn
+        unit = np.zeros_like(start)
+        unit[:, :3] = u1
+        if unit.shape[1] > 3:
+            unit[:, 3:] = np.divide(finish[:, 3:] - start[:, 3:], length[:, None],
+                                    out=np.zeros_like(start[:, 3:]), where=arcs[:, None])
+        moves = self.moves
+        return Pieces(s_begin=np.zeros(m), length=np.where(arcs, length, 0.0), start=start,
+                      unit=unit, radial=-inward, radius=np.where(arcs, radius, 0.0),
+                      feed=np.minimum(self.feed[:m], self.feed[1:m + 1]),
+                      rest_end=np.zeros(m, bool), dwell=np.zeros(m),
+                      line=np.asarray(moves.line[:m], np.int64),
+                      current_scale=np.minimum(moves.current_scale[:m], moves.current_scale[1:m + 1]).astype(float),
+                      didt_scale=np.minimum(moves.didt_scale[:m], moves.didt_scale[1:m + 1]).astype(float))
+
+
+def _interleave(lines: Pieces, arcs: Pieces, has_arc: np.ndarray) -> Pieces:
+    """line 0, arc 0, line 1, arc 1, ...: arc j (where has_arc) follows line j."""
+    n = len(lines)
+    m = len(arcs)
+    order_key = np.concatenate([2 * np.arange(n), 2 * np.arange(m) + 1])
+    present = np.concatenate([np.ones(n, bool), np.asarray(has_arc, bool)[:m]])
+    both = Pieces.concatenate([lines, arcs]) if m else lines
+    order = np.argsort(order_key[present], kind="stable")
+    return _select(_select(both, present), order)
+
+
+def _select(pieces: Pieces, index: np.ndarray) -> Pieces:
+    return Pieces(*(getattr(pieces, name)[index] for name in Pieces.__dataclass_fields__))
+
+
+def _no_pieces(n_axes: int) -> Pieces:
+    zero = np.zeros(0)
+    return Pieces(zero, zero.copy(), np.zeros((0, n_axes)), np.zeros((0, n_axes)), np.zeros((0, 3)),
+                  zero.copy(), zero.copy(), np.zeros(0, bool), zero.copy(), np.zeros(0, np.int64),
+                  zero.copy(), zero.copy())
+
+
+def _normalised(vectors: np.ndarray) -> np.ndarray:
+    norm = np.linalg.norm(vectors, axis=1, keepdims=True)
+    return np.divide(vectors, norm, out=np.zeros_like(vectors), where=norm > 0.0)
+
+
+def _sum_near(s: np.ndarray, at: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Per s, the sum of the values whose position `at` lies within MIN_PIECE_M of s."""
+    order = np.argsort(at, kind="stable")
+    at, total = at[order], np.concatenate([[0.0], np.cumsum(values[order])])
+    lo = np.searchsorted(at, s - MIN_PIECE_M, side="left")
+    hi = np.searchsorted(at, s + MIN_PIECE_M, side="right")
+    return total[hi] - total[lo]
+
+
+def _pad(value: np.ndarray, template: np.ndarray) -> np.ndarray:
+    out = template.copy()
+    out[:len(value)] = value
+    return out

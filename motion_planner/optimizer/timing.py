@@ -1,0 +1,256 @@
+"""From solved path speeds to time-sampled actuator setpoints, streamed.
+
+The solver gives speeds v at grid points s; between points the path acceleration is constant
+(v[i+1]^2 = v[i]^2 + 2 a[i] ds[i]), so each step is integrated exactly: it takes
+dt = 2 ds / (v[i] + v[i+1]) and s(t) = s[i] + v[i] t + a[i] t^2 / 2. Samples (every interval_s
+from the job start) take their positions from the blended path's exact geometry at s(t), so
+between grid points they lie on the lines and arcs, not on the polyline of points; axis
+velocities are tangent * v and accelerations tangent * a + curvature * v^2, all mapped to
+actuators through the kinematics. At a dwell the path rests at its stop point for the dwell's
+seconds; the job ends at rest. Output is the trapezoid's SampleChunk, with the same
+available()/take(n)/next_time_s behaviour as its SetpointSampler, so the node, the schedule and
+the summary are shared.
+
+Stretches (committed parts of successive horizons) are appended with add(); each must start
+where the previous one ended (same s, same speed), so position and speed are continuous across
+them. A stretch's first point is the previous one's last: a dwell there is taken once.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from machine_models.config import MachineConfig
+from motion_planner.optimizer.path import MIN_PIECE_M, BlendedPath
+from motion_planner.trapezoid.limits import to_actuators
+from motion_planner.trapezoid.records import Records
+from motion_planner.trapezoid.sampler import SampleChunk
+
+# A stretch must start at the speed the previous one ended with, to this (m/s).
+SPEED_MATCH_M_S = 1e-9
+
+
+@dataclass
+class Segments(Records):
+    """Timed pieces of motion: a step at constant path acceleration, or a dwell at rest."""
+    t_begin: np.ndarray   # s from the job start
+    duration: np.ndarray  # s
+    s_begin: np.ndarray   # m
+    s_end: np.ndarray     # m
+    v_begin: np.ndarray   # m/s
+    accel: np.ndarray     # m/s^2
+    dwell: np.ndarray     # bool: at rest for the whole segment (source line 0)
+
+
+class PathPoint(NamedTuple):
+    s: float       # path parameter, m
+    speed: float   # m/s
+    accel: float   # m/s^2
+
+
+class PathSampler:
+    def __init__(self, machine: MachineConfig, path: BlendedPath, interval_s: float = 0.001):
+        if not interval_s > 0.0:
+            raise ValueError(f"interval_s must be > 0, got {interval_s}")
+        self.machine = machine
+        self.path = path
+        self.interval_s = float(interval_s)
+        self._segments = _no_segments()
+        self._time_end = 0.0
+        self._s_end = 0.0
+        self._v_end = 0.0
+        self._next = 0                   # index of the next sample
+        self._last: int | None = None    # index of the final sample, once the job end is known
+        self._started = False
+
+    @property
+    def planned_time_s(self) -> float:
+        """Job time covered by the stretches received so far."""
+        return self._time_end
+
+    @property
+    def planned_s(self) -> float:
+        """Path parameter at the end of the stretches received so far."""
+        return self._s_end
+
+    @property
+    def next_time_s(self) -> float | None:
+        """Time of the next sample to take; None until the first stretch (or the job end)."""
+        return self._next * self.interval_s if self._started else None
+
+    @property
+    def next_sample_s(self) -> float:
+        """Path parameter of the next sample to take: the path before it may be dropped."""
+        return self.point_at(self._next * self.interval_s).s
+
+    @property
+    def done(self) -> bool:
+        """The job end was received and every sample has been taken."""
+        return self._last is not None and self._next > self._last
+
+    def add(self, s, v, end_of_job: bool = False) -> None:
+        """A committed stretch: path parameters s (k + 1 points, the first where the previous
+        stretch ended, or 0) and path speeds v there. end_of_job: it ends the job, at rest."""
+        if self._last is not None:
+            raise RuntimeError("add() after the end of the job")
+        s, v = np.asarray(s, float), np.asarray(v, float)
+        self._check(s, v, end_of_job)
+        first = not self._started
+        self._started = True
+        segments = self._timed(s, v, dwell_first=first)
+        if len(segments):
+            self._segments = Segments.concatenate([self._segments, segments])
+            self._time_end = float(segments.t_begin[-1] + segments.duration[-1])
+        self._s_end, self._v_end = float(s[-1]), float(v[-1])
+        if end_of_job:
+            self.finish()
+
+    def finish(self) -> None:
+        """The job ends where the last stretch ended (at rest)."""
+        if self._v_end > SPEED_MATCH_M_S:
+            raise ValueError(f"the job must end at rest, the last stretch ends at {self._v_end!r} m/s")
+        self._started = True
+        if self._last is None:
+            self._last = max(0, math.ceil(self._time_end / self.interval_s - 1e-9))
+
+    def available(self) -> int:
+        """Samples that can be taken now."""
+        last = self._last if self._last is not None else self._last_before_end()
+        return max(0, last - self._next + 1)
+
+    def take(self, max_samples: int) -> SampleChunk | None:
+        """Up to max_samples next samples, or None when none can be computed yet."""
+        n = min(int(max_samples), self.available())
+        if n <= 0:
+            return None
+        times = (self._next + np.arange(n)) * self.interval_s
+        axis_pos, axis_vel, axis_acc, line = self._evaluate(times)
+        actuator = to_actuators(self.machine, np.concatenate([axis_pos, axis_vel, axis_acc]))
+        positions, velocities, accelerations = np.split(actuator, 3)
+        chunk = SampleChunk(float(times[0]), self.interval_s, positions, velocities, accelerations,
+                            axis_pos, line, end_of_job=self._last == self._next + n - 1)
+        self._next += n
+        return chunk
+
+    def point_at(self, time_s: float) -> PathPoint:
+        """Path parameter, speed and acceleration planned for job time time_s (what a stop
+        needs: where the path will be and how fast). Past the planned end: the end, as it is
+        there (at rest at the job end)."""
+        s, v, a, _ = self._path_values(np.array([float(time_s)]))
+        return PathPoint(float(s[0]), float(v[0]), float(a[0]))
+
+    # ---- internals ------------------------------------------------------------------------
+
+    def _check(self, s: np.ndarray, v: np.ndarray, end_of_job: bool) -> None:
+        if s.ndim != 1 or s.shape != v.shape or len(s) < 1:
+            raise ValueError(f"s and v must be 1-D arrays of one length >= 1, got {s.shape} and {v.shape}")
+        if not (np.all(np.isfinite(s)) and np.all(np.isfinite(v))):
+            raise ValueError("s and v must be finite")
+        if np.any(v < 0.0):
+            raise ValueError(f"path speeds must be >= 0, got {v.min()!r} at point {int(np.argmin(v))}")
+        if np.any(np.diff(s) < 0.0):
+            raise ValueError(f"s must not decrease, it does at point {int(np.argmax(np.diff(s) < 0.0)) + 1}")
+        if abs(s[0] - self._s_end) > MIN_PIECE_M or abs(v[0] - self._v_end) > SPEED_MATCH_M_S:
+            raise ValueError(f"a stretch must start where the last ended (s {self._s_end!r}, "
+                             f"v {self._v_end!r}), got s {s[0]!r}, v {v[0]!r}")
+        if s[-1] > self.path.final_s + MIN_PIECE_M:
+            raise ValueError(f"the stretch reaches s {s[-1]!r}, past the final path ({self.path.final_s!r})")
+        if end_of_job and v[-1] > SPEED_MATCH_M_S:
+            raise ValueError(f"the job must end at rest, the stretch ends at {v[-1]!r} m/s")
+
+    def _timed(self, s: np.ndarray, v: np.ndarray, dwell_first: bool) -> Segments:
+        """Steps and dwells of a stretch, timed from the end of the previous one."""
+        ds = np.diff(s)
+        moving = ds > MIN_PIECE_M
+        v0, v1 = v[:-1], v[1:]
+        stuck = moving & ~(v0 + v1 > 0.0)
+        if stuck.any():
+            i = int(np.argmax(stuck))
+            raise ValueError(f"step {i} (s {s[i]!r} to {s[i + 1]!r}) has speed 0 at both ends")
+        jumped = ~moving & (np.abs(v1 - v0) > SPEED_MATCH_M_S)
+        if jumped.any():
+            i = int(np.argmax(jumped))
+            raise ValueError(f"points {i} and {i + 1} coincide (s {s[i]!r}) with different speeds")
+        duration = np.divide(2.0 * ds, v0 + v1, out=np.zeros_like(ds), where=moving)
+        accel = np.divide(v1 ** 2 - v0 ** 2, 2.0 * ds, out=np.zeros_like(ds), where=moving)
+        dwell = self.path.dwell_at(s)
+        if not dwell_first:
+            dwell[0] = 0.0  # taken at the end of the previous stretch
+        waits = dwell > 0.0
+        if np.any(v[waits] > SPEED_MATCH_M_S):
+            i = int(np.argmax(waits & (v > SPEED_MATCH_M_S)))
+            raise ValueError(f"point {i} (s {s[i]!r}) has a dwell but speed {v[i]!r}: a dwell is at rest")
+        # Per point i: the dwell at i (if any), then step i (if it moves); dwells first at 0.
+        n = len(s)
+        kinds = np.zeros((n, 2), bool)  # [dwell at point i, step i -> i + 1]
+        kinds[:, 0] = waits
+        kinds[:-1, 1] = moving
+        flat = kinds.ravel()
+        seg_duration = np.stack([dwell, np.append(duration, 0.0)], axis=1).ravel()[flat]
+        seg_s_begin = np.repeat(s, 2)[flat]
+        seg_s_end = np.stack([s, np.append(s[1:], s[-1])], axis=1).ravel()[flat]
+        seg_v = np.stack([np.zeros(n), v], axis=1).ravel()[flat]
+        seg_accel = np.stack([np.zeros(n), np.append(accel, 0.0)], axis=1).ravel()[flat]
+        seg_dwell = np.tile([True, False], n)[flat]
+        t_begin = np.cumsum(np.concatenate([[self._time_end], seg_duration]))[:-1]
+        return Segments(t_begin, seg_duration, seg_s_begin, seg_s_end, seg_v, seg_accel, seg_dwell)
+
+    def _path_values(self, times: np.ndarray):
+        """(s, v, a, segment index or -1 where at rest past the planned end) at job times."""
+        segments = self._segments
+        if not len(segments):
+            rest = np.full(len(times), self._s_end)
+            return rest, np.zeros(len(times)), np.zeros(len(times)), np.full(len(times), -1)
+        if times.min() < segments.t_begin[0] - 1e-12:
+            raise ValueError(f"time {times.min()!r} lies before the held plan ({segments.t_begin[0]!r})")
+        index = np.clip(np.searchsorted(segments.t_begin, times, side="right") - 1, 0, len(segments) - 1)
+        tau = np.clip(times - segments.t_begin[index], 0.0, segments.duration[index])
+        v0, a = segments.v_begin[index], segments.accel[index]
+        s = np.clip(segments.s_begin[index] + v0 * tau + 0.5 * a * tau ** 2,
+                    segments.s_begin[index], segments.s_end[index])
+        v = np.maximum(v0 + a * tau, 0.0)
+        past = times >= self._time_end
+        s = np.where(past, self._s_end, s)
+        v = np.where(past, self._v_end, v)
+        a = np.where(past, 0.0, a)
+        return s, v, a, np.where(past, -1, index)
+
+    def _evaluate(self, times: np.ndarray):
+        s, v, a, index = self._path_values(times)
+        segments = self._segments
+        if len(segments):
+            within = np.maximum(index, 0)
+            lo, hi = segments.s_begin[within], segments.s_end[within]
+            lo, hi = np.where(index >= 0, lo, s), np.where(index >= 0, hi, s)
+        else:
+            lo = hi = s
+        state = self.path.evaluate(s, lo, hi)
+        velocity = state.tangent * v[:, None]
+        accel = state.tangent * a[:, None] + state.curvature * (v ** 2)[:, None]
+        resting = index < 0
+        if len(segments):
+            resting |= segments.dwell[np.maximum(index, 0)]
+        line = np.where(resting, 0, state.line).astype(np.uint32)
+        if len(segments) and index.max() > 0:  # segments behind every future sample go
+            keep = int(index.max())
+            self._segments = segments.slice(keep)
+        return state.position, velocity, accel, line
+
+    def _last_before_end(self) -> int:
+        """Index of the last sample strictly before the end of the received stretches: a sample
+        at the end itself belongs to the next stretch, still unknown."""
+        k = math.ceil(self._time_end / self.interval_s) - 1
+        while k >= 0 and k * self.interval_s >= self._time_end:
+            k -= 1
+        while (k + 1) * self.interval_s < self._time_end:
+            k += 1
+        return k
+
+
+def _no_segments() -> Segments:
+    zero = np.zeros(0)
+    return Segments(zero, zero.copy(), zero.copy(), zero.copy(), zero.copy(), zero.copy(),
+                    np.zeros(0, bool))
