@@ -6,7 +6,10 @@ A trapezoid planner moves along straight lines: on a move in unit direction u th
 is v = s u and the acceleration a = s_dd u, with path speed |s| <= V(u) and |s_dd| <= A(u), where
 V(u) = min_i vmax_i / |u_i| and A(u) = min_i amax_i / |u_i| (per-axis limits scale the move).
 Required currents are affine in s_dd at fixed s, so at every speed the feasible path
-accelerations form one interval, found in closed form per actuator.
+accelerations form one interval, found in closed form per actuator. On a curved path (the
+optimizer's blended corners) the axis acceleration gains curvature * s^2, still affine in s_dd.
+Available currents are the exact dq-loop bounds (motor.dq_current_bounds): the seed's amplitude
+model (current_bounds) lets braking at speed ask for more than the windings' voltage allows.
 """
 from __future__ import annotations
 
@@ -19,13 +22,13 @@ import numpy as np
 
 from machine_models import kinematics
 from machine_models.inverse_model import Plant, plant_from_machine, required_currents
-from machine_models.motor import current_bounds, smooth_current_bounds, torque
+from machine_models.motor import dq_current_bounds, smooth_current_bounds, torque
 
 
 def torque_speed_curve(motors, speeds, smooth=False):
     """(Q_min, Q_max), each (n_speeds, n_actuators) in N*m: electromagnetic torque available
-    at rotor speeds (n_speeds,) rad/s; hard bounds by default, the seed's tanh ones if smooth."""
-    bounds = smooth_current_bounds if smooth else current_bounds
+    at rotor speeds (n_speeds,) rad/s; the exact dq bounds by default, the seed's tanh ones if smooth."""
+    bounds = smooth_current_bounds if smooth else dq_current_bounds
     lower, upper = bounds(motors, jnp.asarray(speeds)[:, None])
     return torque(motors, lower), torque(motors, upper)
 
@@ -43,19 +46,24 @@ def direction_no_load_speed(plant: Plant, direction):
     return jnp.min(jnp.where(moving, per_actuator, jnp.inf), axis=-1)
 
 
-def acceleration_interval(plant: Plant, direction, speeds, margin=1.0):
-    """(lo, hi) path acceleration (m/s^2) feasible along unit direction u at path speeds s.
+def acceleration_interval(plant: Plant, direction, speeds, margin=1.0, curvature=None):
+    """(lo, hi) path acceleration (m/s^2) feasible along tangent u at path speeds s.
 
-    direction (..., n_axes) broadcasts against speeds (...). Feasible means every actuator's
-    required current lies within margin x its hard bounds. Empty where lo > hi."""
+    direction (..., n_axes) is dx/ds (a unit vector on a line) and broadcasts against speeds
+    (...); curvature (..., n_axes) is d2x/ds2 (None: a straight line), so the axis acceleration
+    is u s_dd + curvature s^2. Feasible means every actuator's required current lies within
+    margin x its exact dq bounds; margin broadcasts against speeds (a per-point effort scale
+    times the model margin). Empty where lo > hi."""
     direction = jnp.asarray(direction, dtype=float)
-    velocity = jnp.asarray(speeds, dtype=float)[..., None] * direction
+    speeds = jnp.asarray(speeds, dtype=float)
+    velocity = speeds[..., None] * direction
     tangent = jnp.broadcast_to(direction, velocity.shape)
-    # Linear in acceleration: one JVP gives the current at rest acceleration and its slope.
-    base, gain = jax.jvp(lambda a: required_currents(plant, velocity, a),
+    centripetal = jnp.zeros_like(velocity) if curvature is None else speeds[..., None] ** 2 * curvature
+    # Linear in acceleration: one JVP gives the current at zero path acceleration and its slope.
+    base, gain = jax.jvp(lambda a: required_currents(plant, velocity, centripetal + a),
                          (jnp.zeros_like(velocity),), (tangent,))
-    lower, upper = current_bounds(plant.motors, kinematics.inverse_kinematics(plant.kinematics, velocity),
-                                  margin)
+    rotor_speed = kinematics.inverse_kinematics(plant.kinematics, velocity)
+    lower, upper = dq_current_bounds(plant.motors, rotor_speed, margin=jnp.asarray(margin)[..., None])
     safe = jnp.where(gain == 0.0, 1.0, gain)
     from_lower, from_upper = (lower - base) / safe, (upper - base) / safe
     # An actuator the move does not accelerate only has to hold its current within bounds.

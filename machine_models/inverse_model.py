@@ -25,7 +25,7 @@ import numpy as np
 
 from machine_models import kinematics
 from machine_models.friction import SMOOTH_M_S, SMOOTH_RAD_S, actuator_friction_torque, axis_friction_force
-from machine_models.motor import current_bounds
+from machine_models.motor import dq_current_bounds
 from machine_models.params import AxisParams, KinematicParams, MotorParams
 
 
@@ -72,13 +72,13 @@ def required_currents(plant: Plant, velocity, acceleration, smooth_m_s=SMOOTH_M_
 
 
 def current_excess(plant: Plant, velocity, acceleration, margin=1.0):
-    """How far (A, >= 0) each required current lies outside margin x the hard bounds, per actuator.
+    """How far (A, >= 0) each required current lies outside margin x the exact dq bounds, per actuator.
 
     The judge of a plan: zero everywhere means every actuator stays within `margin` of what the
     driver can deliver at its speed (margin 0.8: keep 20% in reserve)."""
     required = required_currents(plant, velocity, acceleration)
     speed = kinematics.inverse_kinematics(plant.kinematics, velocity)
-    lower, upper = current_bounds(plant.motors, speed, margin)
+    lower, upper = dq_current_bounds(plant.motors, speed, margin=margin)
     return jnp.maximum(0.0, jnp.maximum(required - upper, lower - required))
 
 

@@ -5,11 +5,16 @@ Pure JAX functions of MotorParams. Every argument broadcasts, so one call serves
 Speeds are mechanical rotor speeds in rad/s, positive in the actuator's positive direction.
 
 Two sets of current bounds:
-- current_bounds: the hard-clipped model, used to JUDGE plans.
+- current_bounds: the seed's hard-clipped amplitude model (V - ke w) / Z.
 - smooth_current_bounds: the seed's tanh saturations (eq. 5.6), differentiable everywhere, for
   the optimizer's cost. They are conservative (inside the hard bounds) wherever |w| < V/ke.
 - soft_current_bounds: the hard model with softplus corners, also differentiable, but within
   a chosen width of the hard bounds (eq. 5.6 gives away over half the braking current at speed).
+- dq_current_bounds: the exact steady-state q-current bounds of a dq current loop, the judge
+  the planners use; smooth_dq_current_bounds is its differentiable twin for the optimizer's
+  cost, with softplus corners (converging to it) or the seed's tanh saturation.
+- dq_current_rate_bounds: the dI_q/dt a dq loop can reach at speed and current (seed 5.6.1.3's
+  future work), and current_use: how much of the available current a required one takes.
 """
 from __future__ import annotations
 
@@ -80,8 +85,8 @@ def current_bounds(motor: MotorParams, speed, margin=1.0):
     Driving (I > 0 at w > 0) this bound satisfies it (R <= Z); braking it does not: the back-EMF
     helps only through R, while the reactance w_e L I takes voltage either way, so I_min is
     optimistic at speed (-2.5 A allowed at 100 rad/s where -1.24 A can be held on the printer's
-    motors). The simulated firmware limits with dq_current_bounds; the planners still judge
-    with this one (noted for the optimizing planner).
+    motors). The simulated firmware limits with dq_current_bounds, and the planners judge with
+    it (envelope.acceleration_interval, inverse_model.current_excess).
 
     margin in (0, 1] keeps a reserve: each bound moves towards zero by that factor when it has
     its usual sign, and stays put when over-speed has flipped it, so the margined interval always
@@ -90,10 +95,16 @@ def current_bounds(motor: MotorParams, speed, margin=1.0):
     limit = motor.current_limit_a
     upper = jnp.clip(potential_voltage(motor, motor.supply_voltage_v, speed) / z, -limit, limit)
     lower = jnp.clip(potential_voltage(motor, -motor.supply_voltage_v, speed) / z, -limit, limit)
+    return apply_margin(lower, upper, margin)
+
+
+def apply_margin(lower, upper, margin):
+    """Each bound moved towards zero by `margin` when it has its usual sign (lower < 0 < upper),
+    left where over-speed has flipped it: the margined interval always lies inside the hard one."""
     return jnp.maximum(lower, margin * lower), jnp.minimum(upper, margin * upper)
 
 
-def dq_current_bounds(motor: MotorParams, speed, current_d=0.0, voltage=None):
+def dq_current_bounds(motor: MotorParams, speed, current_d=0.0, voltage=None, margin=1.0):
     """(I_q min, I_q max) in A a dq current loop can hold in steady state at rotor speed w with
     d current I_d, the voltage vector within |v| <= voltage (default: the supply).
 
@@ -103,17 +114,86 @@ def dq_current_bounds(motor: MotorParams, speed, current_d=0.0, voltage=None):
     the reactance takes most of the voltage, and braking is as limited as driving (w_e L I
     alone is 56 V at 150 rad/s and 2.5 A on a 3 mH, 50 pole-pair stepper). Where no I_q
     satisfies it (E beyond about V Z / X with I_d = 0: only field weakening would help) both
-    bounds are the I_q of the smallest voltage, -R E / Z^2. Clipped to the current limit."""
+    bounds are the I_q of the smallest voltage, -R E / Z^2. Clipped to the current limit, then
+    margined as current_bounds is (apply_margin)."""
+    centre, half_width_squared = _dq_voltage_circle(motor, speed, current_d, voltage)
+    half_width = jnp.sqrt(jnp.maximum(half_width_squared, 0.0))
+    limit = motor.current_limit_a
+    lower = jnp.clip(centre - half_width, -limit, limit)
+    upper = jnp.clip(centre + half_width, -limit, limit)
+    return apply_margin(lower, upper, margin)
+
+
+def _dq_voltage_circle(motor: MotorParams, speed, current_d=0.0, voltage=None):
+    """(centre, half_width^2) in A, A^2 of the I_q interval the voltage allows (dq_current_bounds);
+    half_width^2 < 0 where no I_q fits."""
     supply = motor.supply_voltage_v if voltage is None else voltage
     resistance = motor.resistance_ohm
     reactance = electrical_speed(motor, speed) * motor.inductance_h
     emf = motor.ke_v_s_per_rad * jnp.asarray(speed)
     z2 = resistance * resistance + reactance * reactance
     rest = (resistance * current_d) ** 2 + (reactance * current_d + emf) ** 2 - supply * supply
-    half_width = jnp.sqrt(jnp.maximum((resistance * emf) ** 2 - z2 * rest, 0.0)) / z2
-    centre = -resistance * emf / z2
+    return -resistance * emf / z2, ((resistance * emf) ** 2 - z2 * rest) / (z2 * z2)
+
+
+SATURATIONS = ("softplus", "tanh")
+
+
+def smooth_dq_current_bounds(motor: MotorParams, speed, margin=1.0, saturation="softplus", width_a=0.05):
+    """Differentiable (I_q min, I_q max) in A of dq_current_bounds (I_d = 0), for the optimizer.
+
+    saturation "softplus": the square root of the voltage circle and the current-limit clip get
+    softplus corners of width_a: within about width_a * ln 2 of the hard bounds (inside them at
+    the current limit) and converging to them as width_a -> 0. Only near the no-load speed,
+    where the voltage circle closes, is the smooth interval the wider, by at most width_a.
+    saturation "tanh": the seed's form (eq. 5.6), limit * tanh(bound / limit) on the exact
+    voltage bound: never outside the hard bounds, but it gives away current well before the
+    limit (tanh(1) = 0.76: a bound the voltage puts at the limit keeps 76% of it).
+    saturation is a Python string, fixed when a function is traced."""
+    if saturation not in SATURATIONS:
+        raise ValueError(f"saturation must be one of {SATURATIONS}, got {saturation!r}")
+    centre, half_width_squared = _dq_voltage_circle(motor, speed)
     limit = motor.current_limit_a
-    return jnp.clip(centre - half_width, -limit, limit), jnp.clip(centre + half_width, -limit, limit)
+    if saturation == "softplus":
+        # sqrt(softplus) keeps a finite gradient where the circle closes (sqrt(max(x, 0)) has none).
+        squared_width = width_a * width_a
+        half_width = jnp.sqrt(squared_width * jax.nn.softplus(half_width_squared / squared_width))
+        lower = soft_clip(centre - half_width, -limit, limit, width_a)
+        upper = soft_clip(centre + half_width, -limit, limit, width_a)
+    else:
+        half_width = jnp.sqrt(jnp.maximum(half_width_squared, 0.0) + 1e-12 * limit * limit)
+        lower = jnp.tanh((centre - half_width) / limit) * limit
+        upper = jnp.tanh((centre + half_width) / limit) * limit
+    return apply_margin(lower, upper, margin)
+
+
+def dq_current_rate_bounds(motor: MotorParams, speed, current_q, voltage=None):
+    """(min, max) dI_q/dt in A/s a dq loop holding I_d = 0 can reach at rotor speed w and I_q.
+
+    With I_d held at 0: v_d = -X I_q (X = w_e L) and L dI_q/dt = v_q - R I_q - E (E = ke w).
+    |v| <= V leaves |v_q| <= sqrt(V^2 - (X I_q)^2), so dI_q/dt spans
+    [(-sqrt(V^2 - (X I_q)^2) - R I_q - E) / L, (+sqrt(V^2 - (X I_q)^2) - R I_q - E) / L].
+    At rest with no current it is eq. 5.7's +-V/L. Where X |I_q| > V the loop cannot hold that
+    current at all; both bounds are then the natural rate (-R I_q - E) / L. The square root is
+    floored at 1e-6 V so its gradient stays finite where the voltage runs out."""
+    supply = motor.supply_voltage_v if voltage is None else voltage
+    reactance = electrical_speed(motor, speed) * motor.inductance_h
+    current_q = jnp.asarray(current_q)
+    spare = jnp.sqrt(jnp.maximum(supply * supply - (reactance * current_q) ** 2, 1e-12 * supply * supply))
+    natural = -motor.resistance_ohm * current_q - motor.ke_v_s_per_rad * jnp.asarray(speed)
+    return (natural - spare) / motor.inductance_h, (natural + spare) / motor.inductance_h
+
+
+def current_use(required, lower, upper):
+    """Fraction of the available current a required one takes, in its own direction (>= 0):
+    required / upper when positive, required / lower when negative; 1 is at the bound, above 1
+    outside it. Where the bound on that side has the wrong sign (over-speed: the motor cannot
+    push that way at all) any demand counts as inf."""
+    required = jnp.asarray(required)
+    bound = jnp.where(required >= 0, upper, lower)
+    possible = bound * jnp.sign(required) > 0
+    ratio = jnp.abs(required) / jnp.where(possible, jnp.abs(bound), 1.0)
+    return jnp.where(possible, ratio, jnp.where(required == 0, 0.0, jnp.inf))
 
 
 def _smooth_bound(motor: MotorParams, voltage, speed):
