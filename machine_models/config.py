@@ -42,6 +42,7 @@ class Limits:
     junction_deviation_m: float
     square_corner_velocity_m_s: float
     blend_tolerance_m: float      # optimizing planner: most a corner blend may leave the corner (G64 P)
+    optimizer_horizon_m: float    # optimizing planner: path per receding horizon (seed 5.6.2)
 
 
 @dataclass(frozen=True)
@@ -277,6 +278,7 @@ def machine_from_parameters(parameters: Mapping[str, Any], source: str = "") -> 
         junction_deviation_m=read.number("limits.junction_deviation_m", minimum=0.0),
         square_corner_velocity_m_s=read.number("limits.square_corner_velocity_m_s", minimum=0.0),
         blend_tolerance_m=read.number("limits.blend_tolerance_m", above=0.0),
+        optimizer_horizon_m=read.number("limits.optimizer_horizon_m", above=0.0),
     )
     return MachineConfig(
         name=read.string("name"), kinematics=kind, axis_names=axis_names,

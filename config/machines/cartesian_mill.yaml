@@ -34,6 +34,7 @@
         # (LinuxCNC's G64 P). 0.02 mm is within the usual +-0.05 mm of a small mill's part
         # tolerance with room to spare for tool deflection, and tighter than the printer's.
         blend_tolerance_m: 0.00002
+        optimizer_horizon_m: 0.3   # optimizing planner: path per receding horizon, 300 mm, as the seed's mill (5.6.2)
       motors:
         resistance_ohm: [1.5, 1.5, 1.5]
         inductance_h: [0.0030, 0.0030, 0.0030]

@@ -40,6 +40,7 @@
         # (LinuxCNC's G64 P). 0.05 mm is a quarter of a 0.2 mm layer and an eighth of a 0.4 mm
         # bead: invisible in a print, yet a 90 degree corner gets a 0.12 mm radius instead of a stop.
         blend_tolerance_m: 0.00005
+        optimizer_horizon_m: 0.5   # optimizing planner: path per receding horizon, 500 mm, as the seed's printer (5.6.2): several braking distances at full speed
       motors:                           # nominal: what the planner believes
         resistance_ohm: [1.5, 1.5, 1.5, 1.5]
         inductance_h: [0.0030, 0.0030, 0.0030, 0.0030]
