@@ -30,7 +30,7 @@ def schedule_for(machine, buffer_size=16):
 def drain(schedule, lead_s=0.2, step_s=0.01, limit_s=60.0):
     chunks, t = [], 0.0
     while schedule.progress.end_time_s is None and t < limit_s:
-        schedule.plan()
+        schedule.plan(t, lead_s)
         while (chunk := schedule.next_chunk(t, lead_s)) is not None:
             chunks.append(chunk)
         t += step_s

@@ -15,6 +15,8 @@ import numpy as np
 
 from machine_models.config import MachineConfig
 from machine_models.kinematics import inverse_kinematics
+from machine_models.model_limits import model_limits
+from machine_models.params import AxisParams, MotorParams
 
 
 def to_actuators(machine: MachineConfig, axis_values: np.ndarray) -> np.ndarray:
@@ -26,6 +28,18 @@ def to_actuators(machine: MachineConfig, axis_values: np.ndarray) -> np.ndarray:
 def replace_limits(machine: MachineConfig, **changes) -> MachineConfig:
     """The machine with some fields of its Limits replaced."""
     return dataclasses.replace(machine, limits=dataclasses.replace(machine.limits, **changes))
+
+
+def with_model(machine: MachineConfig, plant) -> MachineConfig:
+    """The machine with a new nominal model (a machine_models.inverse_model.Plant of the same
+    shape) and, under limits.source models, the axis limits derived from that model."""
+    motors = MotorParams(*(np.asarray(value, float) for value in plant.motors))
+    axes = AxisParams(*(np.asarray(value, float) for value in plant.axes))
+    machine = dataclasses.replace(machine, motors=motors, axes=axes)
+    if machine.limits.source != "models":
+        return machine
+    velocity, accel = model_limits(machine, machine.limits.model_margin)
+    return replace_limits(machine, max_velocity_m_s=velocity, max_accel_m_s2=accel)
 
 
 def component_limit(maximum: np.ndarray, unit: np.ndarray) -> np.ndarray:

@@ -18,14 +18,20 @@ moves are cut into batches.
 """
 from __future__ import annotations
 
+import time
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from machine_models.config import MachineConfig
 from motion_planner.ingest.moves import MoveBatch
 from motion_planner.trapezoid.junction import JunctionModel
-from motion_planner.trapezoid.limits import DirectionLimits
+from motion_planner.trapezoid.limits import DirectionLimits, with_model
 from motion_planner.trapezoid.profile import Blocks, Moves
 from motion_planner.trapezoid.settings import PlannerSettings
+
+# One derivation of model limits at a time, beside the planning thread.
+_DERIVATIONS = ThreadPoolExecutor(max_workers=1, thread_name_prefix="model_limits")
 
 # Below a picometre the xyz part of a move is rounding noise: the move is e-only or a stop.
 MIN_XYZ_LENGTH_M = 1e-12
@@ -72,14 +78,21 @@ class TrapezoidPlanner:
 
     add() takes batches of any size: moves beyond the free slots push the oldest blocks out,
     final, exactly as feeding them one at a time into a full buffer would. free_slots counts the
-    buffer minus pending and unpopped final blocks, for callers that pace their input."""
+    buffer minus pending and unpopped final blocks, for callers that pace their input.
+
+    It implements motion_planner.setpoint_schedule.Planner: step() is pop_final() (the look-ahead
+    works as moves arrive, so a cycle only hands over what became final)."""
+
+    name = "trapezoid"
+    cost = 0.0                   # no optimisation, no cost
+    constraint_violation = None  # limits hold by construction; nothing is measured
 
     def __init__(self, machine: MachineConfig, settings: PlannerSettings | None = None):
-        self.machine = machine
         self.settings = settings or PlannerSettings()
-        self.limits = DirectionLimits(machine, self.settings.path_accel_m_s2)
-        self.junctions = JunctionModel(machine, self.settings, self.limits)
+        self._use_machine(machine)
         self.n_axes = machine.n_axes
+        self._model_version = 1      # the machine config's nominal model (ModelParams version 1)
+        self._adoption = None        # (version, future of the machine with its derived limits)
         self._pending = self._no_moves()
         self._entry2 = 0.0           # fixed entry speed squared of the first pending block
         self._previous = None        # the last move added, for the next junction
@@ -111,6 +124,90 @@ class TrapezoidPlanner:
     def done(self) -> bool:
         """finish() was called and every block has been popped."""
         return self._finished and not self._final
+
+    @property
+    def model_version(self) -> int:
+        return self._model_version
+
+    def step(self, need_until_s: float) -> Blocks:
+        """One planning cycle: a derived model adopted, then the blocks final since the last
+        cycle. The look-ahead needs no horizon, so need_until_s is not used."""
+        if self._adoption:
+            self._apply_adoption()
+        return self.pop_final()
+
+    def warm_up(self) -> float:
+        """JAX's first kinematics call (its dispatch compiles once per shape) happens here."""
+        started = time.perf_counter()
+        self.limits.speed_and_accel(np.eye(self.n_axes))
+        return time.perf_counter() - started
+
+    def adopt_model(self, plant, version: int) -> str:
+        """Plan with a new machine model. Under limits.source config the configured limits stay.
+        Under limits.source models the axis limits are derived again from the model
+        (machine_models.model_limits: seconds of JAX work, the first time in a process also its
+        compilation) in a background thread, so the planning cycles go on meanwhile; the first
+        step() after it is done applies them to every block not yet final, and only then does
+        model_version change."""
+        if self.machine.limits.source != "models":
+            self._model_version = version
+            return f"model version {version}: limits.source is {self.machine.limits.source}, configured limits kept"
+        self._adoption = (version, _DERIVATIONS.submit(with_model, self.machine, plant))
+        return f"model version {version}: deriving the trapezoid limits from it"
+
+    @property
+    def adopting(self) -> int | None:
+        """Version of a model whose limits are being derived, or None."""
+        return self._adoption[0] if self._adoption else None
+
+    def _apply_adoption(self) -> None:
+        version, derived = self._adoption
+        if not derived.done():
+            return
+        self._adoption = None
+        self._use_machine(derived.result())  # a failed derivation raises here: the job fails loudly
+        self._rederive_pending()
+        self._model_version = version
+
+    def _use_machine(self, machine: MachineConfig) -> None:
+        self.machine = machine
+        self.limits = DirectionLimits(machine, self.settings.path_accel_m_s2)
+        self.junctions = JunctionModel(machine, self.settings, self.limits)
+
+    def _rederive_pending(self) -> None:
+        """New limits for the pending moves. The entry speed of the first is final, and lower
+        limits may not allow it, or may not leave room to slow down from it within the buffer:
+        then the old limits stay on the shortest leading stretch after which the new ones can be
+        met (when none is that short, on all of it; the plan is never discontinuous). While
+        cruising, the pending blocks are just the distance needed to stop, so a weaker model
+        takes effect from the next move added, a stronger one at once."""
+        old = self._pending
+        n = len(old)
+        if n == 0:
+            return
+        fresh = old.slice(0)
+        self._limit(fresh)
+        fresh.max_entry2 = self._junction_caps(old.slice(0, 1), fresh)
+        for keep in range(n + 1):
+            candidate = Moves.concatenate([old.slice(0, keep), fresh.slice(keep)]) if keep else fresh
+            if 0 < keep < n:  # the junction between old and new limits: the lower cap of both
+                candidate.max_entry2 = candidate.max_entry2.copy()
+                candidate.max_entry2[keep] = min(old.max_entry2[keep], fresh.max_entry2[keep])
+            if keep == n or self._entry_holds(candidate):
+                break
+        self._pending = candidate
+        self._previous = candidate.slice(n - 1)
+        self._plan()
+
+    def _entry_holds(self, moves: Moves) -> bool:
+        """The fixed entry speed is within the moves' first cruise speed, and decelerating from
+        it to the later junction caps and to rest at the end of the window is possible."""
+        prefix = np.concatenate([[0.0], np.cumsum(2.0 * moves.accel * moves.length)])
+        cap2 = np.append(moves.max_entry2, 0.0)
+        cap2[0] = self._entry2
+        later2 = reverse_pass(cap2, prefix, self.buffer_size - 1)
+        slack = 1e-9 * self._entry2 + 1e-15
+        return bool(later2[0] + slack >= self._entry2 and moves.nominal2[0] + slack >= self._entry2)
 
     def add(self, batch: MoveBatch) -> None:
         if self._finished:
@@ -147,25 +244,32 @@ class TrapezoidPlanner:
         length = np.where(xyz > MIN_XYZ_LENGTH_M, xyz, np.where(extrude > 0.0, extrude, 0.0))
         moving = length > 0.0
         unit = np.divide(delta, length[:, None], out=np.zeros_like(delta), where=moving[:, None])
-        speed, accel = self.limits.speed_and_accel(unit)
         feed = np.where(batch.rapid | np.isinf(batch.feed), self.machine.limits.rapid_velocity_m_s,
                         batch.feed)
         stalled = moving & ~(feed > 0.0)
         if stalled.any():
             line = int(batch.line[np.argmax(stalled)])
             raise ValueError(f"line {line}: a move needs a feed > 0, got {feed[np.argmax(stalled)]!r}")
-        nominal = np.where(moving, np.minimum(feed, speed), 0.0)
-        moves = Moves(start=start, unit=unit, length=length, nominal2=nominal ** 2,
-                      accel=np.where(moving, accel, 0.0), max_entry2=np.zeros(len(length)),
-                      stop=(~moving) | (batch.dwell > 0.0), dwell=np.asarray(batch.dwell, float),
-                      line=np.asarray(batch.line, np.int64))
-        moves.max_entry2 = self._junction_caps(moves)
+        zero = np.zeros(len(length))
+        moves = Moves(start=start, unit=unit, length=length, nominal2=zero, accel=zero.copy(),
+                      max_entry2=zero.copy(), stop=(~moving) | (batch.dwell > 0.0),
+                      dwell=np.asarray(batch.dwell, float), line=np.asarray(batch.line, np.int64),
+                      feed=np.asarray(feed, float))
+        self._limit(moves)
+        previous = self._rest_move() if self._previous is None else self._previous
+        moves.max_entry2 = self._junction_caps(previous, moves)
         self._previous = moves.slice(len(moves) - 1)
         return moves
 
-    def _junction_caps(self, moves: Moves) -> np.ndarray:
+    def _limit(self, moves: Moves) -> None:
+        """Set the cruise speed and acceleration limits of moves from the current limits."""
+        moving = moves.length > 0.0
+        speed, accel = self.limits.speed_and_accel(moves.unit)
+        moves.nominal2 = np.where(moving, np.minimum(moves.feed, speed), 0.0) ** 2
+        moves.accel = np.where(moving, accel, 0.0)
+
+    def _junction_caps(self, previous: Moves, moves: Moves) -> np.ndarray:
         """Entry speed squared caps: junction model, both nominal speeds, a stop before."""
-        previous = self._rest_move() if self._previous is None else self._previous
         before = Moves.concatenate([previous, moves.slice(0, -1)])
         caps = self.junctions.max_speed2(before.unit, moves.unit, before.length, moves.length,
                                          before.accel, moves.accel)
@@ -181,7 +285,8 @@ class TrapezoidPlanner:
     def _no_moves(self, n: int = 0) -> Moves:
         zero = np.zeros(n)
         return Moves(np.zeros((n, self.n_axes)), np.zeros((n, self.n_axes)), zero, zero.copy(),
-                     zero.copy(), zero.copy(), np.zeros(n, bool), zero.copy(), np.zeros(n, np.int64))
+                     zero.copy(), zero.copy(), np.zeros(n, bool), zero.copy(), np.zeros(n, np.int64),
+                     zero.copy())
 
     def _plan(self, release_all: bool = False) -> None:
         """Replan the buffer and release the blocks whose entry and exit are final."""

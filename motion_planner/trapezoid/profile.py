@@ -30,6 +30,8 @@ class Moves(Records):
     stop: np.ndarray         # bool: ends at rest (dwell or zero length)
     dwell: np.ndarray        # s at rest after the move
     line: np.ndarray         # source line
+    feed: np.ndarray         # programmed speed, m/s (the rapid rate on rapids): nominal2 is
+                             # re-derived from it when the limits change (a new machine model)
 
 
 @dataclass

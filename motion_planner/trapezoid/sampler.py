@@ -10,37 +10,13 @@ acceleration spike there that the analytic values do not (junction deviation's p
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from machine_models.config import MachineConfig
+from motion_planner.setpoint_schedule import SampleChunk
 from motion_planner.trapezoid.limits import to_actuators
 from motion_planner.trapezoid.profile import REST, Blocks
-
-
-@dataclass
-class SampleChunk:
-    start_time_s: float          # time of the first sample from the job start
-    interval_s: float
-    positions: np.ndarray        # (n, n_actuators) rad
-    velocities: np.ndarray       # (n, n_actuators) rad/s, analytic
-    accelerations: np.ndarray    # (n, n_actuators) rad/s^2, analytic
-    axis_positions: np.ndarray   # (n, n_axes) m
-    line: np.ndarray             # (n,) uint32 source line; 0 while at rest in a dwell or after the end
-    end_of_job: bool             # the job's last chunk; its last sample is at rest
-
-    def __len__(self) -> int:
-        return len(self.line)
-
-    @property
-    def times(self) -> np.ndarray:
-        return self.start_time_s + self.interval_s * np.arange(len(self))
-
-    @property
-    def end_time_s(self) -> float:
-        """The chunk covers [start_time_s, end_time_s): one interval past its last sample."""
-        return self.start_time_s + self.interval_s * len(self)
 
 
 class SetpointSampler:
