@@ -1,14 +1,18 @@
-"""`motion-control plan FILE`: parse and plan a job offline, without ROS.
+"""`motion-control plan FILE --planner NAME`: parse and plan a job offline, without ROS.
 
-Prints the job time, path length, peak speed and the wall time spent parsing and planning
-(--json: one JSON object). --out DIR also samples the plan and writes DIR/setpoints.npz
-(actuator positions, velocities, accelerations per sample, source lines, interval) and
-DIR/speed.png (tool speed along the path vs time, drawn from the exact block profiles).
+Any planner of the registry (motion_planner.planners) runs through the same SetpointSchedule and
+sampler the planner node runs, with the job clock free-running: the offline plan is the live one.
+Prints the job time, path length, peak speed, the planning wall time, the planner's warm-up
+(compile) time and the real-time factor (--json: one JSON object). --out DIR also writes
+DIR/setpoints.npz (actuator positions, velocities, accelerations per sample, source lines,
+interval) and DIR/speed.png (tool speed along the path vs time: for the trapezoid drawn from its
+exact block profiles, for any other planner from the sampled setpoints).
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shutil
 import sys
@@ -19,8 +23,10 @@ import zipfile
 import numpy as np
 
 from machine_models.config import ConfigError, MachineConfig, load_machine
-from motion_planner import ingest
-from motion_planner.trapezoid import Blocks, PlannerSettings, SetpointSampler, plan_moves
+from motion_planner import ingest, planners
+from motion_planner.ingest.moves import MoveBatch
+from motion_planner.setpoint_schedule import SampleChunk, SetpointSchedule
+from motion_planner.trapezoid import Blocks, PlannerSettings
 
 DEFAULT_MACHINE = "corexy_printer"
 CHUNK_SAMPLES = 200_000
@@ -29,14 +35,15 @@ CHUNK_SAMPLES = 200_000
 def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="motion-control plan", description=__doc__.splitlines()[0])
     parser.add_argument("file", help="job file (G-code, or .csv/.json points)")
-    parser.add_argument("--planner", choices=["trapezoid"], default="trapezoid")
+    parser.add_argument("--planner", default="trapezoid", help=f"a registered planner: {planners.known()} "
+                        "(default %(default)s)")
     parser.add_argument("--machine", default=DEFAULT_MACHINE, help="machine name or YAML path")
     parser.add_argument("--out", metavar="DIR", help="write setpoints.npz and speed.png here")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--buffer-blocks", type=int, default=PlannerSettings.buffer_size,
-                        help="look-ahead buffer (default %(default)s)")
+                        help="trapezoid look-ahead buffer (default %(default)s)")
     parser.add_argument("--sample-interval", type=float, default=0.001, metavar="S",
-                        help="setpoint interval for --out, s (default %(default)s)")
+                        help="setpoint interval, s (default %(default)s)")
     parser.add_argument("--homing", choices=ingest.options.HOMING, default="error",
                         help="G28/G29: refuse, or home to the machine's start position")
     return parser.parse_args(argv)
@@ -46,38 +53,166 @@ def main_plan(argv: list[str]) -> int:
     args = parse_args(argv)
     try:
         machine = load_machine(args.machine)
-        settings = PlannerSettings(buffer_size=args.buffer_blocks)
         if not args.sample_interval > 0:
             raise ValueError(f"--sample-interval must be > 0, got {args.sample_interval}")
+        options = {"sample_interval_s": args.sample_interval, "buffer_blocks": args.buffer_blocks}
+        planner, sampler = planners.load_planner(args.planner, machine, options)
     except (ConfigError, ValueError) as error:
         print(f"motion-control plan: {error}", file=sys.stderr)
         return 2
+    compile_s = float(planner.warm_up())
+    record = JobRecord(machine, args.sample_interval)
     started = time.perf_counter()
     try:
-        moves = ingest.iter_moves(args.file, machine, ingest.IngestOptions(homing=args.homing))
-        blocks = plan_moves(machine, moves, settings)
+        with SetpointArchive(args.out, machine, args.sample_interval) as archive:
+            moves = ingest.iter_moves(args.file, machine, ingest.IngestOptions(homing=args.homing))
+            for chunk in run_offline(planner, sampler, moves, record):
+                record.add_chunk(chunk)
+                archive.add(chunk)
+            wall_s = time.perf_counter() - started - archive.writing_s
+            outputs = archive.finish() if args.out else {}
     except ingest.JobError as error:
         print(f"motion-control plan: {args.file} refused:\n{error}", file=sys.stderr)
         return 1
-    except (OSError, ValueError) as error:
+    except (OSError, ValueError, RuntimeError) as error:
         print(f"motion-control plan: {error}", file=sys.stderr)
         return 1
-    report = summary(args, machine, blocks, time.perf_counter() - started)
+    report = summary(args, machine, record, wall_s, compile_s)
     if args.out:
-        report.update(write_outputs(args.out, machine, blocks, args.sample_interval))
+        plot_started = time.perf_counter()
+        outputs["plot"] = record.plot(os.path.join(args.out, "speed.png"), machine.name, args.planner)
+        outputs["output_wall_s"] += time.perf_counter() - plot_started
+        report.update(outputs)
     print(json.dumps(report) if args.json else as_text(report))
     return 0
 
 
-def summary(args, machine: MachineConfig, blocks: Blocks, wall_s: float) -> dict:
-    xyz_share = np.linalg.norm(blocks.unit[:, :3], axis=1)  # 1 on xyz moves, 0 on e-only ones
+def run_offline(planner, sampler, batches, record: "JobRecord"):
+    """The job's setpoint chunks, in order: the node's schedule with the job clock free-running
+    (every chunk due at once, the planner asked to commit the whole job)."""
+    schedule = SetpointSchedule(planner, ObservedSampler(sampler, record.add_pieces), CHUNK_SAMPLES)
+    sequence = 0
+    for batch in batches:
+        record.add_moves(batch)
+        schedule.offer(sequence, batch, end_of_job=False)
+        sequence += 1
+        schedule.plan()
+        yield from _due(schedule)
+    schedule.offer(sequence, MoveBatch.empty(), end_of_job=True)
+    while schedule.progress.end_time_s is None:
+        released = schedule.progress.published_chunks
+        schedule.plan()
+        yield from _due(schedule)
+        if schedule.progress.published_chunks == released and schedule.progress.end_time_s is None:
+            raise RuntimeError(f"planner {planner.name}: a cycle after the end of the job produced no setpoints")
+
+
+def _due(schedule: SetpointSchedule):
+    while (chunk := schedule.next_chunk(0.0, math.inf)) is not None:
+        yield chunk
+
+
+class ObservedSampler:
+    """A sampler that shows every set of plan pieces to an observer on its way in."""
+
+    def __init__(self, sampler, observe):
+        self._sampler, self._observe = sampler, observe
+
+    @property
+    def next_time_s(self):
+        return self._sampler.next_time_s
+
+    @property
+    def done(self) -> bool:
+        return self._sampler.done
+
+    def add(self, pieces) -> None:
+        self._observe(pieces)
+        self._sampler.add(pieces)
+
+    def available(self) -> int:
+        return self._sampler.available()
+
+    def take(self, max_samples: int):
+        return self._sampler.take(max_samples)
+
+
+class JobRecord:
+    """What the summary and the speed plot need, gathered as the job streams through: the path
+    from the moves, the timing from the trapezoid's exact blocks when it is the planner, else from
+    the sampled setpoints (tool speed by differences of the sampled positions)."""
+
+    def __init__(self, machine: MachineConfig, interval_s: float):
+        self.interval_s = interval_s
+        self.moves = 0
+        self.path_length_m = 0.0
+        self.block_parts: list[tuple[np.ndarray, np.ndarray]] = []   # speed polyline pieces
+        self.block_time_s = 0.0
+        self.block_peak_m_s = 0.0
+        self.blocks_seen = False
+        self.samples = 0
+        self.last_xyz: np.ndarray | None = None
+        self.sample_speeds: list[np.ndarray] = []
+        self.end_time_s = 0.0
+
+    def add_moves(self, batch: MoveBatch) -> None:
+        self.moves += len(batch)
+        xyz = np.linalg.norm(batch.end[:, :3] - batch.start[:, :3], axis=1)
+        self.path_length_m += float(np.sum(np.where(xyz > 1e-12, xyz, 0.0)))
+
+    def add_pieces(self, pieces) -> None:
+        if not isinstance(pieces, Blocks):
+            return
+        self.blocks_seen = True
+        times, speeds = speed_polyline(pieces)
+        self.block_parts.append((times + self.block_time_s, speeds))
+        self.block_time_s += float(pieces.duration.sum())
+        self.block_peak_m_s = max(self.block_peak_m_s, float(np.max(speeds, initial=0.0)))
+
+    def add_chunk(self, chunk: SampleChunk) -> None:
+        self.samples += len(chunk)
+        self.end_time_s = float(chunk.times[-1])
+        if self.blocks_seen:
+            return  # the blocks give the exact speeds
+        xyz = chunk.axis_positions[:, :3]
+        joined = xyz if self.last_xyz is None else np.vstack([self.last_xyz, xyz])
+        speeds = np.linalg.norm(np.diff(joined, axis=0), axis=1) / chunk.interval_s
+        self.sample_speeds.append(speeds.astype(np.float32))
+        self.last_xyz = xyz[-1:]
+
+    @property
+    def job_time_s(self) -> float:
+        return self.block_time_s if self.blocks_seen else self.end_time_s
+
+    @property
+    def peak_speed_m_s(self) -> float:
+        if self.blocks_seen:
+            return self.block_peak_m_s
+        return float(max((float(np.max(s, initial=0.0)) for s in self.sample_speeds), default=0.0))
+
+    def plot(self, path: str, machine_name: str, planner_name: str) -> str:
+        if self.blocks_seen:
+            times = np.concatenate([t for t, _ in self.block_parts]) if self.block_parts else np.zeros(0)
+            speeds = np.concatenate([s for _, s in self.block_parts]) if self.block_parts else np.zeros(0)
+            how = f"{self.moves} moves"
+        else:  # speed over each sample interval, drawn at the interval's middle
+            speeds = np.concatenate(self.sample_speeds) if self.sample_speeds else np.zeros(0)
+            times = (np.arange(len(speeds)) + 0.5) * self.interval_s
+            how = "from the sampled setpoints"
+        title = f"{machine_name}: {planner_name} plan, {how}, {self.job_time_s:.1f} s"
+        return save_speed_plot(path, times, speeds, title)
+
+
+def summary(args, machine: MachineConfig, record: JobRecord, wall_s: float, compile_s: float) -> dict:
     return {
         "file": args.file, "machine": machine.name, "planner": args.planner,
-        "buffer_blocks": args.buffer_blocks, "moves": len(blocks),
-        "job_time_s": float(blocks.duration.sum()),
-        "path_length_m": float(np.sum(blocks.length * xyz_share)),
-        "peak_speed_m_s": float(np.max(blocks.v_peak * xyz_share, initial=0.0)),
+        "buffer_blocks": args.buffer_blocks, "moves": record.moves,
+        "job_time_s": record.job_time_s,
+        "path_length_m": record.path_length_m,
+        "peak_speed_m_s": record.peak_speed_m_s,
         "planner_wall_s": wall_s,
+        "compile_s": compile_s,
+        "realtime_factor": record.job_time_s / wall_s if wall_s > 0 else math.inf,
     }
 
 
@@ -87,48 +222,75 @@ def as_text(report: dict) -> str:
              f"  job time      {report['job_time_s']:.3f} s",
              f"  path length   {report['path_length_m']:.4f} m",
              f"  peak speed    {report['peak_speed_m_s'] * 1e3:.1f} mm/s",
-             f"  parse + plan  {report['planner_wall_s']:.3f} s wall"]
+             f"  planning      {report['planner_wall_s']:.3f} s wall (parse, plan, sample), "
+             f"{report['realtime_factor']:.0f}x real time; warm-up {report['compile_s']:.3f} s"]
     if "setpoints" in report:
         lines += [f"  {report['samples']} samples -> {report['setpoints']}, {report['plot']}"]
     return "\n".join(lines)
 
 
-def write_outputs(out_dir: str, machine: MachineConfig, blocks: Blocks, interval_s: float) -> dict:
-    os.makedirs(out_dir, exist_ok=True)
-    started = time.perf_counter()
-    setpoints, samples = write_setpoints(os.path.join(out_dir, "setpoints.npz"), machine, blocks, interval_s)
-    plot = plot_speed(os.path.join(out_dir, "speed.png"), machine, blocks)
-    return {"setpoints": setpoints, "plot": plot, "samples": samples,
-            "sample_interval_s": interval_s, "output_wall_s": time.perf_counter() - started}
+class SetpointArchive:
+    """setpoints.npz written in constant memory: each array's samples are appended to a raw file
+    chunk by chunk, and at the end given their .npy header and zipped (uncompressed). Without a
+    directory it writes nothing."""
 
+    FIELDS = {"positions": np.float64, "velocities": np.float64, "accelerations": np.float64,
+              "line": np.uint32}
 
-def write_setpoints(path: str, machine: MachineConfig, blocks: Blocks, interval_s: float) -> tuple[str, int]:
-    """Sample the whole job into an uncompressed .npz in constant memory: each array is
-    filled chunk by chunk in a memory-mapped .npy, then the .npy files are zipped."""
-    sampler = SetpointSampler(machine, interval_s)
-    sampler.add(blocks)
-    n, k = sampler.available(), machine.n_actuators
-    with tempfile.TemporaryDirectory(dir=os.path.dirname(os.path.abspath(path))) as scratch:
-        def array(name, shape, dtype):
-            return np.lib.format.open_memmap(os.path.join(scratch, f"{name}.npy"), "w+", dtype, shape)
-        arrays = {"positions": array("positions", (n, k), np.float64),
-                  "velocities": array("velocities", (n, k), np.float64),
-                  "accelerations": array("accelerations", (n, k), np.float64),
-                  "line": array("line", (n,), np.uint32)}
-        done = 0
-        while (chunk := sampler.take(CHUNK_SAMPLES)) is not None:
-            for name, target in arrays.items():
-                target[done:done + len(chunk)] = getattr(chunk, name)
-            done += len(chunk)
-        for target in arrays.values():
-            target.flush()
-        np.save(os.path.join(scratch, "interval_s.npy"), np.float64(interval_s))
-        np.save(os.path.join(scratch, "actuator_names.npy"), np.array(machine.actuator_names))
+    def __init__(self, out_dir: str | None, machine: MachineConfig, interval_s: float):
+        self.out_dir, self.machine, self.interval_s = out_dir, machine, interval_s
+        self.samples = 0
+        self.writing_s = 0.0      # wall time spent writing, not planning
+        self._scratch = None
+        self._files = {}
+
+    def __enter__(self) -> "SetpointArchive":
+        if self.out_dir:
+            os.makedirs(self.out_dir, exist_ok=True)
+            self._scratch = tempfile.TemporaryDirectory(dir=os.path.abspath(self.out_dir))
+            self._files = {name: open(os.path.join(self._scratch.name, f"{name}.raw"), "wb")
+                           for name in self.FIELDS}
+        return self
+
+    def add(self, chunk: SampleChunk) -> None:
+        if not self._files:
+            return
+        started = time.perf_counter()
+        for name, dtype in self.FIELDS.items():
+            self._files[name].write(np.ascontiguousarray(getattr(chunk, name), dtype).tobytes())
+        self.samples += len(chunk)
+        self.writing_s += time.perf_counter() - started
+
+    def finish(self) -> dict:
+        """Write setpoints.npz; returns the report's output fields."""
+        started = time.perf_counter()
+        scratch = self._scratch.name
+        k = self.machine.n_actuators
+        for name, dtype in self.FIELDS.items():
+            self._files[name].close()
+            shape = (self.samples, k) if name != "line" else (self.samples,)
+            with open(os.path.join(scratch, f"{name}.npy"), "wb") as target, \
+                    open(os.path.join(scratch, f"{name}.raw"), "rb") as raw:
+                np.lib.format.write_array_header_2_0(target, {"descr": np.lib.format.dtype_to_descr(np.dtype(dtype)),
+                                                              "fortran_order": False, "shape": shape})
+                shutil.copyfileobj(raw, target, 1 << 20)
+            os.remove(os.path.join(scratch, f"{name}.raw"))
+        np.save(os.path.join(scratch, "interval_s.npy"), np.float64(self.interval_s))
+        np.save(os.path.join(scratch, "actuator_names.npy"), np.array(self.machine.actuator_names))
+        path = os.path.join(self.out_dir, "setpoints.npz")
         with zipfile.ZipFile(path + ".part", "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
             for name in sorted(os.listdir(scratch)):
                 archive.write(os.path.join(scratch, name), name)
-    shutil.move(path + ".part", path)
-    return path, n
+        shutil.move(path + ".part", path)
+        self.writing_s += time.perf_counter() - started
+        return {"setpoints": path, "samples": self.samples, "sample_interval_s": self.interval_s,
+                "output_wall_s": self.writing_s}
+
+    def __exit__(self, *exc_info) -> None:
+        for file in self._files.values():
+            file.close()
+        if self._scratch is not None:
+            self._scratch.cleanup()
 
 
 def speed_polyline(blocks: Blocks) -> tuple[np.ndarray, np.ndarray]:
@@ -140,12 +302,6 @@ def speed_polyline(blocks: Blocks) -> tuple[np.ndarray, np.ndarray]:
     speeds = np.stack([blocks.v_entry, blocks.v_peak, blocks.v_peak, blocks.v_exit, blocks.v_exit],
                       axis=1) * xyz_share[:, None]
     return np.cumsum(phases.ravel()), speeds.ravel()
-
-
-def plot_speed(path: str, machine: MachineConfig, blocks: Blocks) -> str:
-    times, speeds = speed_polyline(blocks)
-    title = f"{machine.name}: trapezoid plan, {len(blocks)} moves, {times[-1] if len(times) else 0:.1f} s"
-    return save_speed_plot(path, times, speeds, title)
 
 
 def save_speed_plot(path: str, time_s: np.ndarray, speed_m_s: np.ndarray, title: str) -> str:
