@@ -5,5 +5,6 @@ trapezoid_planner:
     chunk_duration_s: 0.05    # time covered by one /planner/setpoints message
     lead_s: 1.0               # a chunk goes out this long before its first sample is due (bridges need >= 0.1;
                               # the rest is slack for a busy computer)
+    replan_period_s: 0.01     # planning cycle (a worker thread); at most lead_s / 2
     buffer_blocks: 64         # look-ahead planner buffer (GRBL: 16-36; more costs nothing here)
     status_period_s: 0.1

@@ -2,6 +2,7 @@
 
 std_msgs/Header header
 string planner               # trapezoid | optimizer
+uint32 model_version         # ModelParams.version of the machine model the setpoints are planned with
 string job_id
 float64 solve_time_s         # wall time of the last planning cycle, s
 float64 cost                 # optimizer cost (trapezoid: 0)

@@ -1,0 +1,312 @@
+"""PlannerNode: the one base of the planner nodes. TargetTrajectory chunks in, SetpointChunks
+out, each published `lead_s` before its first sample is due; PlannerStatus every status period
+(flow control for the ingest, progress, completion, the planner and model version in use).
+
+A subclass gives its node name, its planner's registry name (motion_planner.planners) and the
+specs of its planner's own parameters, which reach load_planner as options:
+
+    class TrapezoidPlannerNode(PlannerNode):
+        node_name, planner_name = "trapezoid_planner", "trapezoid"
+        planner_specs = [ParamSpec("buffer_blocks", 64, "look-ahead buffer, blocks", at_least(2))]
+
+Threads: the planning cycle (SetpointSchedule.plan, the planner's step: a solve may take tens of
+ms) runs in a worker thread every replan_period_s; the node's timer releases due chunks and
+publishes status, so a long cycle never delays them. The schedule's lock guards what both touch;
+`self.lock` guards the job fields (schedule, job start, error). The worker first warms the planner
+up (compiles): /diagnostics says `warming up`, then `ready` with the compile time as a value.
+
+Subscribes /job/trajectory, /job/status (a job that failed elsewhere is no longer streamed) and
+/model/params (a newer, valid model for this machine is adopted between cycles, no restart);
+publishes /planner/setpoints, /planner/status, /diagnostics and, latched, its nominal model on
+/model/params (version 1).
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+from motion_control_msgs.msg import JobStatus, ModelParams, PlannerStatus, SetpointChunk, TargetTrajectory
+from rclpy.duration import Duration
+from rclpy.node import Node
+
+from machine_models.config import load_machine, machine_problem
+from machine_models.inverse_model import Plant
+from motion_control.ros import qos
+from motion_control.ros.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
+from motion_control.ros.model_messages import model_problem, nominal_model_message, plant_from_message
+from motion_control.ros.parameters import ParamSpec, above, declare
+from motion_planner import planners
+from motion_planner.setpoint_schedule import SetpointSchedule
+from motion_planner.trajectory_messages import from_message
+
+COMMON_SPECS = (
+    ParamSpec("machine", "corexy_printer", "machine name (config/machines) or machine YAML path"),
+    ParamSpec("sample_interval_s", 0.001, "setpoint sample interval, s", above(0.0)),
+    ParamSpec("chunk_duration_s", 0.05, "time covered by one SetpointChunk, s", above(0.0)),
+    ParamSpec("lead_s", 0.3, "publish a chunk this long before its first sample is due, s", above(0.0)),
+    ParamSpec("replan_period_s", 0.01, "period of the planning cycle (worker thread), s", above(0.0)),
+    ParamSpec("status_period_s", 0.1, "PlannerStatus and diagnostics period, s", above(0.0)),
+)
+# Job states whose setpoints are never published again. CANCELLED is issue 9's, not in JobStatus yet.
+STOPPED_STATES = {JobStatus.FAILED} | ({JobStatus.CANCELLED} if hasattr(JobStatus, "CANCELLED") else set())
+RELEASE_PERIOD_S = 0.01  # the timer that releases due chunks and publishes status
+WARMING_UP, READY = "warming up", "ready"  # diagnostics messages the run layer waits for
+
+
+def check_common(values: dict) -> str | None:
+    """Checks across the common parameters (the machine file loads, chunks fit the lead)."""
+    problem = machine_problem(values["machine"])
+    if problem:
+        return problem
+    if values["chunk_duration_s"] < values["sample_interval_s"]:
+        return "chunk_duration_s: must be at least one sample_interval_s"
+    if values["lead_s"] < 2 * values["chunk_duration_s"]:
+        return "lead_s: must be at least two chunk_duration_s, or chunks arrive late"
+    if values["replan_period_s"] > values["lead_s"] / 2:
+        return "replan_period_s: must be at most half of lead_s, or the planner cannot keep the lead"
+    return None
+
+
+class PlannerNode(Node):
+    node_name: str = ""
+    planner_name: str = ""
+    planner_specs: tuple | list = ()   # the planner's own parameters (options of load_planner)
+    default_overrides: dict = {}       # common parameter name -> this node's built-in default
+
+    def __init__(self):
+        super().__init__(self.node_name)
+        self.values = declare(self, self.specs(), extra_check=check_common)
+        self.machine = load_machine(self.values["machine"])
+        self.setpoint_publisher = self.create_publisher(SetpointChunk, "/planner/setpoints", qos.SETPOINTS)
+        self.status_publisher = self.create_publisher(PlannerStatus, "/planner/status", qos.STATUS)
+        self.create_subscription(TargetTrajectory, "/job/trajectory", self._on_trajectory, qos.TRAJECTORY)
+        self.create_subscription(JobStatus, "/job/status", self._on_job_status, qos.LATCHED)
+        self.diagnostics = DiagnosticsPublisher(self)
+        # The nominal model, latched on the exchange topic (and so recorded); refits publish newer ones.
+        self.model_publisher = self.create_publisher(ModelParams, "/model/params", qos.LATCHED)
+        nominal = nominal_model_message(self.machine)
+        nominal.header.stamp = self.get_clock().now().to_msg()
+        self.model_publisher.publish(nominal)
+        self.model_plant = Plant(self.machine.motors, self.machine.axes, self.machine.kinematic_params)
+        self.model_version = nominal.version
+        self.model_refusal = ""
+        self.create_subscription(ModelParams, "/model/params", self._on_model, qos.LATCHED)
+        self.lock = threading.Lock()
+        self.job_id = ""
+        self.schedule: SetpointSchedule | None = None
+        self.job_start = None     # ROS time of job time 0
+        self.error = ""
+        self.error_reported = True
+        self.offered_version = 0  # the model version offered to the current job's planner
+        self.warm_up_s: float | None = None
+        self.broken = ""          # the planner could not warm up: every job fails with this
+        self.solve_time_s = 0.0
+        self.last_lead_s = 0.0
+        self.last_status = 0.0
+        self._stop = threading.Event()
+        self.worker = threading.Thread(target=self._work, name=f"{self.node_name}_planning", daemon=True)
+        self.worker.start()
+        self.create_timer(RELEASE_PERIOD_S, self._release_cycle)
+
+    @classmethod
+    def specs(cls) -> list[ParamSpec]:
+        common = [ParamSpec(s.name, cls.default_overrides.get(s.name, s.default), s.description, s.validate,
+                            s.read_only) for s in COMMON_SPECS]
+        return common + list(cls.planner_specs)
+
+    def close(self) -> None:
+        """Stop the planning thread (spin.run calls this before destroying the node)."""
+        self._stop.set()
+        self.worker.join(timeout=5.0)
+
+    # Callbacks (the executor's thread)
+
+    def _on_trajectory(self, message: TargetTrajectory) -> None:
+        with self.lock:
+            if message.job_id != self.job_id:
+                if message.sequence != 0:
+                    return  # the tail of a job that was abandoned
+                if self.broken:
+                    self.job_id, self.schedule = message.job_id, None
+                    self._fail(self.broken)
+                    return
+                try:
+                    planner, sampler = planners.load_planner(self.planner_name, self.machine, self.values)
+                except Exception as error:  # a planner that cannot start fails the job it was given
+                    self.job_id, self.schedule = message.job_id, None
+                    self._fail(f"planner {self.planner_name}: {type(error).__name__}: {error}")
+                    return
+                chunk_samples = max(1, round(self.values["chunk_duration_s"] / self.values["sample_interval_s"]))
+                self.job_id, self.error = message.job_id, ""
+                self.schedule, self.job_start = SetpointSchedule(planner, sampler, chunk_samples), None
+                self.offered_version = planner.model_version
+                self.get_logger().info(f"job {self.job_id}: planning ({self.planner_name})")
+            if self.error or self.schedule is None:
+                return
+            schedule = self.schedule
+        try:
+            schedule.offer(message.sequence, from_message(message), message.end_of_job)
+        except ValueError as error:
+            with self.lock:
+                self._fail(str(error))
+
+    def _on_job_status(self, message: JobStatus) -> None:
+        """A job that failed elsewhere (a motor fault) or was cancelled is not streamed any further."""
+        if message.state not in STOPPED_STATES or message.job_id != self.job_id:
+            return
+        with self.lock:
+            if self.schedule is not None:
+                self.get_logger().warning(f"job {self.job_id} stopped (state {message.state}: {message.reason}): "
+                                          "no more setpoints for it")
+                self.schedule, self.job_start = None, None
+
+    def _on_model(self, message: ModelParams) -> None:
+        """A model on the exchange topic: adopted if newer and valid, else refused with the reason."""
+        if message.version == self.model_version:
+            return  # the model in use (our own nominal one comes back this way)
+        problem = model_problem(message, self.machine, self.model_version)
+        if problem:
+            self.model_refusal = f"model version {message.version} ({message.origin}) refused: {problem}"
+            self.get_logger().warning(self.model_refusal)
+            return
+        with self.lock:
+            self.model_plant, self.model_version = plant_from_message(message), message.version
+            self.model_refusal = ""
+        self.get_logger().info(f"model version {message.version} accepted ({message.origin})")
+
+    # The planning thread
+
+    def _work(self) -> None:
+        try:
+            planner, _ = planners.load_planner(self.planner_name, self.machine, self.values)
+            self.warm_up_s = float(planner.warm_up())
+        except Exception as error:  # the node cannot plan: say so where the run layer looks
+            with self.lock:
+                self.broken = f"warm-up of planner {self.planner_name}: {type(error).__name__}: {error}"
+                self._fail(self.broken)
+            return
+        self.get_logger().info(f"{self.planner_name} planner ready (warm-up {self.warm_up_s:.3f} s)")
+        period = self.values["replan_period_s"]
+        next_cycle = time.monotonic()
+        while not self._stop.is_set():
+            self._plan_cycle(period)
+            next_cycle = max(next_cycle + period, time.monotonic())
+            self._stop.wait(next_cycle - time.monotonic())
+
+    def _plan_cycle(self, period: float) -> None:
+        with self.lock:
+            schedule, job_start, error = self.schedule, self.job_start, self.error
+            plant, version = self.model_plant, self.model_version
+            adopt = schedule is not None and version != self.offered_version
+            if adopt:
+                self.offered_version = version
+        if schedule is None or error:
+            return
+        started = time.perf_counter()
+        try:
+            if adopt:  # between cycles: the planner takes the model for what it has not made final
+                self.get_logger().info(f"job {self.job_id}: {schedule.planner.adopt_model(plant, version)}")
+            job_time = None if job_start is None else self._job_time(job_start)
+            schedule.plan(job_time, self.values["lead_s"], period)
+        except Exception as failure:  # a planner bug must fail the job loudly, not hang it
+            with self.lock:
+                if schedule is self.schedule:
+                    self._fail(f"{type(failure).__name__}: {failure}")
+        self.solve_time_s = time.perf_counter() - started
+
+    # The timer (the executor's thread)
+
+    def _fail(self, reason: str) -> None:
+        """Fail the current job (call with self.lock held); the timer reports it at once."""
+        self.error, self.error_reported = reason, False
+        self.get_logger().error(f"job {self.job_id}: {reason}")
+
+    def _release_cycle(self) -> None:
+        with self.lock:
+            schedule = self.schedule if not self.error else None
+        if schedule is not None:
+            self._release_due_chunks(schedule)
+        if not self.error_reported or time.monotonic() - self.last_status >= self.values["status_period_s"]:
+            self._publish_status()
+
+    def _job_time(self, job_start) -> float:
+        return (self.get_clock().now() - job_start).nanoseconds * 1e-9
+
+    def _release_due_chunks(self, schedule: SetpointSchedule) -> None:
+        lead = self.values["lead_s"]
+        while True:
+            with self.lock:
+                if schedule is not self.schedule or self.error:
+                    return  # failed or replaced meanwhile: nothing more of it goes out
+                if self.job_start is None:
+                    if not schedule.ready:
+                        return
+                    self.job_start = self.get_clock().now() + Duration(seconds=lead)
+                job_start = self.job_start
+            job_time = self._job_time(job_start)
+            chunk = schedule.next_chunk(job_time, lead)
+            if chunk is None:
+                return
+            self.last_lead_s = chunk.start_time_s - job_time
+            self.setpoint_publisher.publish(self._message(chunk, schedule, job_start))
+
+    def _message(self, chunk, schedule: SetpointSchedule, job_start) -> SetpointChunk:
+        message = SetpointChunk(job_id=self.job_id, sequence=schedule.progress.published_chunks - 1,
+                                sample_interval_s=self.values["sample_interval_s"],
+                                end_of_job=chunk.end_of_job)
+        message.header.stamp = self.get_clock().now().to_msg()
+        message.start_time = (job_start + Duration(seconds=chunk.start_time_s)).to_msg()
+        message.actuator_names = list(self.machine.actuator_names)
+        message.positions = chunk.positions.ravel().tolist()
+        message.velocities = chunk.velocities.ravel().tolist()
+        message.accelerations = chunk.accelerations.ravel().tolist()
+        message.source_line = chunk.line.astype("uint32").tolist()
+        return message
+
+    def _publish_status(self) -> None:
+        self.last_status = time.monotonic()
+        with self.lock:
+            schedule, job_start, error = self.schedule, self.job_start, self.error
+            self.error_reported = True
+        status = PlannerStatus(planner=self.planner_name, job_id=self.job_id, error=error,
+                               solve_time_s=self.solve_time_s, lead_s=self.last_lead_s,
+                               model_version=self.model_version)
+        status.header.stamp = self.get_clock().now().to_msg()
+        if schedule is not None:
+            progress, planner = schedule.progress, schedule.planner
+            status.model_version = planner.model_version
+            status.cost = float(planner.cost)
+            violation = planner.constraint_violation
+            status.constraint_violation = 0.0 if violation is None else float(violation)
+            status.last_trajectory_sequence = progress.last_sequence
+            status.setpoint_chunks = progress.published_chunks
+            status.planned_time_s = progress.planned_time_s
+            pending = planner.pending
+            status.buffered_segments = pending
+            status.horizon_fill = min(1.0, pending / planner.buffer_size)
+            status.underruns = progress.underruns
+            if job_start is not None:
+                executed = max(0.0, self._job_time(job_start))
+                status.executed_time_s = min(executed, progress.planned_time_s)
+                status.executing_line = schedule.line_at(status.executed_time_s)
+                status.job_finished = progress.end_time_s is not None and executed >= progress.end_time_s
+        else:
+            status.last_trajectory_sequence = -1
+        self.status_publisher.publish(status)
+        self._publish_diagnostics(status)
+
+    def _publish_diagnostics(self, status: PlannerStatus) -> None:
+        values = {"planner": self.planner_name, "model_version": status.model_version,
+                  "warm_up_s": self.warm_up_s if self.warm_up_s is not None else "",
+                  "job_id": self.job_id, "setpoint_chunks": status.setpoint_chunks,
+                  "planned_time_s": status.planned_time_s, "lead_s": status.lead_s,
+                  "solve_time_s": status.solve_time_s, "underruns": status.underruns,
+                  "model_refused": self.model_refusal}
+        if status.error:
+            level, message = ERROR, status.error
+        elif self.warm_up_s is None:
+            level, message = OK, WARMING_UP
+        else:
+            level, message = (WARN if status.underruns or self.model_refusal else OK), READY
+        self.diagnostics.publish(level, message, values)
+
