@@ -113,3 +113,31 @@ def test_the_trapezoid_planner_adopts_a_weaker_model_mid_job(tmp_path, machine, 
     assert late / early == pytest.approx(weak_speed / nominal_speed, rel=0.01)
     log = (tmp_path / "planner.log").read_text()
     assert "model version 2 accepted" in log and "model version 3 (fitted: another machine) refused" in log
+
+
+def test_a_planner_error_fails_the_job_loudly_and_the_next_job_runs(tmp_path, machine):
+    """The planning cycle runs in a worker thread: an exception there reaches PlannerStatus.error
+    at once (never a hang), and the node goes on with the next job."""
+    domain = fresh_domain_id()
+    process = start_node(PLANNER, {"machine": "corexy_printer"}, domain, tmp_path / "planner.log")
+    statuses, chunks = [], []
+    try:
+        with RosNode(domain) as ros:
+            node = ros.node
+            node.create_subscription(PlannerStatus, "/planner/status", statuses.append, qos.STATUS)
+            node.create_subscription(SetpointChunk, "/planner/setpoints", chunks.append, qos.SETPOINTS)
+            trajectory = node.create_publisher(TargetTrajectory, "/job/trajectory", qos.TRAJECTORY)
+            ros.wait_for_subscriber(trajectory)
+            stalled = back_and_forth(0)
+            stalled.feed[1] = 0.0
+            trajectory.publish(to_message(stalled, "stalled", 0, True, machine.axis_names))
+            ros.spin_until(lambda: statuses and statuses[-1].job_id == "stalled" and statuses[-1].error,
+                           "the job failed", timeout_s=120.0)
+            assert "line 2: a move needs a feed > 0" in statuses[-1].error
+            assert not [c for c in chunks if c.job_id == "stalled" and c.end_of_job]
+            trajectory.publish(to_message(back_and_forth(0), "next", 0, True, machine.axis_names))
+            ros.spin_until(lambda: statuses[-1].job_id == "next" and statuses[-1].job_finished, "the next job done")
+            assert statuses[-1].error == ""
+            assert [c.job_id for c in chunks if c.end_of_job] == ["next"]
+    finally:
+        assert stop_process(process) == 0, (tmp_path / "planner.log").read_text()
