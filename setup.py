@@ -46,6 +46,7 @@ setup(
             "motion-control = motion_control.cli:main",
             "gcode_ingest = motion_planner.gcode_ingest_node:main",
             "trapezoid_planner = motion_planner.trapezoid_planner_node:main",
+            "optimizing_planner = motion_planner.optimizing_planner_node:main",
             "bag_recorder = recording.bag_recorder_node:main",
             "sim_machine = motor_driver_bridge.sim_machine_node:main",
             "driver_bridge = motor_driver_bridge.driver_bridge_node:main",

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from motion_planner.trapezoid.sampler import SampleChunk
+from motion_planner.setpoint_schedule import SampleChunk
 
 
 class ReleasedSamples:

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from motion_planner.stopping import ReleasedSamples, playback_rate, stop_on_path
-from motion_planner.trapezoid.sampler import SampleChunk
+from motion_planner.setpoint_schedule import SampleChunk
 
 INTERVAL = 0.001
 

@@ -27,7 +27,7 @@ from machine_models.config import MachineConfig
 from motion_planner.optimizer.path import MIN_PIECE_M, BlendedPath
 from motion_planner.trapezoid.limits import to_actuators
 from motion_planner.trapezoid.records import Records
-from motion_planner.trapezoid.sampler import SampleChunk
+from motion_planner.setpoint_schedule import SampleChunk
 
 # A stretch must start at the speed the previous one ended with, to this (m/s).
 SPEED_MATCH_M_S = 1e-9

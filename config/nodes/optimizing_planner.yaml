@@ -1,0 +1,17 @@
+optimizing_planner:
+  ros__parameters:
+    machine: corexy_printer
+    sample_interval_s: 0.001  # setpoint sample interval (drivers interpolate between samples)
+    chunk_duration_s: 0.05    # time covered by one /planner/setpoints message
+    lead_s: 1.0               # a chunk goes out this long before its first sample is due
+    replan_period_s: 0.1      # the receding horizon is re-solved at 10 Hz (seed 5.6.2), in a worker thread
+    status_period_s: 0.1
+    horizon_m: 0.0            # path per horizon; 0: the machine's limits.optimizer_horizon_m (printer 0.5, mill 0.3)
+    n_points: 1536            # grid points per horizon: a fixed shape, so one compile at start-up
+    max_ds_m: 0.0005          # longest grid step on lines (arcs: by turning, max_turn_deg)
+    max_turn_deg: 3.0
+    commit_fraction: 0.5      # at most half a horizon becomes final per solve; the rest is look-ahead
+    solver:
+      iterations: 60          # Adam steps per solve, all in one jitted lax.scan
+      learning_rate: 0.05
+      saturation: softplus    # softplus: within 0.02 A of the exact dq bound; tanh: the seed's eq. 5.6
