@@ -37,6 +37,7 @@ from motion_control.ros.model_messages import model_problem, nominal_model_messa
 from motion_control.ros.parameters import ParamSpec, above, declare
 from motion_planner import planners
 from motion_planner.setpoint_schedule import SetpointSchedule
+from motion_planner.stopping import PAUSED, RUNNING, STOPPED, Outgoing, StreamControl
 from motion_planner.trajectory_messages import from_message
 
 COMMON_SPECS = (
@@ -46,9 +47,13 @@ COMMON_SPECS = (
     ParamSpec("lead_s", 0.3, "publish a chunk this long before its first sample is due, s", above(0.0)),
     ParamSpec("replan_period_s", 0.01, "period of the planning cycle (worker thread), s", above(0.0)),
     ParamSpec("status_period_s", 0.1, "PlannerStatus and diagnostics period, s", above(0.0)),
+    ParamSpec("stop_time_s", 0.15, "a stop on the path (halt, pause, cancel, fault) takes this long, s",
+              above(0.0)),
+    ParamSpec("halt_latency_s", 0.03, "a stop replaces the setpoints from this long after the request "
+              "on (the way to the drivers), s", above(0.0)),
 )
-# Job states whose setpoints are never published again. CANCELLED is issue 9's, not in JobStatus yet.
-STOPPED_STATES = {JobStatus.FAILED} | ({JobStatus.CANCELLED} if hasattr(JobStatus, "CANCELLED") else set())
+# Job states whose setpoints are never published again.
+STOPPED_STATES = {JobStatus.FAILED, JobStatus.CANCELLED}
 RELEASE_PERIOD_S = 0.01  # the timer that releases due chunks and publishes status
 WARMING_UP, READY = "warming up", "ready"  # diagnostics messages the run layer waits for
 
@@ -94,6 +99,8 @@ class PlannerNode(Node):
         self.lock = threading.Lock()
         self.job_id = ""
         self.schedule: SetpointSchedule | None = None
+        self.control = StreamControl(self.values["sample_interval_s"])  # each job gets its own
+        self.sequence = 0         # SetpointChunk.sequence of the next message of the job
         self.job_start = None     # ROS time of job time 0
         self.error = ""
         self.error_reported = True
@@ -139,6 +146,9 @@ class PlannerNode(Node):
                 chunk_samples = max(1, round(self.values["chunk_duration_s"] / self.values["sample_interval_s"]))
                 self.job_id, self.error = message.job_id, ""
                 self.schedule, self.job_start = SetpointSchedule(planner, sampler, chunk_samples), None
+                self.control = StreamControl(self.values["sample_interval_s"], self.values["stop_time_s"],
+                                             self.values["halt_latency_s"])
+                self.sequence = 0
                 self.offered_version = planner.model_version
                 self.get_logger().info(f"job {self.job_id}: planning ({self.planner_name})")
             if self.error or self.schedule is None:
@@ -151,14 +161,34 @@ class PlannerNode(Node):
                 self._fail(str(error))
 
     def _on_job_status(self, message: JobStatus) -> None:
-        """A job that failed elsewhere (a motor fault) or was cancelled is not streamed any further."""
-        if message.state not in STOPPED_STATES or message.job_id != self.job_id:
+        """The job's state from the ingest: STOPPING halts on the path and the job ends there,
+        PAUSED halts on the path and holds, RUNNING after a pause resumes; a job that failed or
+        was cancelled is not streamed any further."""
+        if message.job_id != self.job_id:
             return
         with self.lock:
             if self.schedule is not None:
-                self.get_logger().warning(f"job {self.job_id} stopped (state {message.state}: {message.reason}): "
-                                          "no more setpoints for it")
-                self.schedule, self.job_start = None, None
+                self.schedule.feed_override = float(message.feed_override)
+            if message.state in STOPPED_STATES:
+                if self.schedule is not None:
+                    self.get_logger().warning(f"job {self.job_id} stopped (state {message.state}: "
+                                              f"{message.reason}): no more setpoints for it")
+                    self.schedule, self.job_start = None, None
+                return
+            if self.schedule is None or self.job_start is None or self.error:
+                return
+            now = self._job_time(self.job_start)
+            if message.state in (JobStatus.STOPPING, JobStatus.PAUSED):
+                outgoing = self.control.halt(now, end_job=message.state == JobStatus.STOPPING)
+                what = "halt" if message.state == JobStatus.STOPPING else "pause"
+            elif message.state == JobStatus.RUNNING and self.control.mode == PAUSED:
+                outgoing, what = self.control.resume(now), "resume"
+            else:
+                return
+            self.get_logger().warning(f"job {self.job_id}: {what} on the path at job time {now:.3f} s "
+                                      f"({message.reason or 'operator'})")
+            for out in outgoing:
+                self.setpoint_publisher.publish(self._message(out, self.job_start))
 
     def _on_model(self, message: ModelParams) -> None:
         """A model on the exchange topic: adopted if newer and valid, else refused with the reason."""
@@ -200,13 +230,13 @@ class PlannerNode(Node):
             adopt = schedule is not None and version != self.offered_version
             if adopt:
                 self.offered_version = version
-        if schedule is None or error:
-            return
+        if schedule is None or error or self.control.mode != RUNNING:
+            return   # nothing to plan for a halted job; a paused one plans again once resumed
         started = time.perf_counter()
         try:
             if adopt:  # between cycles: the planner takes the model for what it has not made final
                 self.get_logger().info(f"job {self.job_id}: {schedule.planner.adopt_model(plant, version)}")
-            job_time = None if job_start is None else self._job_time(job_start)
+            job_time = None if job_start is None else self.control.plan_time(self._job_time(job_start))
             schedule.plan(job_time, self.values["lead_s"], period)
         except Exception as failure:  # a planner bug must fail the job loudly, not hang it
             with self.lock:
@@ -243,19 +273,28 @@ class PlannerNode(Node):
                         return
                     self.job_start = self.get_clock().now() + Duration(seconds=lead)
                 job_start = self.job_start
-            job_time = self._job_time(job_start)
-            chunk = schedule.next_chunk(job_time, lead)
-            if chunk is None:
-                return
-            self.last_lead_s = chunk.start_time_s - job_time
-            self.setpoint_publisher.publish(self._message(chunk, schedule, job_start))
+                control = self.control
+                now = self._job_time(job_start)
+                if control.mode != RUNNING:   # paused: rest samples keep the stream alive
+                    for out in control.hold_more(now, lead, schedule.chunk_samples):
+                        self.setpoint_publisher.publish(self._message(out, job_start))
+                    return
+                chunk = schedule.next_chunk(control.plan_time(now), lead)
+                if chunk is None:
+                    return
+                out = control.release(chunk)
+                self.last_lead_s = out.start_s - now
+                self.setpoint_publisher.publish(self._message(out, job_start))
 
-    def _message(self, chunk, schedule: SetpointSchedule, job_start) -> SetpointChunk:
-        message = SetpointChunk(job_id=self.job_id, sequence=schedule.progress.published_chunks - 1,
+    def _message(self, out: Outgoing, job_start) -> SetpointChunk:
+        """The message of a chunk going out (call with self.lock held: it numbers them)."""
+        chunk = out.chunk
+        message = SetpointChunk(job_id=self.job_id, sequence=self.sequence,
                                 sample_interval_s=self.values["sample_interval_s"],
-                                end_of_job=chunk.end_of_job)
+                                end_of_job=chunk.end_of_job, replace_from_start=out.replace)
+        self.sequence += 1
         message.header.stamp = self.get_clock().now().to_msg()
-        message.start_time = (job_start + Duration(seconds=chunk.start_time_s)).to_msg()
+        message.start_time = (job_start + Duration(seconds=out.start_s)).to_msg()
         message.actuator_names = list(self.machine.actuator_names)
         message.positions = chunk.positions.ravel().tolist()
         message.velocities = chunk.velocities.ravel().tolist()
@@ -286,10 +325,12 @@ class PlannerNode(Node):
             status.horizon_fill = min(1.0, pending / planner.buffer_size)
             status.underruns = progress.underruns
             if job_start is not None:
-                executed = max(0.0, self._job_time(job_start))
+                now = self._job_time(job_start)
+                executed = max(0.0, self.control.plan_time(now))
                 status.executed_time_s = min(executed, progress.planned_time_s)
                 status.executing_line = schedule.line_at(status.executed_time_s)
-                status.job_finished = progress.end_time_s is not None and executed >= progress.end_time_s
+                ran_out = self.control.mode == RUNNING and progress.end_time_s is not None
+                status.job_finished = (ran_out and executed >= progress.end_time_s) or self.control.finished(now)
         else:
             status.last_trajectory_sequence = -1
         self.status_publisher.publish(status)

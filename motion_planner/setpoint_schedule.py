@@ -15,12 +15,16 @@ from __future__ import annotations
 import math
 import threading
 from collections import deque
+import dataclasses
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from motion_planner.ingest.moves import MoveBatch
+
+
+MIN_FEED_OVERRIDE, MAX_FEED_OVERRIDE = 0.01, 2.0   # 0 % would never finish a move: 1 % is the floor
 
 
 @dataclass
@@ -148,6 +152,7 @@ class SetpointSchedule:
         self.sampler = sampler
         self.chunk_samples = chunk_samples
         self.lock = threading.Lock()
+        self.feed_override = 1.0   # JobStatus.feed_override: scales the feeds of moves planned from now on
         self.inbox: deque[tuple[int, MoveBatch, bool]] = deque()
         self.progress = Progress()
         self._expected_sequence = 0
@@ -174,7 +179,7 @@ class SetpointSchedule:
             arrived = list(self.inbox)
             self.inbox.clear()
         for sequence, moves, end_of_job in arrived:
-            self.planner.add(moves)
+            self.planner.add(self._overridden(moves))
             if end_of_job:
                 self.planner.finish()
         if arrived:
@@ -185,6 +190,14 @@ class SetpointSchedule:
             self.planner.flush()
             self._hand_over(self.planner.step(need_until_s))
             self.progress.underruns += 1
+
+    def _overridden(self, moves: MoveBatch) -> MoveBatch:
+        """Feeds times the operator's override (rapids keep the machine's rapid rate); the
+        planners keep every limit, so a feed beyond reach is simply not reached."""
+        factor = max(MIN_FEED_OVERRIDE, min(MAX_FEED_OVERRIDE, self.feed_override))
+        if factor == 1.0:
+            return moves
+        return dataclasses.replace(moves, feed=np.where(moves.rapid, moves.feed, moves.feed * factor))
 
     def _hand_over(self, pieces: PlanPieces) -> None:
         if len(pieces) or pieces.end_of_job:

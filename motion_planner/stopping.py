@@ -22,6 +22,9 @@ analytic velocities, so positions, velocities and accelerations stay continuous.
 """
 from __future__ import annotations
 
+import math
+from typing import NamedTuple
+
 import numpy as np
 
 from motion_planner.setpoint_schedule import SampleChunk
@@ -63,13 +66,16 @@ class ReleasedSamples:
         return SampleChunk(parts[0].start_time_s + first * interval, interval, end_of_job=True, **joined)
 
 
-def playback_rate(t: np.ndarray, stop_time_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(r, r', tau - tau0) at times t since the stop began: r = (1 + cos(pi t / T)) / 2 and its
-    integral, the original plan's time played so far; r = 0 and tau = T / 2 after T."""
+def playback_rate(t: np.ndarray, stop_time_s: float, starting: bool = False):
+    """(r, r', tau - tau0) at times t since the ramp began: stopping, r = (1 + cos(pi t / T)) / 2
+    and its integral, the original plan's time played so far (r = 0 and tau = T / 2 after T);
+    starting, the mirror image: r rises from 0 to 1 and again T / 2 of the plan is played."""
     phase = np.clip(np.asarray(t, float) / stop_time_s, 0.0, 1.0)
-    rate = 0.5 * (1.0 + np.cos(np.pi * phase))
-    slope = np.where(phase < 1.0, -0.5 * np.pi / stop_time_s * np.sin(np.pi * phase), 0.0)
-    played = 0.5 * stop_time_s * (phase + np.sin(np.pi * phase) / np.pi)
+    wave = np.sin(np.pi * phase) / np.pi
+    sign = -1.0 if starting else 1.0
+    rate = 0.5 * (1.0 + sign * np.cos(np.pi * phase))
+    slope = np.where(phase < 1.0, -sign * 0.5 * np.pi / stop_time_s * np.sin(np.pi * phase), 0.0)
+    played = 0.5 * stop_time_s * (phase + sign * wave)
     return rate, slope, played
 
 
@@ -96,24 +102,167 @@ def _hermite(chunk: SampleChunk, offset_s: np.ndarray):
     return position, velocity, acceleration, axis, chunk.line[index]
 
 
+def ramp_samples(stop_time_s: float, interval_s: float) -> int:
+    """Samples of a stop or start ramp: an even number of intervals, so that the plan time it
+    plays (half the ramp) stays on the sample grid."""
+    return 2 * int(np.ceil(stop_time_s / interval_s / 2.0))
+
+
 def stop_on_path(released: SampleChunk, stop_time_s: float) -> SampleChunk:
     """The setpoints that replace `released` (from its first sample on) and bring the machine to
     rest on the same path within stop_time_s; the last sample is at rest. The chunk starts at the
     released chunk's first sample, so it continues the samples before it without a jump."""
-    if not stop_time_s > 0.0:
-        raise ValueError(f"stop_time_s must be > 0, got {stop_time_s!r}")
+    return _ramp(released, stop_time_s, starting=False)
+
+
+def start_on_path(plan: SampleChunk, start_time_s: float) -> SampleChunk:
+    """The mirror of a stop, for a resume: from rest at plan's first sample, the playback rate
+    rises to 1 over start_time_s while half of it is played; the plan after that follows as it
+    was, shifted by start_time_s / 2."""
+    return _ramp(plan, start_time_s, starting=True)
+
+
+def _ramp(released: SampleChunk, ramp_s: float, starting: bool) -> SampleChunk:
+    if not ramp_s > 0.0:
+        raise ValueError(f"stop_time_s must be > 0, got {ramp_s!r}")
     interval = released.interval_s
     covered = (len(released) - 1) * interval
-    if np.any(released.velocities[-1] != 0.0):
+    if not starting and np.any(released.velocities[-1] != 0.0):
         # The released plan runs out while moving (a short lead): stop within what it covers.
-        stop_time_s = min(stop_time_s, 2.0 * covered) if covered > 0 else interval
-    n = int(np.ceil(stop_time_s / interval)) + 1
+        ramp_s = min(ramp_s, 2.0 * covered) if covered > 0 else interval
+    stop_time_s = ramp_samples(ramp_s, interval) * interval
+    n = ramp_samples(ramp_s, interval) + (0 if starting else 1)
     t = np.arange(n) * interval
-    rate, slope, played = playback_rate(t, stop_time_s)
+    rate, slope, played = playback_rate(t, stop_time_s, starting)
     position, velocity, acceleration, axis, line = _hermite(released, played)
     velocity_now = velocity * rate[:, None]
     acceleration_now = acceleration * (rate ** 2)[:, None] + velocity * slope[:, None]
-    velocity_now[-1] = 0.0
-    acceleration_now[-1] = 0.0
+    if not starting:
+        velocity_now[-1] = 0.0
+        acceleration_now[-1] = 0.0
     return SampleChunk(released.start_time_s, interval, position, velocity_now, acceleration_now,
-                       axis, line.astype(np.uint32), end_of_job=True)
+                       axis, line.astype(np.uint32), end_of_job=not starting)
+
+
+def hold(at: SampleChunk, start_time_s: float, n: int) -> SampleChunk:
+    """n samples at rest at the last position of `at`, from start_time_s (a paused job keeps
+    its stream alive with these, so the drivers hold where the stop left them)."""
+    rest = np.repeat(at.positions[-1:], n, axis=0)
+    zero = np.zeros_like(rest)
+    return SampleChunk(start_time_s, at.interval_s, rest, zero, zero.copy(),
+                       np.repeat(at.axis_positions[-1:], n, axis=0), np.zeros(n, np.uint32), False)
+
+
+def _last_sample(chunk: SampleChunk) -> SampleChunk:
+    return SampleChunk(chunk.start_time_s + (len(chunk) - 1) * chunk.interval_s, chunk.interval_s,
+                       chunk.positions[-1:], chunk.velocities[-1:] * 0.0, chunk.accelerations[-1:] * 0.0,
+                       chunk.axis_positions[-1:], chunk.line[-1:], chunk.end_of_job)
+
+
+class Outgoing(NamedTuple):
+    """A chunk to publish: samples, the execution time of its first one (job time on the
+    drivers' clock), and whether it replaces what was sent from that time on."""
+    chunk: SampleChunk
+    start_s: float
+    replace: bool
+
+
+RUNNING, PAUSED, STOPPED = "running", "paused", "stopped"
+
+
+class StreamControl:
+    """Between a planner's schedule and the setpoint topic: the execution clock, the released
+    samples, and the chunks of a halt (stop on the path, then the job ends), a pause (stop on the
+    path, then hold) and a resume (start on the path, then the plan goes on).
+
+    Plan time is the schedule's job time; execution time = plan time + shift_s, and a pause
+    grows the shift by however long the machine was held. Every time stays on the sample grid,
+    so a replacement starts exactly on a sample the drivers know."""
+
+    def __init__(self, interval_s: float, stop_time_s: float = 0.15, latency_s: float = 0.03):
+        if not (stop_time_s > 0 and latency_s >= 0 and interval_s > 0):
+            raise ValueError("stop_time_s and interval_s must be > 0, latency_s >= 0")
+        self.interval_s, self.stop_time_s, self.latency_s = interval_s, stop_time_s, latency_s
+        self.shift_s = 0.0
+        self.released = ReleasedSamples()
+        self.mode = RUNNING
+        self.rest_plan_s = 0.0          # plan time where the last stop came to rest
+        self.sent_until_s: float | None = None  # execution time past the newest sample sent
+        self.end_s: float | None = None         # execution time past a halt's last sample
+        self.rest: SampleChunk | None = None    # the sample a stop rests at
+
+    def plan_time(self, execution_s: float) -> float:
+        return execution_s - self.shift_s
+
+    def _grid(self, time_s: float) -> float:
+        return math.ceil(time_s / self.interval_s - 1e-9) * self.interval_s
+
+    def release(self, chunk: SampleChunk) -> Outgoing:
+        """A chunk of the schedule's, going out as planned."""
+        self.released.add(chunk)
+        self.end_s = chunk.end_time_s + self.shift_s if chunk.end_of_job else None
+        return self._sent(Outgoing(chunk, chunk.start_time_s + self.shift_s, False))
+
+    def _sent(self, out: Outgoing) -> Outgoing:
+        self.sent_until_s = out.start_s + out.chunk.interval_s * len(out.chunk)
+        return out
+
+    def halt(self, execution_now_s: float, end_job: bool) -> list[Outgoing]:
+        """Stop on the path as soon as the drivers can take it: the job ends there (end_job) or
+        holds there until resume(). Nothing to send when nothing moves after now."""
+        if self.mode != RUNNING:
+            if end_job and self.mode == PAUSED:  # a paused job is cancelled: it rests already
+                self.mode = STOPPED
+                self.end_s = self.sent_until_s
+            return []
+        self.mode = STOPPED if end_job else PAUSED
+        start = self._grid(self.plan_time(execution_now_s + self.latency_s))
+        tail = self.released.since(start)
+        if tail is None:   # nothing released beyond: it rests at the end of what was sent
+            end = self.released.end_time_s
+            self.rest_plan_s = end or 0.0
+            self.rest = None if end is None else _last_sample(self.released.since(end - self.interval_s))
+            self.end_s = self.sent_until_s
+            return []
+        stop = stop_on_path(tail, self.stop_time_s)
+        stop.end_of_job = end_job
+        self.rest_plan_s = tail.start_time_s + 0.5 * (len(stop) - 1) * self.interval_s
+        self.rest = _last_sample(stop)
+        out = self._sent(Outgoing(stop, stop.start_time_s + self.shift_s, True))
+        self.end_s = self.sent_until_s
+        return [out]
+
+    def hold_more(self, execution_now_s: float, lead_s: float, chunk_samples: int) -> list[Outgoing]:
+        """While paused: samples at rest, so the stream stays alive and the drivers hold."""
+        if self.mode != PAUSED or self.sent_until_s is None or self.rest is None:
+            return []
+        out = []
+        while self.sent_until_s < execution_now_s + lead_s:
+            chunk = hold(self.rest, self.sent_until_s - self.shift_s, chunk_samples)
+            out.append(self._sent(Outgoing(chunk, self.sent_until_s, False)))
+        return out
+
+    def resume(self, execution_now_s: float) -> list[Outgoing]:
+        """Start on the path from where the pause rests; the plan then goes on as it was."""
+        if self.mode != PAUSED:
+            return []
+        self.mode = RUNNING
+        start = self._grid(execution_now_s + self.latency_s)
+        plan = self.released.since(self.rest_plan_s - self.interval_s / 2)
+        if plan is None or len(plan) < 2:
+            self.shift_s = round((start - self.rest_plan_s) / self.interval_s) * self.interval_s
+            return []
+        ramp = start_on_path(plan, self.stop_time_s)
+        ramp_s = len(ramp) * self.interval_s
+        out = [Outgoing(ramp, start, True)]
+        self.shift_s = round((start + ramp_s - (plan.start_time_s + ramp_s / 2)) / self.interval_s) * self.interval_s
+        rest = self.released.since(plan.start_time_s + ramp_s / 2 - self.interval_s / 2)
+        self._sent(out[0])
+        if rest is not None:
+            rest.end_of_job = self.end_s is not None
+            out.append(self._sent(Outgoing(rest, rest.start_time_s + self.shift_s, False)))
+        return out
+
+    def finished(self, execution_now_s: float) -> bool:
+        """A halt's last sample is past due: the stop is executed."""
+        return self.mode == STOPPED and self.end_s is not None and execution_now_s >= self.end_s

@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from motion_planner.stopping import ReleasedSamples, playback_rate, stop_on_path
+from motion_planner.stopping import (ReleasedSamples, StreamControl, hold, playback_rate, start_on_path,
+                                     stop_on_path)
 from motion_planner.setpoint_schedule import SampleChunk
 
 INTERVAL = 0.001
@@ -74,3 +75,89 @@ def test_released_samples_since_a_time():
     assert released.since(5.0) is None
     with pytest.raises(ValueError):
         stop_on_path(tail, 0.0)
+
+
+def test_a_start_mirrors_a_stop_and_joins_the_plan():
+    plan = _circle_chunk(0.0, 400)
+    start = start_on_path(plan, 0.2)
+    assert len(start) == 200 and not start.end_of_job
+    assert np.all(start.velocities[0] == 0.0)
+    # after the ramp the plan goes on at its own speed from 0.1 s of plan time
+    np.testing.assert_allclose(start.velocities[-1], plan.velocities[100], atol=0.05 * 0.2 * 20)
+    step = np.diff(np.concatenate([start.positions, plan.positions[100:102]]), axis=0)
+    np.testing.assert_allclose(np.linalg.norm(step[-2:], axis=1), 0.2 * INTERVAL, rtol=0.02)
+
+
+def test_hold_rests_where_the_stop_ended():
+    stop = stop_on_path(_circle_chunk(0.0, 400), 0.2)
+    rest = hold(stop, stop.end_time_s, 50)
+    assert np.all(rest.positions == stop.positions[-1]) and np.all(rest.velocities == 0.0)
+    assert rest.start_time_s == stop.end_time_s and not rest.end_of_job
+
+
+def _stream(control: StreamControl, until_s: float, chunk_s=0.05):
+    """Release constant-speed circle chunks of a plan up to plan time until_s."""
+    out, t = [], (control.released.end_time_s or 0.0)
+    while t < until_s - 1e-9:
+        out.append(control.release(_circle_chunk(t, round(chunk_s / INTERVAL))))
+        t = out[-1].chunk.end_time_s
+    return out
+
+
+def _executed(outs):
+    """What the drivers execute: later chunks replace earlier samples from their start on."""
+    samples = {}
+    for out in outs:
+        k0 = round(out.start_s / INTERVAL)
+        if out.replace:
+            samples = {k: v for k, v in samples.items() if k < k0}
+        for i in range(len(out.chunk)):
+            samples[k0 + i] = (out.chunk.positions[i], out.chunk.velocities[i])
+    keys = sorted(samples)
+    assert keys == list(range(keys[0], keys[-1] + 1)), "the executed stream has a gap"
+    return np.array([samples[k][0] for k in keys]), np.array([samples[k][1] for k in keys])
+
+
+def test_halt_replaces_from_just_after_now_and_ends_at_rest():
+    control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.03)
+    outs = _stream(control, 1.0)
+    stop = control.halt(0.5, end_job=True)
+    assert len(stop) == 1 and stop[0].replace and stop[0].chunk.end_of_job
+    assert stop[0].start_s == pytest.approx(0.53)
+    assert not control.finished(0.6) and control.finished(0.53 + 0.151)
+    positions, velocities = _executed(outs + stop)
+    assert np.all(velocities[-1] == 0.0)
+    assert len(positions) * INTERVAL == pytest.approx(0.53 + 0.151)
+
+
+def test_pause_holds_then_resume_goes_on_along_the_plan():
+    control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.03)
+    outs = _stream(control, 1.0)
+    outs += control.halt(0.5, end_job=False)
+    outs += control.hold_more(0.6, lead_s=0.3, chunk_samples=50)
+    assert control.sent_until_s >= 0.9
+    for now in np.arange(0.6, 2.0, 0.01):   # the node's release timer keeps the hold going
+        outs += control.hold_more(now, lead_s=0.3, chunk_samples=50)
+    outs += control.resume(2.0)   # held for a while; the pause shifts the plan
+    assert control.mode == "running"
+    assert control.shift_s == pytest.approx(2.03 + 0.15 - (control.rest_plan_s + 0.075), abs=1e-9)
+    outs += _stream(control, 1.5)
+    positions, velocities = _executed(outs)
+    speed = np.linalg.norm(velocities, axis=1)
+    assert speed.max() <= 0.2 + 1e-9
+    # continuous: no sample moves further than the plan's speed allows, even across the pause
+    step = np.linalg.norm(np.diff(positions, axis=0), axis=1)
+    assert step.max() <= 0.2 * INTERVAL * 1.01
+    # the machine was at rest between the stop and the resume
+    rest = slice(round(0.7 / INTERVAL), round(2.0 / INTERVAL))
+    assert np.all(speed[rest] == 0.0)
+    # after the ramp it runs at the plan's speed again
+    assert speed[round(2.2 / INTERVAL)] == pytest.approx(0.2, rel=1e-3)
+
+
+def test_cancel_while_paused_ends_where_it_rests():
+    control = StreamControl(INTERVAL)
+    _stream(control, 1.0)
+    control.halt(0.5, end_job=False)
+    assert control.halt(0.8, end_job=True) == []
+    assert control.mode == "stopped" and control.finished(control.sent_until_s)
