@@ -61,6 +61,8 @@ class MachineConfig:
     true_axes: AxisParams
     source: str = ""
     parameters: Mapping[str, Any] = field(default_factory=dict, repr=False)
+    # actuators gravity would move unpowered: their drivers hold on a fault until released
+    gravity_loaded: tuple[str, ...] = ()
 
     @property
     def n_axes(self) -> int:
@@ -190,6 +192,29 @@ class _Reader:
         return float(value)
 
 
+def gravity_loaded_actuators(actuator_names, matrix, axes: AxisParams) -> tuple[str, ...]:
+    """The actuators that move an axis with mass under gravity (theta = M x: actuator k moves
+    axis j where M[k, j] != 0): unpowered, gravity would move them."""
+    loaded_axes = (np.asarray(axes.gravity_m_s2) != 0.0) & (np.asarray(axes.moving_mass_kg) > 0.0)
+    moves = np.abs(np.asarray(matrix, dtype=float)) > 0.0
+    return tuple(name for name, row in zip(actuator_names, moves) if np.any(row & loaded_axes))
+
+
+def _gravity_loaded(read: _Reader, actuator_names, matrix, axes: AxisParams) -> tuple[str, ...]:
+    """machine.gravity_loaded_actuators if given (names, [] for none), else derived from the
+    nominal axes' gravity through the kinematics."""
+    key = "gravity_loaded_actuators"
+    if PREFIX + key not in read.parameters:
+        return gravity_loaded_actuators(actuator_names, matrix, axes)
+    value = read.raw(key)
+    if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+        raise ConfigError(f"{PREFIX}{key}: must be a list of actuator names, got {value!r}")
+    unknown = sorted(set(value) - set(actuator_names))
+    if unknown:
+        raise ConfigError(f"{PREFIX}{key}: {', '.join(unknown)} not in actuator_names {list(actuator_names)}")
+    return tuple(value)
+
+
 def _motors(read: _Reader, section: str, n: int) -> MotorParams:
     def get(key, **bounds):
         return read.numbers(f"{section}.{key}", n, **bounds)
@@ -277,6 +302,7 @@ def machine_from_parameters(parameters: Mapping[str, Any], source: str = "") -> 
         square_corner_velocity_m_s=read.number("limits.square_corner_velocity_m_s", minimum=0.0),
     )
     return MachineConfig(
+        gravity_loaded=_gravity_loaded(read, actuator_names, matrix, axes),
         name=read.string("name"), kinematics=kind, axis_names=axis_names,
         actuator_names=actuator_names, rads_per_m=rads_per_m,
         kinematic_params=KinematicParams(matrix=matrix),

@@ -130,7 +130,7 @@ class DeviceEndpoint:
 
 # Commands allowed in every state (the driver still nacks bad values).
 ANY_STATE = frozenset({MsgType.GET_VERSION, MsgType.HEARTBEAT, MsgType.DISABLE, MsgType.HALT,
-                       MsgType.CLEAR_FAULTS, MsgType.SET_TELEMETRY})
+                       MsgType.CLEAR_FAULTS, MsgType.SET_TELEMETRY, MsgType.ESTOP})
 # The states in which the other commands are allowed.
 ALLOWED_STATES = {
     MsgType.CONFIGURE: {State.DISABLED},
@@ -205,6 +205,8 @@ class SetpointStream:
 
     def offer(self, block: SetpointBlock, now_us: int) -> Result:
         """Store the block's new samples; the result goes into its ACK."""
+        if block.replace:
+            return self._replace(block, now_us)
         result = self._check(block, now_us)
         if result is not Result.OK:
             return result
@@ -219,6 +221,44 @@ class SetpointStream:
         self.next_sample = block.end_index
         if block.end_of_stream:
             self.end_index = block.end_index
+        return Result.OK
+
+    def _replace(self, block: SetpointBlock, now_us: int) -> Result:
+        """Protocol 1.2 (section 7.6): the held samples from start_index on are dropped and the
+        block's taken instead, the stream's end with them. A block whose first sample is due
+        already (executing or executed) is TOO_LATE_TO_REPLACE: the past cannot be replaced."""
+        result = self._check_replacement(block, now_us)
+        if result is not Result.OK:
+            return result
+        while self._held and self._held[-1].index >= block.start_index:
+            self._held.pop()
+        self.next_sample, self.end_index = block.start_index, None
+        for k in range(block.count):
+            final = block.end_of_stream and k == block.count - 1
+            self._held.append(Sample(block.start_index + k, block.time_of(block.start_index + k),
+                                     float(block.positions[k]), float(block.velocities[k]),
+                                     float(block.accelerations[k]), final))
+        self.next_sample = block.end_index
+        if block.end_of_stream:
+            self.end_index = block.end_index
+        return Result.OK
+
+    def _check_replacement(self, block: SetpointBlock, now_us: int) -> Result:
+        if block.problem() is not None:
+            return Result.BAD_VALUE
+        if block.interval_us != self.interval_us:
+            return Result.BAD_TIMING
+        if not self.active:
+            return Result.TOO_LATE_TO_REPLACE   # the stream it would replace is over or dropped
+        if block.start_time_us != self.time_of(block.start_index):
+            return Result.BAD_TIMING
+        if block.start_index > self.next_sample:
+            return Result.SETPOINT_GAP
+        if block.start_index < self.executed or block.start_time_us <= now_us:
+            return Result.TOO_LATE_TO_REPLACE
+        kept = sum(1 for sample in self._held if sample.index < block.start_index)
+        if kept + block.count > self.capacity:
+            return Result.BUFFER_FULL
         return Result.OK
 
     def _check(self, block: SetpointBlock, now_us: int) -> Result:

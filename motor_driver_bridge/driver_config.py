@@ -37,6 +37,15 @@ def halt_deceleration(machine: MachineConfig) -> np.ndarray:
     return matrix @ np.asarray(machine.limits.max_accel_m_s2, dtype=float)
 
 
+def control_flags(machine: MachineConfig, actuator: str, tuning: DriverTuning) -> int:
+    """NO_DECOUPLING unless the tuning wants the decoupling; HOLD_ON_FAULT on a gravity-loaded
+    actuator (protocol 1.2), whose driver must never let go by itself."""
+    flags = 0 if tuning.decoupling else int(ControlFlag.NO_DECOUPLING)
+    if actuator in machine.gravity_loaded:
+        flags |= int(ControlFlag.HOLD_ON_FAULT)
+    return flags
+
+
 def configure_for(machine: MachineConfig, actuator: str, tuning: DriverTuning = DriverTuning()) -> Configure:
     """The CONFIGURE of one actuator's driver; ValueError for an unknown actuator."""
     if actuator not in machine.actuator_names:
@@ -58,7 +67,7 @@ def configure_for(machine: MachineConfig, actuator: str, tuning: DriverTuning = 
         setpoint_interval_us=tuning.setpoint_interval_us, telemetry_interval_us=tuning.telemetry_interval_us,
         watchdog_timeout_ms=tuning.watchdog_timeout_ms, hold_time_ms=tuning.hold_time_ms,
         loop_mode=LoopMode.POSITION, telemetry_batch=tuning.telemetry_batch,
-        control_flags=0 if tuning.decoupling else int(ControlFlag.NO_DECOUPLING))
+        control_flags=control_flags(machine, actuator, tuning))
     problem = config.problem()
     if problem is not None:
         raise ValueError(f"driver {actuator}: CONFIGURE.{problem} = {getattr(config, problem)!r} is invalid")

@@ -18,7 +18,7 @@ import numpy as np
 from motor_driver_bridge import framing
 
 PROTOCOL_MAJOR = 1
-PROTOCOL_MINOR = 1              # 1.1: CONFIGURE's control_flags (section 5.2)
+PROTOCOL_MINOR = 2              # 1.1: CONFIGURE's control_flags; 1.2: stops (sections 7.6, 8.5, 9.2)
 
 HEADER = struct.Struct("<BBHH")  # type, flags, seq, ack
 assert HEADER.size == framing.HEADER_SIZE
@@ -37,6 +37,7 @@ class MsgType(IntEnum):
     HEARTBEAT = 0x09
     MEASURE_RL = 0x0A
     CLEAR_FAULTS = 0x0B
+    ESTOP = 0x0C            # protocol 1.2: hold where the rotor is at once, latch EMERGENCY_STOP
     # driver -> host, never acknowledged
     ACK = 0x81
     VERSION = 0x82
@@ -67,6 +68,7 @@ class Result(IntEnum):
     LATE = 24            # the block's first new sample is already due
     BAD_TIMING = 25      # start time or interval disagrees with the stream
     BUSY = 26            # a measurement is running
+    TOO_LATE_TO_REPLACE = 27   # 1.2: a REPLACE block starts at or before the sample executing now
 
 
 SUCCESS = frozenset({Result.OK, Result.DUPLICATE})
@@ -92,12 +94,14 @@ class Fault(IntFlag):
     SETPOINT_GAP = 1 << 5
     CRC_BURST = 1 << 6
     NOT_CONFIGURED = 1 << 7
+    EMERGENCY_STOP = 1 << 8    # protocol 1.2: ESTOP received; cleared only by CLEAR_FAULTS
 
 
 # Hardware faults disable the bridges at once; communication faults hold position first.
 DISABLE_AT_ONCE = (Fault.OVER_CURRENT | Fault.ENCODER_ERROR | Fault.UNDER_VOLTAGE
                    | Fault.OVER_VOLTAGE)
-HOLD_THEN_DISABLE = Fault.WATCHDOG_TIMEOUT | Fault.SETPOINT_GAP | Fault.CRC_BURST
+HOLD_THEN_DISABLE = (Fault.WATCHDOG_TIMEOUT | Fault.SETPOINT_GAP | Fault.CRC_BURST
+                     | Fault.EMERGENCY_STOP)
 
 
 # CRC burst: this many rejected frames within one fixed window of driver time is a fault.
@@ -257,6 +261,7 @@ class ControlFlag(IntFlag):
     """Bits of CONFIGURE's control_flags (protocol 1.1; a 1.0 driver ignores the byte). 0 keeps
     the 1.0 behaviour."""
     NO_DECOUPLING = 0x01   # current PI without the d-q decoupling and back-EMF feedforward
+    HOLD_ON_FAULT = 0x02   # 1.2: a holding fault holds until CLEAR_FAULTS or DISABLE (gravity axes)
 
 
 @fixed(MsgType.CONFIGURE, pad=1)
@@ -283,6 +288,11 @@ class Configure(FixedMessage):
     loop_mode: int = u8()                  # LoopMode
     telemetry_batch: int = u8()            # samples per TELEMETRY frame, 1..MAX_TELEMETRY
     control_flags: int = u8(default=0)     # ControlFlag bits; the others reserved, 0
+
+    @property
+    def hold_on_fault(self) -> bool:
+        """A holding fault never disables the driver by itself (protocol 1.2)."""
+        return bool(self.control_flags & ControlFlag.HOLD_ON_FAULT)
 
     @property
     def decoupling(self) -> bool:
@@ -321,6 +331,9 @@ def configure_unsupported(config: Configure, protocol_minor: int) -> str | None:
     if config.control_flags and protocol_minor < 1:
         return (f"CONFIGURE control_flags {config.control_flags:#04x} need protocol 1.1; "
                 f"the driver speaks 1.{protocol_minor} and would ignore them")
+    if config.control_flags & ControlFlag.HOLD_ON_FAULT and protocol_minor < 2:
+        return (f"CONFIGURE control_flags HOLD_ON_FAULT needs protocol 1.2; the driver speaks "
+                f"1.{protocol_minor} and would disable a gravity-loaded axis after its hold time")
     return None
 
 
@@ -367,6 +380,12 @@ class Halt(FixedMessage):
     """Controlled stop: drop the stream, decelerate at halt_decel_rad_s2, then IDLE."""
 
 
+@fixed(MsgType.ESTOP)
+class EmergencyStop(FixedMessage):
+    """Protocol 1.2: drop the stream and hold the rotor where it is now with the full current
+    (no ramp); latches EMERGENCY_STOP, so nothing moves again before CLEAR_FAULTS."""
+
+
 @fixed(MsgType.HEARTBEAT)
 class Heartbeat(FixedMessage):
     """Keeps the watchdog fed; its ACK gives the host liveness, latency and the driver clock."""
@@ -401,6 +420,7 @@ SETPOINT_HEAD = struct.Struct("<IQIBBxx")  # start_index, start_time_us, interva
 SETPOINT_DTYPE = np.dtype([("position", "<f8"), ("velocity", "<f4"), ("acceleration", "<f4")])
 MAX_SETPOINTS = (framing.MAX_PAYLOAD - HEADER.size - SETPOINT_HEAD.size) // SETPOINT_DTYPE.itemsize
 END_OF_STREAM = 0x01
+REPLACE = 0x02          # 1.2: the block replaces every held sample from start_index on
 
 
 @register
@@ -419,6 +439,7 @@ class SetpointBlock(Message):
     velocities: np.ndarray      # rad/s, float32
     accelerations: np.ndarray   # rad/s^2, float32
     end_of_stream: bool = False  # the last sample ends the stream; the driver holds it
+    replace: bool = False        # protocol 1.2: drop the held samples from start_index, take these
 
     def __post_init__(self):
         columns = {"positions": np.float64, "velocities": np.float32, "accelerations": np.float32}
@@ -447,7 +468,7 @@ class SetpointBlock(Message):
         records["position"] = self.positions
         records["velocity"] = self.velocities
         records["acceleration"] = self.accelerations
-        flags = END_OF_STREAM if self.end_of_stream else 0
+        flags = (END_OF_STREAM if self.end_of_stream else 0) | (REPLACE if self.replace else 0)
         try:
             head = SETPOINT_HEAD.pack(self.start_index, self.start_time_us, self.interval_us,
                                       self.count, flags)
@@ -464,7 +485,7 @@ class SetpointBlock(Message):
         records = np.frombuffer(body, SETPOINT_DTYPE, count, SETPOINT_HEAD.size)
         return cls(start, time_us, interval, records["position"].copy(),
                    records["velocity"].copy(), records["acceleration"].copy(),
-                   bool(flags & END_OF_STREAM))
+                   bool(flags & END_OF_STREAM), bool(flags & REPLACE))
 
     @classmethod
     def offset_of(cls, name: str) -> int:

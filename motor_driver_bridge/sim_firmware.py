@@ -17,7 +17,7 @@ import numpy as np
 from motor_driver_bridge.device_side import BurstDetector, Command, DeviceEndpoint, SetpointStream, admit_command
 from motor_driver_bridge.protocol import (
     PROTOCOL_MAJOR, PROTOCOL_MINOR, TELEMETRY_DTYPE, ClearFaults, Configure, CurrentCommand, Disable,
-    Enable, Fault, GetVersion, Halt, Heartbeat, MAX_TELEMETRY, MeasureRL, Result, SetpointBlock,
+    EmergencyStop, Enable, Fault, GetVersion, Halt, Heartbeat, MAX_TELEMETRY, MeasureRL, Result, SetpointBlock,
     SetTelemetry, State, Status, StatusReason, Telemetry, Version)
 from motor_driver_bridge.sim_measure import Measurement
 from motor_driver_bridge.simulation.firmware import OVER_CURRENT_RATIO   # trip above 1.25 x current_limit_a (spec 9.3)
@@ -108,7 +108,7 @@ class SimulatedDriver:
             supply_nominal_v=config.supply_nominal_v, supply_min_v=config.supply_min_v,
             supply_max_v=config.supply_max_v, halt_decel_rad_s2=config.halt_decel_rad_s2,
             setpoint_interval_us=config.setpoint_interval_us, watchdog_timeout_ms=config.watchdog_timeout_ms,
-            hold_time_ms=config.hold_time_ms, loop_mode=config.loop_mode, decoupling=config.decoupling)
+            hold_time_ms=config.hold_time_ms, hold_on_fault=config.hold_on_fault, loop_mode=config.loop_mode, decoupling=config.decoupling)
         self.configured = True
         self.stream = SetpointStream(self.capacity, config.setpoint_interval_us)
         self._set_telemetry(config.telemetry_interval_us, config.telemetry_batch)
@@ -135,6 +135,14 @@ class SimulatedDriver:
         self.stream.reset()
         return Result.OK, 0
 
+    def _emergency_stop(self, message: EmergencyStop, seq: int, now_us: int) -> tuple[Result, int]:
+        """Protocol 1.2 ESTOP: the latched EMERGENCY_STOP makes the firmware hold where the rotor
+        is from the next tick (no ramp) and drops the stream; a measurement is aborted."""
+        self._end_measurement(abort=True)
+        self.stream.reset()
+        self.sim.inject_faults(self.index, Fault.EMERGENCY_STOP)
+        return Result.OK, 0
+
     def _setpoints(self, block: SetpointBlock, seq: int, now_us: int) -> tuple[Result, int]:
         before = self.stream.next_sample
         result = self.stream.offer(block, now_us)
@@ -142,9 +150,9 @@ class SimulatedDriver:
             return result, 0
         self.sim.push_setpoints(self.index, block.start_index, block.positions, block.velocities,
                                 block.accelerations, start_time_us=block.start_time_us,
-                                end_of_stream=block.end_of_stream)
+                                end_of_stream=block.end_of_stream, replace=block.replace)
         if self.keep_received:
-            skip = before - block.start_index
+            skip = 0 if block.replace else before - block.start_index
             self.received.append((before, block.positions[skip:].copy()))
         return Result.OK, 0
 
@@ -185,7 +193,8 @@ class SimulatedDriver:
 
     _HANDLERS = {GetVersion: _nothing, Heartbeat: _nothing, Configure: _configure, Enable: _enable,
                  Disable: _disable, Halt: _halt, SetpointBlock: _setpoints, CurrentCommand: _current,
-                 SetTelemetry: _telemetry, MeasureRL: _measure, ClearFaults: _clear_faults}
+                 SetTelemetry: _telemetry, MeasureRL: _measure, ClearFaults: _clear_faults,
+                 EmergencyStop: _emergency_stop}
 
     def _set_telemetry(self, interval_us: int, batch: int) -> None:
         """Rounded down to a whole number of control periods, at least one (0: off)."""

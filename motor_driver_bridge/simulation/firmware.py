@@ -65,6 +65,7 @@ class DriverSettings:
     setpoint_interval_us: int = 1000
     watchdog_timeout_ms: int = 0       # no host contact for this long while enabled; 0: off
     hold_time_ms: int = 500            # fault reaction: hold this long, then disable
+    hold_on_fault: bool = False        # protocol 1.2 HOLD_ON_FAULT: hold until cleared (gravity axes)
     loop_mode: int = LoopMode.POSITION
     observer_bandwidth_hz: float = 250.0   # the Kalman filter's natural frequency (observer.py)
     decoupling: bool = True            # feed forward -w_e L i_q*, w_e L i_d* + ke w (section on current_loop)
@@ -172,6 +173,7 @@ class FirmwareConfig(NamedTuple):
     halt_decel: jnp.ndarray
     watchdog_ticks: jnp.ndarray    # 0: off
     hold_ticks: jnp.ndarray
+    hold_forever: jnp.ndarray      # bool: HOLD_ON_FAULT, HOLDING ends only when the faults are cleared
     velocity_loop: jnp.ndarray     # bool
     decoupling: jnp.ndarray        # 1.0 or 0.0
     observer_gain: jnp.ndarray     # (n_drivers, 3)
@@ -199,6 +201,7 @@ def firmware_config(settings: list[DriverSettings], position_period_s: float) ->
         supply_max_v=column("supply_max_v"), halt_decel=column("halt_decel_rad_s2"),
         watchdog_ticks=jnp.asarray([math.ceil(s.watchdog_timeout_ms / period_ms) for s in settings]),
         hold_ticks=jnp.asarray([math.ceil(s.hold_time_ms / period_ms) for s in settings]),
+        hold_forever=jnp.asarray([bool(s.hold_on_fault) for s in settings]),
         velocity_loop=jnp.asarray([s.loop_mode == LoopMode.VELOCITY for s in settings]),
         decoupling=jnp.asarray([1.0 if s.decoupling else 0.0 for s in settings]),
         observer_gain=jnp.asarray(np.array([steady_state_gain(position_period_s, s.observer_bandwidth_hz)
@@ -315,14 +318,18 @@ def follow_stream(mode, faults, hold_position, window: StreamWindow, tick):
     return mode, faults, jnp.where(ended, last, hold_position), streamed
 
 
-def react_to_faults(mode, faults, hold_position, hold_elapsed, observed_position, hold_ticks):
-    """Hold-then-disable faults hold where the rotor is, then disable after hold_ticks;
-    hardware faults disable at once. Returns (mode, hold_position, hold_elapsed)."""
+def react_to_faults(mode, faults, hold_position, hold_elapsed, observed_position, hold_ticks, hold_forever):
+    """Hold-then-disable faults (EMERGENCY_STOP among them) hold where the rotor is, then disable
+    after hold_ticks unless the driver holds forever (HOLD_ON_FAULT: a gravity-loaded axis);
+    HOLDING with its faults cleared goes IDLE on the same target (protocol 1.2); hardware faults
+    disable at once. Returns (mode, hold_position, hold_elapsed)."""
     enter_hold = (((faults & HOLD_THEN_DISABLE) != 0) & (mode != State.DISABLED) & (mode != State.HOLDING))
     hold_position = jnp.where(enter_hold, observed_position, hold_position)
     hold_elapsed = jnp.where(enter_hold, 0, hold_elapsed + (mode == State.HOLDING))
     mode = jnp.where(enter_hold, State.HOLDING, mode)
-    mode = jnp.where((mode == State.HOLDING) & (hold_elapsed >= hold_ticks), State.DISABLED, mode)
+    mode = jnp.where((mode == State.HOLDING) & (faults == 0), State.IDLE, mode)
+    let_go = (mode == State.HOLDING) & (hold_elapsed >= hold_ticks) & ~hold_forever
+    mode = jnp.where(let_go, State.DISABLED, mode)
     return jnp.where((faults & DISABLE_AT_ONCE) != 0, State.DISABLED, mode), hold_position, hold_elapsed
 
 
@@ -338,7 +345,8 @@ def position_tick(state: FirmwareState, config: FirmwareConfig, window: StreamWi
     hold_position = jnp.where(halted, ramp.position, hold_position)
     mode = jnp.where(halted, State.IDLE, mode)
     mode, hold_position, hold_elapsed = react_to_faults(mode, faults, hold_position, state.hold_elapsed,
-                                                        observer.position, config.hold_ticks)
+                                                        observer.position, config.hold_ticks,
+                                                        config.hold_forever)
     commanding = state.command_ticks > 0
     # an open-loop voltage command ends with the phases off; a current command ends at 0 A
     mode = jnp.where((mode == State.MEASURING) & ~commanding, State.DISABLED, mode)

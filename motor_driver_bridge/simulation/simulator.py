@@ -123,6 +123,12 @@ class _Stream:
         self.samples = np.concatenate([self.samples, rows])
         self.ended = end
 
+    def truncate(self, start_index: int) -> None:
+        """Forget the samples from start_index on (a replacement follows)."""
+        keep = max(start_index - self.first, 0)
+        self.samples = self.samples[:keep]
+        self.ended = False
+
     def final_time_us(self) -> int:
         return self.epoch_us + (self.next_index - 1) * self.interval_us
 
@@ -360,12 +366,15 @@ class MachineSimulator:
                    command_ticks=self._ticks(duration_s), integral_d=0.0, integral_q=0.0)
 
     def push_setpoints(self, driver: int | str, start_index: int, positions, velocities, accelerations,
-                       start_time_us: int | None = None, end_of_stream: bool = False) -> int:
+                       start_time_us: int | None = None, end_of_stream: bool = False,
+                       replace: bool = False) -> int:
         """Append stream samples (rad, rad/s, rad/s^2) from start_index; returns the next index.
 
         The first block of a stream fixes its clock: sample start_index is due at start_time_us
         (default: one setpoint interval from now). Samples already held are skipped; a block
-        starting after the next index, or after the end, is refused (ValueError)."""
+        starting after the next index, or after the end, is refused (ValueError). replace: the
+        held samples from start_index on are dropped first (protocol 1.2); start_index must lie
+        after the sample now executing."""
         index = self._admit(driver, MsgType.SETPOINTS)
         columns = [np.asarray(c, dtype=np.float64).ravel() for c in (positions, velocities, accelerations)]
         if not len(columns[0]) == len(columns[1]) == len(columns[2]) or not len(columns[0]):
@@ -382,6 +391,12 @@ class MachineSimulator:
             self._streams[index] = stream
         elif start_index > stream.next_index:
             raise ValueError(f"setpoint gap: block starts at {start_index}, next expected {stream.next_index}")
+        elif replace:
+            due_us = stream.epoch_us + start_index * interval
+            if due_us <= self.time_us or start_index <= stream.first:
+                raise ValueError(f"replacement from sample {start_index} (due {due_us} us) is not after the"
+                                 f" sample executing now ({self.time_us} us)")
+            stream.truncate(start_index)
         elif stream.ended:
             raise ValueError("the stream has ended")
         if start_index + len(columns[0]) > stream.next_index:
