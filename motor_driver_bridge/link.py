@@ -23,7 +23,7 @@ import serial
 from motor_driver_bridge import framing
 from motor_driver_bridge.protocol import (
     DRIVER_TO_HOST, HEADER, MAX_SETPOINTS, PROTOCOL_MAJOR, RETRYABLE, SEQ_WINDOW, SETPOINT_DTYPE,
-    SETPOINT_HEAD, SUCCESS, Ack, ClearFaults, Configure, CurrentCommand, Disable, Enable,
+    SETPOINT_HEAD, SUCCESS, Ack, ClearFaults, Configure, CurrentCommand, Disable, EmergencyStop, Enable,
     GetVersion, Halt, HeaderFlag, Heartbeat, MeasureResult, MeasureRL, Message, MessageDecoder,
     Result, SetpointBlock, SetTelemetry, State, Status, Telemetry, Version, to_wire)
 
@@ -31,7 +31,7 @@ LOG = logging.getLogger(__name__)
 
 # Event kinds (Event.kind)
 LINK_UP = "link_up"                  # first valid frame, or frames again after LINK_LOST
-LINK_LOST = "link_lost"              # no valid frame for link_timeout_s
+LINK_LOST = "link_lost"              # no valid frame for link_timeout_s, or the port closed (detail: why)
 STATUS = "status"                    # detail: the Status message
 DRIVER_FAULT = "driver_fault"        # detail: Fault bits newly set
 SETPOINT_FAULT = "setpoint_fault"    # detail: (reason, start_index); the stream was halted
@@ -216,6 +216,7 @@ class Link:
         self._last_rx = -math.inf
         self._alive = False
         self._last_heartbeat = -math.inf
+        self.port_closed: str | None = None       # why the port gave out (EOF, EIO), once it has
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="driver-link", daemon=True)
 
@@ -322,6 +323,17 @@ class Link:
     def halt(self) -> Future:
         return self.send(Halt())
 
+    def emergency_stop(self) -> Future:
+        """ESTOP (protocol 1.2): the stream is dropped and the frame goes out ahead of every
+        queued command (executed twice it does the same, so the sequence window need not wait)."""
+        with self._lock:
+            self._require_session()
+            self._drop_stream(LinkError("stream dropped by an emergency stop"))
+            now = self.clock()
+            entry = _Pending(0, EmergencyStop(), "command", Future(), now + self.settings.command_timeout_s)
+            self._transmit_new(entry, now)
+            return entry.future
+
     def clear_faults(self) -> Future:
         return self.send(ClearFaults())
 
@@ -339,12 +351,16 @@ class Link:
 
     def send_setpoints(self, start_index: int, start_time_us: int, interval_us: int,
                        positions, velocities, accelerations,
-                       end_of_stream: bool = False) -> list[Future]:
+                       end_of_stream: bool = False, replace: bool = False) -> list[Future]:
         """Queue samples start_index.. of the stream (sample k due at start_time_us +
         (k - start_index) * interval_us, driver clock), split into blocks. Each block's Future
         gives the driver's next_sample when the block was confirmed held (by its own ACK or a
         later one); a block not confirmed before its first sample is due is a SETPOINT_FAULT
-        event (the link then halts the driver) and fails its Future and all later ones."""
+        event (the link then halts the driver) and fails its Future and all later ones.
+
+        replace (protocol 1.2): these samples replace everything sent from start_index on (at
+        most the stream's next index, after the sample the driver executes now); blocks not yet
+        confirmed that lie wholly after start_index are withdrawn, never retransmitted."""
         columns = [np.asarray(c, dtype=np.float64).ravel()
                    for c in (positions, velocities, accelerations)]
         if len({len(c) for c in columns}) != 1:
@@ -352,8 +368,11 @@ class Link:
         with self._lock:
             self._require_session()
             self._sync.offset_s()    # raises LinkError while the driver clock is unknown
-            blocks = self._split(start_index, start_time_us, interval_us, columns, end_of_stream)
-            self._check_continuation(start_index, start_time_us, interval_us)
+            blocks = self._split(start_index, start_time_us, interval_us, columns, end_of_stream, replace)
+            if replace:
+                self._start_replacement(start_index, start_time_us, interval_us)
+            else:
+                self._check_continuation(start_index, start_time_us, interval_us)
             futures = [self._queue_block(block) for block in blocks]
             self._stream_next = start_index + len(columns[0])
             self._stream_ended = end_of_stream
@@ -361,15 +380,17 @@ class Link:
         return futures
 
     def _split(self, start_index: int, start_time_us: int, interval_us: int, columns,
-               end_of_stream: bool) -> list[SetpointBlock]:
-        """Blocks of at most block_samples; refuses values the driver would nack."""
+               end_of_stream: bool, replace: bool = False) -> list[SetpointBlock]:
+        """Blocks of at most block_samples; refuses values the driver would nack. Of a
+        replacement only the first block replaces: the others continue it."""
         size, total = self.block_samples, len(columns[0])
         blocks = []
         for first in range(0, total, size):
             part = slice(first, first + size)
             blocks.append(SetpointBlock(
                 start_index + first, start_time_us + first * interval_us, interval_us,
-                *(c[part] for c in columns), end_of_stream and first + size >= total))
+                *(c[part] for c in columns), end_of_stream and first + size >= total,
+                replace and first == 0))
             bad = blocks[-1].problem()
             if bad is not None:
                 raise ValueError(f"setpoints: {bad} invalid near sample {start_index + first}")
@@ -393,6 +414,29 @@ class Link:
                             f"not {start_index}")
         elif start_time_us != self._stream_epoch_us + start_index * interval_us:
             raise LinkError("start_time_us disagrees with the stream's first sample time")
+
+    def _start_replacement(self, start_index: int, start_time_us: int, interval_us: int) -> None:
+        """Withdraw what the replacement supersedes; ACKs of frames sent before it no longer
+        speak of the stream (their next_sample counts replaced samples)."""
+        if self._stream_epoch_us is None:
+            raise LinkError("no stream to replace samples of")
+        if not 0 <= start_index <= self._stream_next:
+            raise LinkError(f"a replacement starts at or before the stream's next index {self._stream_next}, "
+                            f"not at {start_index}")
+        if start_time_us != self._stream_epoch_us + start_index * interval_us:
+            raise LinkError("start_time_us disagrees with the stream's first sample time")
+        if start_time_us <= self.driver_time_us():
+            raise LinkError(f"sample {start_index} is due already: it cannot be replaced")
+        error = LinkError(f"replaced from sample {start_index}")
+        for entry in [e for e in self._pending.values() if e.kind == "block"]:
+            if entry.message.start_index >= start_index:
+                del self._pending[entry.seq]
+                fail(entry.future, error)
+        for entry in [e for e in self._blocks if e.message.start_index >= start_index]:
+            self._blocks.remove(entry)
+            fail(entry.future, error)
+        self._stream_seq = None
+        self._stats.next_sample = min(self._stats.next_sample, start_index)
 
     def _stream_running(self) -> bool:
         if self._stream_epoch_us is None:
@@ -486,11 +530,9 @@ class Link:
         while not self._stop.is_set():
             try:
                 data = self.port.read(getattr(self.port, "in_waiting", 0) or 1)
-            except (serial.SerialException, OSError):
-                with self._lock:
-                    self._stats.port_errors += 1
-                self._stop.wait(self.settings.poll_s)
-                data = b""
+            except (serial.SerialException, OSError) as error:
+                self._port_gone(error)
+                return
             now = self.clock()
             with self._lock:
                 try:
@@ -500,6 +542,17 @@ class Link:
                 except Exception:   # a dead reader thread would leave the node blind
                     self._stats.internal_errors += 1
                     LOG.exception("driver link: error while handling driver frames")
+
+    def _port_gone(self, error: Exception) -> None:
+        """A read that fails (EIO of a pty whose other end closed, EOF of an unplugged USB
+        port) will not succeed again: the link is lost now, not after link_timeout_s, and the
+        reader stops. The caller opens the port anew if it comes back."""
+        now = self.clock()
+        with self._lock:
+            self._stats.port_errors += 1
+            self.port_closed = f"port closed: {error}"
+            self._alive = False
+            self.events.put(Event(LINK_LOST, now, self.port_closed))
 
     def _receive(self, data: bytes, now: float) -> None:
         self._stats.bytes_received += len(data)
@@ -574,11 +627,11 @@ class Link:
 
     def _confirm_blocks(self, seq: int, ack: Ack) -> None:
         """Cumulative: next_sample covers every block below it, if the ACK answers a frame sent
-        after this stream began (earlier ACKs speak of an older stream)."""
+        after this stream began or was last replaced (earlier ACKs speak of older samples)."""
         if self._stream_seq is None or not newer_or_same(seq, self._stream_seq):
             return
         self._advance_stream_seq()
-        self._stats.next_sample = max(self._stats.next_sample, ack.next_sample)
+        self._stats.next_sample = max(self._stats.next_sample, ack.next_sample)   # from the start of a replacement on
         for entry in [e for e in self._pending.values() if e.kind == "block"]:
             if entry.message.end_index <= ack.next_sample:
                 del self._pending[entry.seq]
@@ -678,7 +731,7 @@ class Link:
             self._transmit_new(entry, now)
 
     def _check_alive(self, now: float) -> None:
-        alive = now - self._last_rx < self.settings.link_timeout_s
+        alive = now - self._last_rx < self.settings.link_timeout_s and self.port_closed is None
         if alive != self._alive:
             self._alive = alive
             self.events.put(Event(LINK_UP if alive else LINK_LOST, now))

@@ -22,7 +22,8 @@ from motor_driver_bridge.link import (
     DRIVER_FAULT, LINK_LOST, LINK_UP, SETPOINT_FAULT, STATUS, CommandFailed, Link, LinkError,
     LinkSettings, RetransmitTimer)
 from motor_driver_bridge.protocol import (
-    PROTOCOL_MAJOR, PROTOCOL_MINOR, SEQ_WINDOW, TELEMETRY_DTYPE, Configure, Disable, Enable, Fault,
+    PROTOCOL_MAJOR, PROTOCOL_MINOR, SEQ_WINDOW, TELEMETRY_DTYPE, ClearFaults, Configure, Disable,
+    EmergencyStop, Enable, Fault,
     GetVersion, Halt, HeaderFlag, MeasureResult, MeasureRL, MeasureStatus, Result,
     SetpointBlock, State, Status, StatusReason, Telemetry, Version, pack)
 
@@ -130,6 +131,13 @@ class Responder:
         elif isinstance(message, (Halt, Disable)):
             self.stream.reset()
             self.state = State.DISABLED if isinstance(message, Disable) else State.IDLE
+        elif isinstance(message, EmergencyStop):
+            self.stream.reset()
+            self.faults |= Fault.EMERGENCY_STOP
+            self.state = State.HOLDING if self.state != State.DISABLED else State.DISABLED
+        elif isinstance(message, ClearFaults):
+            self.faults &= Fault.NOT_CONFIGURED
+            self.state = State.IDLE if self.state == State.HOLDING else self.state
 
     def _reply(self, command, result: Result) -> None:
         if isinstance(command.message, GetVersion):
