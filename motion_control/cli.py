@@ -17,6 +17,10 @@ COMMANDS = {
                      "run, record and fit a characterisation routine (motor, chirp, rl)"),
     "models": ("machine_models.cli", "main_models",
                "plot the machine models; print model-derived trapezoid limits"),
+    "estop": ("motor_driver_bridge.operator_cli", "main_estop",
+              "emergency stop: every driver holds where it is at once, until a reset"),
+    "reset": ("motor_driver_bridge.operator_cli", "main_reset",
+              "acknowledge a fault or an emergency stop (--release-hold: let a held axis go)"),
 }
 
 

@@ -12,8 +12,13 @@ A chunk that would not continue the stream exactly (a missing chunk, a hole in t
 interval), one that comes too late to be repaired by retransmission (less than min_lead_s
 before it is due), a link that is lost and a driver fault are faults: reported once with the
 job they hit (FaultReport), the job's remaining chunks are ignored and the driver is left in
-its safe state (the link halts it; a faulted driver holds, then disables, by itself). Then the
-bridge sets the driver up again, reconnecting if the link was lost, and reports the recovery.
+its safe state (the link halts it; a faulted driver holds, then disables, by itself; a
+gravity-loaded one holds until it is released). Then the bridge stays out of service until an
+operator acknowledges the fault (reset(): the driver is set up again, reconnecting if the link
+was lost; a holding gravity-loaded driver keeps its hold through it); release_hold() lets a
+held driver go. estop() stops the driver at once (ESTOP) and only a reset brings it back.
+A chunk with replace set supersedes everything sent from its start time on (protocol 1.2):
+the planner's stop along the path.
 """
 from __future__ import annotations
 
@@ -34,17 +39,20 @@ from motor_driver_bridge.link import fail, settle
 from motor_driver_bridge.protocol import (Configure, Fault, MeasureRL, Phase, State, Status, StatusReason,
                                           Telemetry, configure_unsupported)
 
+# Driver states in which a HOLD_ON_FAULT driver is powered and holding (or about to hold): its
+# set-up must not DISABLE it, or gravity would move the axis.
+POWERED = frozenset({State.IDLE, State.STREAMING, State.STOPPING, State.HOLDING})
+
 LOG = logging.getLogger(__name__)
 
 DISCONNECTED = "disconnected"   # no port, or waiting to open it again
 CONNECTING = "connecting"       # port open, set-up sequence running
 READY = "ready"                 # enabled: accepts setpoints
-FAULTED = "faulted"             # a fault was reported; set-up starts again after reconnect_period_s
+FAULTED = "faulted"             # a fault was reported; out of service until reset()
 CHARACTERISING = "characterising"   # direct current or R/L measurement; set up again afterwards
 
 STATUS_HISTORY = 100            # the driver's recent STATUS reports, for diagnostics and tests
 MEASURE_STEP_CYCLES = 20        # +-V step pairs of the inductance measurement
-BACKOFF_RESET_S = 5.0           # ready this long: the next fault retries without delay
 # Counters of LinkStats that add up over the links of successive connections.
 COUNTERS = ("frames_sent", "frames_received", "bytes_received", "retransmissions", "duplicates", "drops",
             "deadline_misses", "heartbeats_missed", "port_errors", "internal_errors", "telemetry_samples",
@@ -58,6 +66,7 @@ class BridgeSettings:
     min_lead_s: float = 0.1            # a chunk due sooner cannot be repaired in time: fault
     start_tolerance_rad: float = 0.2   # a stream starting farther from the rotor would be a step: fault
     reconnect_period_s: float = 0.5
+    holds_on_fault: bool = False       # gravity-loaded: never disabled but by release_hold()
     link: LinkSettings = LinkSettings(retransmit_timeout_s=0.03, heartbeat_interval_s=0.05,
                                       link_timeout_s=0.5)
 
@@ -73,6 +82,7 @@ class Chunk:
     velocities: np.ndarray           # rad/s
     accelerations: np.ndarray        # rad/s^2
     end_of_job: bool = False
+    replace: bool = False            # supersedes every sample sent from start_time_s on
 
 
 @dataclass(frozen=True)
@@ -128,8 +138,9 @@ class DriverBridge:
         self._cleared = 0                       # faults found latched while setting up
         self._clearing = True                   # until CLEAR_FAULTS is answered
         self.statuses: deque[Status] = deque(maxlen=STATUS_HISTORY)
-        self._failures = 0                      # faults since the driver was last ready a while
-        self._ready_since = math.inf
+        self.acknowledged = False               # reset() asked for: clear what the set-up finds
+        self.estopped = False                   # an emergency stop since the last reset
+        self.refused_chunks = 0                 # chunks of stopped or aborted jobs not streamed
         self.min_lead_s = math.inf
         self.position: float | None = None      # the rotor's latest observed position, rad
         self._current_until: float | None = None   # host time a direct current command ends
@@ -141,9 +152,7 @@ class DriverBridge:
     def poll(self) -> list[Telemetry]:
         """Connect, set up, follow the link's events; the telemetry batches that arrived."""
         now = self.clock()
-        if self.state == READY and now - self._ready_since > BACKOFF_RESET_S:
-            self._failures = 0
-        if self.link is None:
+        if self.link is None and self.state != FAULTED:
             self._open(now)
         if self.link is not None:
             self._handle_events(now)
@@ -167,13 +176,14 @@ class DriverBridge:
         self.port_name = url
         self.state = CONNECTING
         self._pending = None
-        self._setup = deque([("version", self.link.request_version), *self._arming()])
+        self._clearing = True
+        self._setup = deque([("version", self.link.request_version)])
 
     def _run_setup(self, now: float) -> None:
         """One command of the set-up sequence at a time, each after the previous one's ACK."""
         if self.state == CHARACTERISING:
             self._follow_characterisation(now)
-        if self.state in (FAULTED, CHARACTERISING) and now >= self._retry_at:
+        if self.state == CHARACTERISING and now >= self._retry_at:
             self._restart_setup()
         if self.state != CONNECTING:
             return
@@ -187,6 +197,8 @@ class DriverBridge:
                 return
             if step == "clear_faults":
                 self._clearing = False
+            if step == "version" and not self._after_version(now):
+                return
         if self._setup:
             step, command = self._setup.popleft()
             try:
@@ -196,6 +208,20 @@ class DriverBridge:
         elif self._clock_known():
             self._become_ready(now)
 
+    def _after_version(self, now: float) -> bool:
+        """After the handshake: a driver found with faults latched is a fault to acknowledge
+        (unless reset() asked for this set-up); else arm it. False: the set-up stops here.
+        The faults come from the link's figures (its GET_VERSION ACK came before VERSION), not
+        from the events, which this poll may not have read yet."""
+        found = self.link.stats().driver_faults & ~Fault.NOT_CONFIGURED
+        if found and not self.acknowledged:
+            self._cleared = 0
+            self._fault(f"driver found faulted ({fault_names(found)}) on {self.port_name}", now, found,
+                        halted=True)
+            return False
+        self._setup.extend(self._arming())
+        return True
+
     def _restart_setup(self) -> None:
         self.state = CONNECTING
         self._pending = None
@@ -203,8 +229,15 @@ class DriverBridge:
         self._setup = deque(self._arming())
 
     def _arming(self) -> list[tuple[str, Callable[[], Future]]]:
-        """DISABLE (CONFIGURE needs it), CLEAR_FAULTS, CONFIGURE, ENABLE."""
+        """DISABLE (CONFIGURE needs it), CLEAR_FAULTS, CONFIGURE, ENABLE. A gravity-loaded
+        driver that is powered and configured keeps its configuration and its hold: HALT (ends
+        a stream left running), CLEAR_FAULTS (HOLDING goes IDLE on the held position), ENABLE."""
         self._clearing = True
+        stats = self.link.stats()
+        keep = (self.settings.holds_on_fault and stats.driver_state in POWERED
+                and not stats.driver_faults & Fault.NOT_CONFIGURED)
+        if keep:
+            return [("halt", self.link.halt), ("clear_faults", self.link.clear_faults), ("enable", self.link.enable)]
         return [("disable", self.link.disable), ("clear_faults", self.link.clear_faults),
                 ("configure", self._send_configure), ("enable", self.link.enable)]
 
@@ -235,13 +268,13 @@ class DriverBridge:
     def _become_ready(self, now: float) -> None:
         self.state = READY
         self.connections += 1
-        self._ready_since = now
         cleared = f" (cleared {fault_names(self._cleared)})" if self._cleared else ""
         self._cleared = 0
+        self.acknowledged = False
         if self._recovering:
             self._recovering = False
-            self._report(FaultReport(self.settings.motor, "", f"ready again on {self.port_name}{cleared}", now,
-                                     recovered=True))
+            self._report(FaultReport(self.settings.motor, "", f"ready again after a reset on {self.port_name}{cleared}",
+                                     now, recovered=True))
 
     # ---- events --------------------------------------------------------------------------
 
@@ -249,8 +282,8 @@ class DriverBridge:
         while self.link is not None and not self.link.events.empty():
             event = self.link.events.get_nowait()
             if event.kind == link_events.LINK_LOST:
-                self._fault(f"link lost: no frame from the driver for "
-                            f"{self.settings.link.link_timeout_s:g} s", now)
+                why = event.detail or f"no frame from the driver for {self.settings.link.link_timeout_s:g} s"
+                self._fault(f"link lost: {why}", now)
                 self._close_link()
             elif event.kind == link_events.DRIVER_FAULT:
                 self._on_driver_fault(int(event.detail) & ~Fault.NOT_CONFIGURED, now)
@@ -264,6 +297,8 @@ class DriverBridge:
         """Until CLEAR_FAULTS is answered, latched faults are what the set-up clears (a
         reconnect finds the watchdog's, already reported as the lost link); later, a fault is a
         fault."""
+        if self.estopped:
+            bits &= ~Fault.EMERGENCY_STOP     # reported as the emergency stop already
         if not bits:
             return
         if self.state == CONNECTING and self._clearing:
@@ -305,9 +340,8 @@ class DriverBridge:
         self._report(FaultReport(self.settings.motor, job, reason, now, driver_faults=driver_faults))
         self.state = FAULTED
         self._recovering = True
-        self._failures += 1
-        # a cause that persists faults again at once: back off, up to 64 periods
-        self._retry_at = now + self.settings.reconnect_period_s * 2 ** min(self._failures - 1, 6)
+        self._setup.clear()
+        self._pending = None
 
     def _report(self, report: FaultReport) -> None:
         if not report.recovered:
@@ -349,8 +383,9 @@ class DriverBridge:
 
     def stream_chunk(self, chunk: Chunk, clock_offset_s: float = 0.0) -> None:
         """Send one chunk of this motor's setpoints; a chunk that cannot be streamed is a fault.
-        clock_offset_s: schedule clock minus host clock."""
+        clock_offset_s: schedule clock minus host clock. Chunks of a stopped job are refused."""
         if chunk.job_id in self._aborted:
+            self.refused_chunks += 1
             return
         now = self.clock()
         problem = self._chunk_problem(chunk, now, clock_offset_s)
@@ -363,17 +398,17 @@ class DriverBridge:
             self._fault(problem, now, job=chunk.job_id)
             return
         stream = self.stream
-        index = stream.next_index
+        index = self._replacement_index(chunk) if chunk.replace else stream.next_index
         try:
             self.link.send_setpoints(index, stream.epoch_us + index * stream.interval_us, stream.interval_us,
                                      chunk.positions, chunk.velocities, chunk.accelerations,
-                                     end_of_stream=chunk.end_of_job)
+                                     end_of_stream=chunk.end_of_job, replace=chunk.replace)
         except (LinkError, ValueError) as error:
             self._handle_events(now)       # the link may have dropped the stream a moment ago
             if chunk.job_id not in self._aborted:
                 self._fault(f"chunk {chunk.sequence} not sent: {error}", now, job=chunk.job_id)
             return
-        stream.next_index += len(chunk.positions)
+        stream.next_index = index + len(chunk.positions)
         stream.next_sequence = chunk.sequence + 1
         stream.ended = chunk.end_of_job
 
@@ -396,12 +431,32 @@ class DriverBridge:
         stream = self.stream
         if chunk.sequence != stream.next_sequence:
             return f"chunk {stream.next_sequence} of job {chunk.job_id} is missing (got {chunk.sequence})"
+        if chunk.replace:
+            return self._replacement_problem(chunk)
         offset = (chunk.start_time_s - stream.start_time_s) / chunk.interval_s - stream.next_index
         if abs(offset) > 0.25:
             return f"chunk {chunk.sequence} starts {offset:+.2f} samples off the stream's grid"
         return None
 
+    def _replacement_index(self, chunk: Chunk) -> int:
+        """The stream index of a replacing chunk's first sample."""
+        return round((chunk.start_time_s - self.stream.start_time_s) / chunk.interval_s)
+
+    def _replacement_problem(self, chunk: Chunk) -> str | None:
+        """A replacement must start on the stream's grid, within what was sent (the lead check
+        before it keeps it after the sample executing now)."""
+        exact = (chunk.start_time_s - self.stream.start_time_s) / chunk.interval_s
+        index = self._replacement_index(chunk)
+        if abs(exact - index) > 0.25:
+            return f"replacing chunk {chunk.sequence} starts {exact - index:+.2f} samples off the stream's grid"
+        if not 0 <= index <= self.stream.next_index:
+            return (f"replacing chunk {chunk.sequence} starts at sample {index}, outside the "
+                    f"{self.stream.next_index} samples sent")
+        return None
+
     def _start_stream(self, chunk: Chunk, clock_offset_s: float, interval_us: int) -> str | None:
+        if chunk.replace:
+            return f"chunk {chunk.sequence} of job {chunk.job_id} replaces samples of a stream that is not running"
         if chunk.sequence != 0:
             return f"job {chunk.job_id} starts at chunk {chunk.sequence}: its first chunks are missing"
         first = float(chunk.positions[0])
@@ -474,6 +529,59 @@ class DriverBridge:
         if job_id not in self._aborted:
             self._fault(reason, self.clock(), job=job_id)
 
+    # ---- operator commands ---------------------------------------------------------------
+
+    def reset(self) -> tuple[bool, str]:
+        """Acknowledge a fault: set the driver up again (clearing its latched faults; a
+        gravity-loaded driver that holds keeps its position). (accepted, what happens)."""
+        if self.state == READY:
+            return True, "ready: nothing to reset"
+        if self.state != FAULTED:
+            return False, f"the driver is {self.state}: nothing to acknowledge"
+        self.acknowledged, self.estopped = True, False
+        if self.link is None:
+            self.state, self._retry_at = DISCONNECTED, -math.inf    # reopen the port at the next poll
+            return True, "reconnecting to set the driver up again"
+        self._restart_setup()
+        return True, "setting the driver up again"
+
+    def release_hold(self) -> tuple[bool, str]:
+        """Let a driver that holds after a fault go (DISABLE: a gravity-loaded axis falls or
+        rests on its brake). Only out of service: a ready driver is not released."""
+        if self.state != FAULTED:
+            return False, f"the driver is {self.state}, not faulted: nothing to release"
+        if self.link is None or self.link.version is None:
+            return False, "no link to the driver: it keeps holding"
+        try:
+            self.link.disable()
+        except LinkError as error:
+            return False, f"release not sent: {error}"
+        return True, "DISABLE sent: the driver lets go"
+
+    def estop(self, reason: str = "emergency stop") -> None:
+        """Stop at once: ESTOP (hold where the rotor is with full current, no ramp), the stream
+        dropped; the driver stays out of service until reset()."""
+        now = self.clock()
+        sent = False
+        if self.link is not None and self.link.version is not None:
+            try:
+                self.link.emergency_stop()
+                sent = True
+            except LinkError:
+                pass
+        already = self.estopped
+        self.estopped = True
+        if not already:
+            self._fault(reason if sent else f"{reason} (not sent: no link to the driver)", now, halted=True)
+
+    def service_state(self) -> str:
+        """What the run layer shows: ready, faulted or holding (both waiting), or on the way."""
+        if self.state != FAULTED:
+            return self.state
+        holding = self.link is not None and self.link_stats().driver_state == State.HOLDING
+        stop = "emergency stop, " if self.estopped else ""
+        return f"holding: {stop}waiting for reset or release" if holding else f"faulted: {stop}waiting for reset"
+
     def abort(self, job_id: str, reason: str) -> None:
         """The job failed elsewhere: stop this driver's part of it (HALT: ramp to rest)."""
         self._aborted.add(job_id)
@@ -517,17 +625,21 @@ class DriverBridge:
             latency_mean_ms=stats.latency_mean_s * 1e3, latency_max_ms=stats.latency_max_s * 1e3,
             buffer_fill=stats.buffer_fill, buffer_capacity=stats.buffer_capacity,
             driver_state=State(stats.driver_state).name, driver_faults=fault_names(stats.driver_faults),
-            stream_job=self.stream.job_id if self.stream else "", min_lead_ms=self.min_lead_s * 1e3)
+            stream_job=self.stream.job_id if self.stream else "", min_lead_ms=self.min_lead_s * 1e3,
+            service=self.service_state(), estopped=self.estopped, refused_chunks=self.refused_chunks)
         offset = self.clock_offset_ns()
         if offset is not None:
             figures["clock_offset_ns"] = offset
         return figures
 
     def close(self) -> None:
-        """Leave the motor safe: halt and disable (each waited for briefly), then close."""
+        """Leave the motor safe: halt and disable (each waited for briefly), then close. A
+        gravity-loaded driver is halted only: it holds, and its watchdog then makes it hold
+        for good (HOLD_ON_FAULT) until an operator releases it."""
         link = self.link
         if link is not None and link.version is not None and link.alive:
-            for command in (link.halt, link.disable):
+            commands = (link.halt,) if self.settings.holds_on_fault else (link.halt, link.disable)
+            for command in commands:
                 try:
                     command().result(timeout=0.5)
                 except (LinkError, TimeoutError):   # a driver that does not answer disables itself

@@ -5,8 +5,14 @@ sim_machine lists for this motor in `<sim_port_dir>/ports.yaml` (waiting until i
 The driver is configured from the machine's nominal motor model (motor_driver_bridge.driver_config).
 
 Subscribes /planner/setpoints (this motor's column of each SetpointChunk is streamed to the
-driver, ROS time mapped to driver time through the link's clock) and /job/status (a failed job
-is halted). Publishes /motors/<motor>/state (MotorState, every telemetry sample, best effort),
+driver, ROS time mapped to driver time through the link's clock; a chunk with
+replace_from_start supersedes what was sent from its start on), /job/status (a job that is
+stopped, any state >= FAILED but DONE, is halted and its setpoints refused), /emergency_stop
+(std_msgs/Bool, latched: true stops the driver at once, ESTOP) and /planner/status (while a job
+streams, a planner silent past planner_deadline_s is a fault: the driver halts and holds).
+Services (std_srvs/Trigger): /motors/<motor>/reset acknowledges a fault (the bridge never sets
+the driver up again by itself), /motors/<motor>/release_hold lets a holding driver go,
+/motors/<motor>/estop stops it at once. Publishes /motors/<motor>/state (MotorState, every telemetry sample, best effort),
 /joint_states (sensor_msgs/JointState: this motor's joint, latest sample: rad, rad/s, N*m =
 kt * cur_q), /motors/faults (diagnostic_msgs/DiagnosticStatus: ERROR = a fault and the job it
 hit, OK = ready again) and /diagnostics (link quality, the clock mapping of the last stream).
@@ -21,11 +27,13 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from motion_control_msgs.msg import JobStatus, MotorState, SetpointChunk
+from motion_control_msgs.msg import JobStatus, MotorState, PlannerStatus, SetpointChunk
 from motion_control_msgs.srv import CommandCurrent, MeasureMotor
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
 
 from machine_models.config import load_machine, machine_problem
 from motion_control.ros import qos
@@ -34,12 +42,14 @@ from motion_control.ros.parameters import ParamSpec, above, at_least, declare, n
 from motion_control.ros.spin import run
 from motor_driver_bridge.bridge import FAULTED, READY, BridgeSettings, Chunk, DriverBridge
 from motor_driver_bridge.driver_config import DriverTuning, configure_for
-from motor_driver_bridge.link import LinkSettings
-from motor_driver_bridge.link import LinkError
+from motor_driver_bridge.link import LinkError, LinkSettings
+from motor_driver_bridge.liveness import Deadlines
 from motor_driver_bridge.protocol import MAX_TELEMETRY, MeasureStatus, Phase
 from motor_driver_bridge.sim_ports import DEFAULT_PORT_DIR, sim_port
 
 FAULTS_TOPIC = "/motors/faults"
+ESTOP_TOPIC = "/emergency_stop"
+PLANNER = "planner"        # the watched stream: /planner/status
 COMMAND_WAIT_S = 2.0       # a command's ACK, at worst after retransmissions
 MEASURE_WAIT_S = 60.0      # both phases measured
 POLL_S = 0.01         # the link's events and telemetry; setpoints go out as they arrive
@@ -80,7 +90,15 @@ SPECS = [
     ParamSpec("joint_state_period_s", 0.01, "least period of JointState (the latest sample) on /joint_states, s",
               above(0.0), True),
     ParamSpec("diagnostics_period_s", 1.0, "diagnostics period, s", above(0.0)),
+    ParamSpec("planner_deadline_s", 0.3, "while a job streams, /planner/status silent this long is a fault "
+              "(the planner publishes it every 0.1 s), s", above(0.0), True),
 ]
+
+
+def job_is_stopped(state: int) -> bool:
+    """FAILED and every later state but DONE (CANCELLED is being added after FAILED): the job
+    will not go on, so its setpoints are stale."""
+    return state >= JobStatus.FAILED and state != JobStatus.DONE
 
 
 def _check(values: dict) -> str | None:
@@ -108,11 +126,18 @@ class DriverBridgeNode(Node):
         self.kt = float(self.machine.motors.kt_nm_per_a[self.machine.actuator_names.index(self.motor)])
         self.bridge = DriverBridge(self._settings(), configure_for(self.machine, self.motor, self._tuning()),
                                    self._port)
+        self.liveness = Deadlines()
         self.state_publisher = self.create_publisher(MotorState, f"/motors/{self.motor}/state", qos.TELEMETRY)
         self.joint_publisher = self.create_publisher(JointState, "/joint_states", 10)
         self.fault_publisher = self.create_publisher(DiagnosticStatus, FAULTS_TOPIC, qos.STATUS)
         self.create_subscription(SetpointChunk, "/planner/setpoints", self._on_setpoints, qos.SETPOINTS)
         self.create_subscription(JobStatus, "/job/status", self._on_job_status, qos.LATCHED)
+        self.create_subscription(Bool, ESTOP_TOPIC, self._on_emergency_stop, qos.LATCHED)
+        self.create_subscription(PlannerStatus, "/planner/status", self._on_planner_status, qos.STATUS)
+        self.create_service(Trigger, f"/motors/{self.motor}/reset", self._on_reset)
+        self.create_service(Trigger, f"/motors/{self.motor}/release_hold", self._on_release_hold)
+        self.create_service(Trigger, f"/motors/{self.motor}/estop", self._on_estop)
+        self.estop_latched = False
         self.create_service(CommandCurrent, f"/motors/{self.motor}/command_current", self._on_command_current)
         self.create_service(MeasureMotor, f"/motors/{self.motor}/measure_rl", self._on_measure_rl)
         self.diagnostics = DiagnosticsPublisher(self, hardware_id=self.motor)
@@ -139,7 +164,8 @@ class DriverBridgeNode(Node):
                             heartbeat_interval_s=values["heartbeat_interval_s"], link_timeout_s=values["link_timeout_s"],
                             poll_s=LINK_POLL_S)
         return BridgeSettings(self.motor, baud=values["baud"], min_lead_s=values["lead_s"],
-                              start_tolerance_rad=values["start_tolerance_rad"], reconnect_period_s=values["reconnect_period_s"], link=link)
+                              start_tolerance_rad=values["start_tolerance_rad"], reconnect_period_s=values["reconnect_period_s"],
+                              holds_on_fault=self.motor in self.machine.gravity_loaded, link=link)
 
     def _port(self) -> str | None:
         if self.values["mode"] == "serial":
@@ -162,12 +188,52 @@ class DriverBridgeNode(Node):
             return np.asarray(values, dtype=np.float64).reshape(-1, count)[:, column]
         start = message.start_time.sec + message.start_time.nanosec * 1e-9
         chunk = Chunk(message.job_id, message.sequence, start, message.sample_interval_s, part(message.positions),
-                      part(message.velocities), part(message.accelerations), message.end_of_job)
+                      part(message.velocities), part(message.accelerations), message.end_of_job,
+                      message.replace_from_start)
         self.bridge.stream_chunk(chunk, self._clock_offset_s())
 
     def _on_job_status(self, message: JobStatus) -> None:
-        if message.state == JobStatus.FAILED and message.job_id:
-            self.bridge.abort(message.job_id, message.reason)
+        if job_is_stopped(message.state) and message.job_id:
+            self.bridge.abort(message.job_id, message.reason or f"job state {message.state}")
+
+    # ---- stops and acknowledgement ------------------------------------------------------
+
+    def _on_emergency_stop(self, message: Bool) -> None:
+        self.estop_latched = bool(message.data)
+        if self.estop_latched:
+            self.bridge.estop(f"emergency stop ({ESTOP_TOPIC})")
+
+    def _on_estop(self, request, response):
+        self.bridge.estop(f"emergency stop (/motors/{self.motor}/estop)")
+        response.success, response.message = True, self.bridge.service_state()
+        return response
+
+    def _on_reset(self, request, response):
+        if self.estop_latched:
+            response.success = False
+            response.message = f"{ESTOP_TOPIC} is still true: publish false first (motion-control reset does)"
+            return response
+        response.success, response.message = self.bridge.reset()
+        return response
+
+    def _on_release_hold(self, request, response):
+        response.success, response.message = self.bridge.release_hold()
+        return response
+
+    def _on_planner_status(self, message: PlannerStatus) -> None:
+        self.liveness.heard(PLANNER, time.monotonic())
+
+    def _watch_planner(self, now: float) -> None:
+        """The planner is watched while a job streams: silent, it is a fault for that job."""
+        stream = self.bridge.stream
+        streaming = stream is not None and not stream.ended
+        if streaming and not self.liveness.watching(PLANNER):
+            self.liveness.watch(PLANNER, self.values["planner_deadline_s"], now)
+        elif not streaming:
+            self.liveness.forget(PLANNER)
+        for miss in self.liveness.check(now):
+            self.bridge.fail_job(stream.job_id, f"{miss.name} silent for {miss.silent_s * 1e3:.0f} ms "
+                                                f"(deadline {miss.deadline_s * 1e3:.0f} ms): halted")
 
     # ---- characterisation (the callbacks wait for the driver: it answers within milliseconds,
     # the measurement within a second or two) ----------------------------------------------
@@ -205,6 +271,7 @@ class DriverBridgeNode(Node):
         batches = [batch.samples for batch in self.bridge.poll()]
         self.samples += batches
         now = time.monotonic()
+        self._watch_planner(now)
         if batches and now - self.last_joint_s >= self.values["joint_state_period_s"]:
             self.last_joint_s = now
             self._publish_joint(batches[-1][-1], self._clock_offset_s())
@@ -214,7 +281,7 @@ class DriverBridgeNode(Node):
             self.samples = []
         while self.bridge.reports:
             self._publish_fault(self.bridge.reports.popleft())
-        changed = self.bridge.state != self.reported_state
+        changed = self.bridge.service_state() != self.reported_state
         if changed or now - self.last_diagnostics_s >= self.values["diagnostics_period_s"]:
             self._publish_diagnostics(now)
 
@@ -254,12 +321,12 @@ class DriverBridgeNode(Node):
 
     def _publish_diagnostics(self, now: float) -> None:
         self.last_diagnostics_s = now
-        state = self.bridge.state
+        state = self.bridge.service_state()
         if state != self.reported_state:
             self.get_logger().info(f"driver {self.motor}: {state}" + (f" on {self.bridge.port_name}"
                                                                        if self.bridge.port_name else ""))
         self.reported_state = state
-        level = OK if state == READY else ERROR if state == FAULTED else WARN
+        level = OK if state == READY else ERROR if self.bridge.state == FAULTED else WARN
         figures = dict(self.bridge.figures(), motor=self.motor, mode=self.values["mode"])
         self.diagnostics.publish(level, state, figures)
 

@@ -153,7 +153,7 @@ class SimulatedDriver:
                                 end_of_stream=block.end_of_stream, replace=block.replace)
         if self.keep_received:
             skip = 0 if block.replace else before - block.start_index
-            self.received.append((before, block.positions[skip:].copy()))
+            self.received.append((block.start_index if block.replace else before, block.positions[skip:].copy()))
         return Result.OK, 0
 
     def _current(self, command: CurrentCommand, seq: int, now_us: int) -> tuple[Result, int]:

@@ -12,10 +12,19 @@ import numpy as np
 import pytest
 
 from bridge_rig import MACHINE, at_chunk, line, machine, move, received  # noqa: F401 (fixtures)
-from motor_driver_bridge.bridge import READY
+from motor_driver_bridge.bridge import FAULTED, READY
 from motor_driver_bridge.driver_config import configure_for
 from motor_driver_bridge.protocol import Fault, SetpointBlock, State
 from pty_proxy import CORRUPT, DROP, PASS, every, message_of
+
+
+def stay_out_of_service(driver, seconds: float = 1.0) -> None:
+    """After a fault the bridge stays FAULTED (no re-enable) until reset() acknowledges it."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        driver.poll()
+        assert driver.bridge.state == FAULTED and not driver.bridge.reports[-1].recovered
+        time.sleep(0.01)
 
 
 def test_corrupted_and_dropped_frames_are_repaired_without_losing_or_reordering_setpoints(machine, line):
@@ -84,6 +93,8 @@ def test_a_gap_that_cannot_be_repaired_is_a_fault_and_the_driver_stops(machine, 
     assert {r.job_id for r in driver.faults()} == {"job"}     # the driver may see the gap too
     starts, positions = received(machine)
     assert np.array_equal(positions, columns[0][:500])          # nothing stored past the gap
+    stay_out_of_service(driver)
+    assert driver.bridge.reset()[0]
     driver.poll_until(lambda: driver.bridge.state == READY, "the bridge ready again")
     samples = driver.samples()
     assert np.max(samples["obsv_position"]) < columns[0][500] + 0.1      # it stopped near the gap
@@ -111,6 +122,9 @@ def test_unplugging_leaves_the_motor_safe_reports_the_fault_and_reconnects(machi
         assert watched.faults & Fault.WATCHDOG_TIMEOUT
     replugged_at = time.monotonic()
     proxy.replug()
+    stay_out_of_service(driver)                                  # the port is back: no reconnection alone
+    assert driver.bridge.connections == 1 and driver.bridge.link is None
+    assert driver.bridge.reset()[0]
     driver.poll_until(lambda: driver.bridge.state == READY, "the reconnection")
     recovered = driver.bridge.reports[-1]
     assert recovered.recovered and "WATCHDOG_TIMEOUT" in recovered.reason
@@ -164,4 +178,6 @@ def test_a_crc_burst_is_a_fault_that_holds_then_disables(machine, line):
     driver.poll_until(lambda: any(s.faults & Fault.CRC_BURST and s.state == State.HOLDING
                                   for s in driver.bridge.statuses), "the driver holding")
     proxy.to_device.rule = every(1, PASS)
+    stay_out_of_service(driver)
+    assert driver.bridge.reset()[0]
     driver.poll_until(lambda: driver.bridge.state == READY, "the bridge ready again")

@@ -12,3 +12,6 @@ float64[] velocities         # rad/s
 float64[] accelerations      # rad/s^2
 uint32[] source_line         # per sample: job line being executed (0 while dwelling at rest)
 bool end_of_job              # the last chunk of the job; its last sample is at rest
+bool replace_from_start      # these samples replace every sample sent for start_time and later
+                             # (a stop replanned along the path); start_time must lie on the
+                             # job's sample grid, after the sample the drivers execute now
