@@ -427,6 +427,8 @@ class Link:
             raise LinkError("start_time_us disagrees with the stream's first sample time")
         if start_time_us <= self.driver_time_us():
             raise LinkError(f"sample {start_index} is due already: it cannot be replaced")
+        if self._replacing():
+            raise LinkError("the previous replacement is not acknowledged yet")
         error = LinkError(f"replaced from sample {start_index}")
         for entry in [e for e in self._pending.values() if e.kind == "block"]:
             if entry.message.start_index >= start_index:
@@ -511,8 +513,15 @@ class Link:
     def _send_queued(self, now: float) -> None:
         while self._commands and self._window_open():
             self._transmit_new(self._commands.popleft(), now)
-        while self._blocks and self._window_open() and self._room_for(self._blocks[0], now):
+        while (self._blocks and self._window_open() and self._room_for(self._blocks[0], now)
+               and not self._replacing()):
             self._transmit_new(self._blocks.popleft(), now)
+
+    def _replacing(self) -> bool:
+        """A replacement block is in flight: until its own ACK, the blocks after it wait and no
+        ACK's next_sample confirms anything (the driver may not have replaced yet, and then its
+        next_sample counts the samples the replacement drops)."""
+        return any(e.kind == "block" and e.message.replace for e in self._pending.values())
 
     def _room_for(self, entry: _Pending, now: float) -> bool:
         """Whether the driver's buffer can take the block, counting the samples it executed
@@ -606,6 +615,9 @@ class Link:
             entry.deadline = now + self.settings.measure_timeout_s
             self._measurements[entry.seq] = entry
         elif entry.kind == "block":
+            if entry.message.replace:    # from here on next_sample speaks of the replaced stream
+                self._stream_seq = self._seq
+                self._stats.next_sample = ack.next_sample
             settle(entry.future, ack.next_sample)
         elif entry.future is not None:
             settle(entry.future, ack)
@@ -628,7 +640,7 @@ class Link:
     def _confirm_blocks(self, seq: int, ack: Ack) -> None:
         """Cumulative: next_sample covers every block below it, if the ACK answers a frame sent
         after this stream began or was last replaced (earlier ACKs speak of older samples)."""
-        if self._stream_seq is None or not newer_or_same(seq, self._stream_seq):
+        if self._stream_seq is None or not newer_or_same(seq, self._stream_seq) or self._replacing():
             return
         self._advance_stream_seq()
         self._stats.next_sample = max(self._stats.next_sample, ack.next_sample)   # from the start of a replacement on

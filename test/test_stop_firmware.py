@@ -104,9 +104,8 @@ def test_estop_holds_where_the_rotor_is_at_once_and_only_clearing_brings_it_back
     assert rig.driver("a").state == State.HOLDING
     assert host.send(Enable())[0].result == Result.FAULT_ACTIVE
     assert host.send(block(0, rig.sim.time_us + 10_000, np.zeros(5)))[0].result == Result.FAULT_ACTIVE
-    assert host.send(ClearFaults())[0].state == State.HOLDING   # the firmware leaves HOLDING on its tick
-    host.step(2)
-    assert rig.driver("a").state == State.IDLE
+    assert host.send(ClearFaults())[0].state == State.IDLE     # holding the same position
+    assert host.send(Enable())[0].result == Result.OK
 
 
 def watchdog_hold_drift(rig, flags: int) -> tuple[float, State]:

@@ -10,7 +10,7 @@ import pytest
 
 from motor_driver_bridge.device_side import open_pty
 from motor_driver_bridge.link import LINK_LOST, Link, LinkError, LinkSettings
-from motor_driver_bridge.protocol import Fault, SetpointBlock, State
+from motor_driver_bridge.protocol import Fault, HeaderFlag, SetpointBlock, State
 from test_protocol_link import INTERVAL, QUIET, WAIT, events_until, rig, start_streaming, wait_for  # noqa: F401
 
 SLOW_TIMEOUT = LinkSettings(retransmit_timeout_s=0.03, heartbeat_interval_s=0.02, link_timeout_s=30.0,
@@ -76,3 +76,24 @@ def test_a_closed_port_is_a_lost_link_at_once_not_after_the_timeout():
         assert not link.alive
     finally:
         link.close()
+
+
+def test_a_lost_replacement_is_resent_before_anything_after_it_and_nothing_confirms_it_meanwhile(rig):
+    link, responder = rig(QUIET)
+    start_streaming(link)
+    # the replacement's first transmission is lost: the driver still holds the old samples,
+    # and its ACKs (next_sample 400) must not confirm the replacement or what follows it
+    responder.lose_incoming = lambda c: (isinstance(c.message, SetpointBlock) and c.message.replace
+                                         and not c.flags & HeaderFlag.RETRANSMIT)
+    k = np.arange(400)
+    epoch = link.driver_time_us() + 2_000_000
+    link.send_setpoints(0, epoch, INTERVAL, k * 1e-3, np.ones(400), np.zeros(400), end_of_stream=True)
+    wait_for(lambda: link.next_sample == 400)
+    rest = np.full(100, 0.05)
+    futures = link.send_setpoints(50, epoch + 50 * INTERVAL, INTERVAL, rest, np.zeros(100), np.zeros(100),
+                                  end_of_stream=True, replace=True)
+    assert [future.result(WAIT) for future in futures][-1] == 150
+    held = responder.held()
+    assert np.array_equal([s.position for s in held], np.concatenate([k[:50] * 1e-3, rest]))
+    replacements = [flags for _, flags, name in responder.seen if name == "SetpointBlock"][-3:]
+    assert replacements[0] == 0 and replacements[1] & HeaderFlag.RETRANSMIT     # lost, then resent first

@@ -321,13 +321,11 @@ def follow_stream(mode, faults, hold_position, window: StreamWindow, tick):
 def react_to_faults(mode, faults, hold_position, hold_elapsed, observed_position, hold_ticks, hold_forever):
     """Hold-then-disable faults (EMERGENCY_STOP among them) hold where the rotor is, then disable
     after hold_ticks unless the driver holds forever (HOLD_ON_FAULT: a gravity-loaded axis);
-    HOLDING with its faults cleared goes IDLE on the same target (protocol 1.2); hardware faults
-    disable at once. Returns (mode, hold_position, hold_elapsed)."""
+    hardware faults disable at once. Returns (mode, hold_position, hold_elapsed)."""
     enter_hold = (((faults & HOLD_THEN_DISABLE) != 0) & (mode != State.DISABLED) & (mode != State.HOLDING))
     hold_position = jnp.where(enter_hold, observed_position, hold_position)
     hold_elapsed = jnp.where(enter_hold, 0, hold_elapsed + (mode == State.HOLDING))
     mode = jnp.where(enter_hold, State.HOLDING, mode)
-    mode = jnp.where((mode == State.HOLDING) & (faults == 0), State.IDLE, mode)
     let_go = (mode == State.HOLDING) & (hold_elapsed >= hold_ticks) & ~hold_forever
     mode = jnp.where(let_go, State.DISABLED, mode)
     return jnp.where((faults & DISABLE_AT_ONCE) != 0, State.DISABLED, mode), hold_position, hold_elapsed

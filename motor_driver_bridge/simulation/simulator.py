@@ -336,8 +336,14 @@ class MachineSimulator:
         self._edit(index, mode=State.STOPPING, command_ticks=0)
 
     def clear_faults(self, driver: int | str) -> None:
-        """Clear the latched faults; a cause that persists raises its fault again next tick."""
-        self._edit(self.driver_index(driver), faults=0)
+        """Clear the latched faults; a cause that persists raises its fault again next tick.
+        HOLDING goes IDLE on the position it held (protocol 1.2: a gravity-loaded axis is put
+        back in service without letting go)."""
+        index = self.driver_index(driver)
+        if self.state_of(index) == State.HOLDING:
+            self._edit(index, faults=0, mode=State.IDLE)
+        else:
+            self._edit(index, faults=0)
 
     def inject_faults(self, driver: int | str, faults: Fault) -> None:
         """Latch fault bits as if the firmware had detected them; it reacts on the next tick
