@@ -212,7 +212,7 @@ def test_an_emergency_stop_holds_at_once_and_only_a_reset_brings_z_back(machine,
     proxy, driver = z_line
     watch = Watch(machine, driver)
     stopped_at = []
-    stream(watch, z_move(seconds=1.5), during=lambda k: k == 20 and (stopped_at.append(time.monotonic())
+    stream(watch, z_move(), during=lambda k: k == 35 and (stopped_at.append(time.monotonic())
                                                                     or driver.bridge.estop() or watch.mark()))
     faulted_and_holding(watch, "emergency stop")
     rest_s = watch.at_rest_after(stopped_at[0])
