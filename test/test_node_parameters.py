@@ -55,3 +55,23 @@ def test_cross_parameter_check_runs_on_the_whole_set(context):
     with pytest.raises(ParameterError, match="count too small"):
         declare(node, SPECS, extra_check=lambda v: "count too small" if v["count"] < 2 else None)
     node.destroy_node()
+
+
+def test_planner_node_parameters_common_and_own():
+    """A planner node's parameters: the base's common ones (a subclass may change a default)
+    and its planner's own; the cross checks run on the whole set."""
+    from motion_planner.planner_node import PlannerNode, check_common
+    from motion_planner.trapezoid_planner_node import TrapezoidPlannerNode
+
+    names = [spec.name for spec in TrapezoidPlannerNode.specs()]
+    assert names == ["machine", "sample_interval_s", "chunk_duration_s", "lead_s", "replan_period_s",
+                     "status_period_s", "buffer_blocks"]
+
+    class TenHertz(PlannerNode):
+        node_name, planner_name = "ten_hertz", "trapezoid"
+        default_overrides = {"replan_period_s": 0.1}
+
+    values = {spec.name: spec.default for spec in TenHertz.specs()}
+    assert values["replan_period_s"] == 0.1 and check_common(values) is None
+    values["replan_period_s"] = 0.2
+    assert check_common(values) == "replan_period_s: must be at most half of lead_s, or the planner cannot keep the lead"
