@@ -18,8 +18,9 @@ moves are cut into batches.
 """
 from __future__ import annotations
 
+import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future
 
 import numpy as np
 
@@ -29,9 +30,6 @@ from motion_planner.trapezoid.junction import JunctionModel
 from motion_planner.trapezoid.limits import DirectionLimits, with_model
 from motion_planner.trapezoid.profile import Blocks, Moves
 from motion_planner.trapezoid.settings import PlannerSettings
-
-# One derivation of model limits at a time, beside the planning thread.
-_DERIVATIONS = ThreadPoolExecutor(max_workers=1, thread_name_prefix="model_limits")
 
 # Below a picometre the xyz part of a move is rounding noise: the move is e-only or a stop.
 MIN_XYZ_LENGTH_M = 1e-12
@@ -152,7 +150,7 @@ class TrapezoidPlanner:
         if self.machine.limits.source != "models":
             self._model_version = version
             return f"model version {version}: limits.source is {self.machine.limits.source}, configured limits kept"
-        self._adoption = (version, _DERIVATIONS.submit(with_model, self.machine, plant))
+        self._adoption = (version, _derive_in_background(self.machine, plant))
         return f"model version {version}: deriving the trapezoid limits from it"
 
     @property
@@ -315,6 +313,20 @@ class TrapezoidPlanner:
         final = (junction + self.buffer_size - 1 <= n) | (speed2 < later2) | (speed2 == cap2)
         final[0], final[n] = True, False  # the first is fixed; the tail's rest is provisional
         return int(np.argmin(final)) - 1
+
+
+def _derive_in_background(machine: MachineConfig, plant) -> Future:
+    """with_model(machine, plant) in a daemon thread (a node that stops mid-derivation does not
+    wait for it), its result or exception in the future."""
+    future = Future()
+
+    def derive():
+        try:
+            future.set_result(with_model(machine, plant))
+        except Exception as error:
+            future.set_exception(error)
+    threading.Thread(target=derive, name="model_limits", daemon=True).start()
+    return future
 
 
 def plan_moves(machine: MachineConfig, batches, settings: PlannerSettings | None = None) -> Blocks:
