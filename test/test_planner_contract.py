@@ -102,3 +102,25 @@ def test_trapezoid_options_are_checked(machine):
         planners.load_planner("trapezoid", machine, {})
     with pytest.raises(ValueError, match="buffer_blocks must be an integer"):
         planners.load_planner("trapezoid", machine, {"sample_interval_s": 0.001, "buffer_blocks": 2.5})
+
+
+@pytest.mark.parametrize("name", PLANNERS)
+def test_the_schedule_lock_is_free_while_the_planner_works(name, machine):
+    """The node's timer takes the lock to release chunks: a long solve must not hold it."""
+    planner, sampler = planners.load_planner(name, machine, OPTIONS)
+    calls = []
+
+    class Watched:
+        def __getattr__(self, attribute):
+            value = getattr(planner, attribute)
+            if attribute in ("add", "finish", "flush", "step", "adopt_model"):
+                def watched(*args):
+                    calls.append((attribute, schedule.lock.locked()))
+                    return value(*args)
+                return watched
+            return value
+
+    schedule = SetpointSchedule(Watched(), sampler, chunk_samples=50)
+    run_job(schedule, [(0, zigzag(10), True)])
+    assert {attribute for attribute, _ in calls} >= {"add", "finish", "step"}
+    assert not any(locked for _, locked in calls)
