@@ -85,7 +85,8 @@ def test_a_job_without_moves_ends_at_rest(name, machine):
 
 
 def test_unknown_planner_names_the_known_ones(machine):
-    with pytest.raises(planners.PlannerLoadError, match="unknown planner 'bogus'; known planners: trapezoid, optimizer"):
+    known = "unknown planner 'bogus'; known planners: trapezoid, optimizer"
+    with pytest.raises(planners.PlannerLoadError, match=known):
         planners.load_planner("bogus", machine, OPTIONS)
 
 

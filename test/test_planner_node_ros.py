@@ -51,6 +51,13 @@ def back_and_forth(index: int) -> MoveBatch:
     return MoveBatch.from_arrays(vertices[:-1], vertices[1:], np.full(MOVES_PER_CHUNK, 1.0), line=line)
 
 
+def said(diagnostics, message: str) -> list[dict]:
+    """The values of every trapezoid_planner diagnostics status with that message."""
+    return [values for array in diagnostics
+            if (values := diagnostic_values(array, "trapezoid_planner")) is not None
+            and next(s.message for s in array.status if s.name == "trapezoid_planner") == message]
+
+
 def test_the_trapezoid_planner_adopts_a_weaker_model_mid_job(tmp_path, machine, weak_plant):
     domain = fresh_domain_id()
     process = start_node(PLANNER, {"machine": "corexy_printer", "lead_s": 0.5}, domain, tmp_path / "planner.log")
@@ -64,10 +71,8 @@ def test_the_trapezoid_planner_adopts_a_weaker_model_mid_job(tmp_path, machine, 
             trajectory = node.create_publisher(TargetTrajectory, "/job/trajectory", qos.TRAJECTORY)
             models = node.create_publisher(ModelParams, "/model/params", qos.LATCHED)
 
-            def said(message):
-                return [s for a in diagnostics for s in a.status if s.name == "trapezoid_planner" and s.message == message]
-            ros.spin_until(lambda: said("ready"), "the planner saying ready", timeout_s=120.0)
-            assert float(diagnostic_values(DiagnosticArray(status=said("ready")[:1]), "trapezoid_planner")["warm_up_s"]) >= 0
+            ros.spin_until(lambda: said(diagnostics, "ready"), "the planner saying ready", timeout_s=120.0)
+            assert float(said(diagnostics, "ready")[0]["warm_up_s"]) >= 0
             ros.wait_for_subscriber(trajectory)
 
             def send(index):
@@ -93,9 +98,9 @@ def test_the_trapezoid_planner_adopts_a_weaker_model_mid_job(tmp_path, machine, 
             bad = model_message(weak_plant, machine, 3, origin="fitted: another machine")
             bad.machine_name = "cartesian_mill"
             models.publish(bad)
-            ros.spin_until(lambda: any("machine_name" in diagnostic_values(a, "trapezoid_planner").get("model_refused", "")
-                                       for a in diagnostics if diagnostic_values(a, "trapezoid_planner")),
-                           "the bad model refused")
+            def refused():
+                return any("machine_name" in values["model_refused"] for values in said(diagnostics, "ready"))
+            ros.spin_until(refused, "the bad model refused")
             ros.spin_until(lambda n=len(statuses): len(statuses) > n + 1, "planner status")
             assert statuses[-1].model_version == 2
     finally:
@@ -136,7 +141,8 @@ def test_a_planner_error_fails_the_job_loudly_and_the_next_job_runs(tmp_path, ma
             assert "line 2: a move needs a feed > 0" in statuses[-1].error
             assert not [c for c in chunks if c.job_id == "stalled" and c.end_of_job]
             trajectory.publish(to_message(back_and_forth(0), "next", 0, True, machine.axis_names))
-            ros.spin_until(lambda: statuses[-1].job_id == "next" and statuses[-1].job_finished, "the next job done")
+            ros.spin_until(lambda: statuses[-1].job_id == "next" and statuses[-1].job_finished,
+                           "the next job done")
             assert statuses[-1].error == ""
             assert [c.job_id for c in chunks if c.end_of_job] == ["next"]
     finally:
