@@ -114,7 +114,7 @@ def test_trapezoid_derives_limits_from_a_new_model_for_blocks_not_yet_final(mach
     planner.add(corridor())
     first = planner.step(0.0)
     assert len(first) and planner.pending > 0
-    note, parts = adopt_and_wait(planner, weak, 2)
+    note, parts = adopt_and_wait(planner, weak, 2)   # mid-job: in the background
     assert "deriving the trapezoid limits" in note
     expected_velocity, expected_accel = model_limits(dataclasses.replace(
         machine, motors=type(machine.motors)(*map(np.asarray, weak.motors))), machine.limits.model_margin)
@@ -133,6 +133,17 @@ def test_trapezoid_derives_limits_from_a_new_model_for_blocks_not_yet_final(mach
     speed, accel = expected.speed_and_accel(later.unit)
     assert np.allclose(later.accel, accel, rtol=1e-12)
     assert np.all(later.v_peak <= speed * (1 + 1e-12))
+
+
+def test_before_the_first_move_a_new_model_applies_at_once(machine):
+    """A job's planner created after a model was adopted starts on that model: no move is ever
+    planned with the old limits."""
+    weak = weaker(plant_from_message(nominal_model_message(machine)))
+    planner = TrapezoidPlanner(machine)
+    note = planner.adopt_model(weak, 4)
+    assert "before the first move" in note
+    assert planner.model_version == 4 and planner.adopting is None
+    assert np.all(planner.machine.limits.max_accel_m_s2 < machine.limits.max_accel_m_s2)
 
 
 def replan_with_accel_scale(machine, scale):

@@ -144,12 +144,18 @@ class TrapezoidPlanner:
         """Plan with a new machine model. Under limits.source config the configured limits stay.
         Under limits.source models the axis limits are derived again from the model
         (machine_models.model_limits: seconds of JAX work, the first time in a process also its
-        compilation) in a background thread, so the planning cycles go on meanwhile; the first
-        step() after it is done applies them to every block not yet final, and only then does
-        model_version change."""
+        compilation). Before the first move that happens at once, so the whole job runs on the new
+        model. Mid-job it happens in a background thread, so the planning cycles go on meanwhile;
+        the first step() after it is done applies the limits to every block not yet final, and
+        only then does model_version change."""
         if self.machine.limits.source != "models":
             self._model_version = version
             return f"model version {version}: limits.source is {self.machine.limits.source}, configured limits kept"
+        if self._previous is None:
+            self._adoption = None
+            self._use_machine(with_model(self.machine, plant))
+            self._model_version = version
+            return f"model version {version}: trapezoid limits derived from it before the first move"
         self._adoption = (version, _derive_in_background(self.machine, plant))
         return f"model version {version}: deriving the trapezoid limits from it"
 
