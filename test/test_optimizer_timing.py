@@ -263,6 +263,12 @@ def test_bad_stretches_are_refused(printer):
         sampler.add([0.0, 0.06], [0.0, 0.05])
     with pytest.raises(ValueError, match="must end at rest"):
         sampler.add([0.0, 0.001], [0.0, 0.05], end_of_job=True)
+    stop = finished_path(printer, polyline([[0, 0, 0], [0.01, 0, 0], [0.01, 0, 0], [0.02, 0, 0]],
+                                           dwell=[0, 0.1, 0]))
+    with pytest.raises(ValueError, match="rests at s 0.01, which is no point"):
+        PathSampler(printer, stop, DT).add([0.0, 0.005, 0.015], [0.0, 0.05, 0.05])
+    with pytest.raises(ValueError, match="is a rest of the path but has speed"):
+        PathSampler(printer, stop, DT).add([0.0, 0.005, 0.01, 0.015], [0.0, 0.05, 0.05, 0.05])
     open_path = BlendedPath(printer)
     open_path.add(polyline([[0, 0, 0], [0.05, 0, 0]]))
     with pytest.raises(ValueError, match="past the final path"):

@@ -111,7 +111,7 @@ class BlendedPath:
         self.n_axes = machine.n_axes
         self.tolerance = float(machine.limits.blend_tolerance_m)
         if not self.tolerance > 0.0:
-            raise ValueError(f"machine.limits.blend_tolerance_m must be > 0, got {self.tolerance!r}")
+            raise ValueError(f"machine.limits.blend_tolerance_m must be > 0, got {float(self.tolerance):.9g}")
         self._actuator_velocity = np.asarray(machine.limits.actuator_max_velocity_rad_s, float)
         self._final = _no_pieces(self.n_axes)
         self._final_end = 0.0                # s at the end of the final pieces
@@ -184,8 +184,8 @@ class BlendedPath:
         if self._pieces is None:
             self._pieces = self._final
             if self._open is not None:
-                tail = self._line_pieces(self._open, np.array([self._open_trim]), np.zeros(1),
-                                         np.ones(1, bool))
+                tail = _line_pieces(_Prepared(self, self._open), np.array([self._open_trim]),
+                                    np.zeros(1), np.ones(1, bool))
                 tail.s_begin = np.array([self._final_end])
                 self._pieces = Pieces.concatenate([self._final, tail])
         return self._pieces
@@ -230,12 +230,15 @@ class BlendedPath:
         return np.where(self.rest_at(s), 0.0, limit)
 
     def rest_at(self, s) -> np.ndarray:
-        """True where the path comes to rest: the job start, stops, unblendable corners, the
-        end of the known path."""
-        s = np.asarray(s, float)
+        """True where the path comes to rest."""
+        rest_s = self.rest_points()
+        return _sum_near(np.asarray(s, float), rest_s, np.ones(len(rest_s))) > 0.0
+
+    def rest_points(self) -> np.ndarray:
+        """Sorted s of the held rest points: the job start, stops, unblendable corners, the end
+        of the known path."""
         pieces = self.pieces
-        rest_s = np.concatenate([[0.0], pieces.s_end[pieces.rest_end]])
-        return _sum_near(s, rest_s, np.ones(len(rest_s))) > 0.0
+        return np.concatenate([[0.0], pieces.s_end[pieces.rest_end]])
 
     def dwell_at(self, s) -> np.ndarray:
         """Seconds of dwell at each s (0 where none; several stop rows at one point add up)."""
@@ -254,7 +257,7 @@ class BlendedPath:
             raise ValueError(f"n_points must be >= 2, got {n_points}")
         pieces = self.pieces
         if not (self.start_s - MIN_PIECE_M <= s0 <= self.end_s + MIN_PIECE_M):
-            raise ValueError(f"s0 = {s0!r} lies outside the held path [{self.start_s}, {self.end_s}]")
+            raise ValueError(f"s0 = {float(s0):.9g} lies outside the held path [{self.start_s}, {self.end_s}]")
         s = self._grid_points(pieces, float(s0), min(float(s0) + settings.horizon_m, self.end_s),
                               settings)[:n_points]
         grid, count = empty_grid(n_points, self.n_axes), len(s)
@@ -342,8 +345,7 @@ class BlendedPath:
         emitted = n - 1 if hold else n
         trim_start = np.concatenate([[trim_in], trim])
         rest_end = prepared.rests | np.append(junction_rest, True)
-        lines = self._line_pieces(moves.slice(0, emitted), trim_start[:emitted],
-                                  np.append(trim, 0.0)[:emitted], rest_end[:emitted])
+        lines = _line_pieces(prepared, trim_start, np.append(trim, 0.0), rest_end).slice(0, emitted)
         pieces = _interleave(lines, prepared.arc_pieces(arcs, trim), arcs)
         pieces = _select(pieces, (pieces.length > MIN_PIECE_M) | pieces.rest_end)
         # Sequential sums, so each piece's s_begin + length is exactly the next one's s_begin.
@@ -354,18 +356,6 @@ class BlendedPath:
         self._open = moves.slice(n - 1) if hold else None
         self._open_trim = float(trim_start[-1]) if hold else 0.0
         self._pieces = None
-
-    def _line_pieces(self, moves: MoveBatch, trim_start, trim_end, rest_end) -> Pieces:
-        prepared = _Prepared(self, moves)
-        length = np.maximum(prepared.length - trim_start - trim_end, 0.0)
-        n = len(moves)
-        return Pieces(s_begin=np.zeros(n), length=length,
-                      start=prepared.start + prepared.unit * trim_start[:, None],
-                      unit=prepared.unit, radial=np.zeros((n, 3)), radius=np.zeros(n),
-                      feed=prepared.feed, rest_end=np.asarray(rest_end, bool),
-                      dwell=np.asarray(moves.dwell, float), line=np.asarray(moves.line, np.int64),
-                      current_scale=np.asarray(moves.current_scale, float),
-                      didt_scale=np.asarray(moves.didt_scale, float))
 
 
 class _Prepared:
@@ -389,7 +379,7 @@ class _Prepared:
         stalled = moving & ~(self.feed > 0.0)
         if stalled.any():
             row = int(np.argmax(stalled))
-            raise ValueError(f"line {int(moves.line[row])}: a move needs a feed > 0, got {self.feed[row]!r}")
+            raise ValueError(f"line {int(moves.line[row])}: a move needs a feed > 0, got {float(self.feed[row]):.9g}")
         # e-only moves, stop rows and dwells end at rest whatever follows.
         self.rests = ~self.xyz | (np.asarray(moves.dwell) > 0.0)
 
@@ -437,6 +427,18 @@ class _Prepared:
                       line=np.asarray(moves.line[:m], np.int64),
                       current_scale=np.minimum(moves.current_scale[:m], moves.current_scale[1:m + 1]).astype(float),
                       didt_scale=np.minimum(moves.didt_scale[:m], moves.didt_scale[1:m + 1]).astype(float))
+
+
+def _line_pieces(prepared: "_Prepared", trim_start, trim_end, rest_end) -> Pieces:
+    """The straight part of each move: what the blends at its ends leave of it."""
+    moves, n = prepared.moves, len(prepared.moves)
+    return Pieces(s_begin=np.zeros(n), length=np.maximum(prepared.length - trim_start - trim_end, 0.0),
+                  start=prepared.start + prepared.unit * trim_start[:, None],
+                  unit=prepared.unit, radial=np.zeros((n, 3)), radius=np.zeros(n),
+                  feed=prepared.feed, rest_end=np.asarray(rest_end, bool),
+                  dwell=np.asarray(moves.dwell, float), line=np.asarray(moves.line, np.int64),
+                  current_scale=np.asarray(moves.current_scale, float),
+                  didt_scale=np.asarray(moves.didt_scale, float))
 
 
 def _interleave(lines: Pieces, arcs: Pieces, has_arc: np.ndarray) -> Pieces:

@@ -111,7 +111,7 @@ class PathSampler:
     def finish(self) -> None:
         """The job ends where the last stretch ended (at rest)."""
         if self._v_end > SPEED_MATCH_M_S:
-            raise ValueError(f"the job must end at rest, the last stretch ends at {self._v_end!r} m/s")
+            raise ValueError(f"the job must end at rest, the last stretch ends at {float(self._v_end):.9g} m/s")
         self._started = True
         if self._last is None:
             self._last = max(0, math.ceil(self._time_end / self.interval_s - 1e-9))
@@ -150,16 +150,27 @@ class PathSampler:
         if not (np.all(np.isfinite(s)) and np.all(np.isfinite(v))):
             raise ValueError("s and v must be finite")
         if np.any(v < 0.0):
-            raise ValueError(f"path speeds must be >= 0, got {v.min()!r} at point {int(np.argmin(v))}")
+            raise ValueError(f"path speeds must be >= 0, got {float(v.min()):.9g} at point {int(np.argmin(v))}")
         if np.any(np.diff(s) < 0.0):
             raise ValueError(f"s must not decrease, it does at point {int(np.argmax(np.diff(s) < 0.0)) + 1}")
         if abs(s[0] - self._s_end) > MIN_PIECE_M or abs(v[0] - self._v_end) > SPEED_MATCH_M_S:
-            raise ValueError(f"a stretch must start where the last ended (s {self._s_end!r}, "
-                             f"v {self._v_end!r}), got s {s[0]!r}, v {v[0]!r}")
+            raise ValueError(f"a stretch must start where the last ended (s {float(self._s_end):.9g}, "
+                             f"v {float(self._v_end):.9g}), got s {float(s[0]):.9g}, v {float(v[0]):.9g}")
         if s[-1] > self.path.final_s + MIN_PIECE_M:
-            raise ValueError(f"the stretch reaches s {s[-1]!r}, past the final path ({self.path.final_s!r})")
+            raise ValueError(f"the stretch reaches s {float(s[-1]):.9g}, past the final path ({float(self.path.final_s):.9g})")
         if end_of_job and v[-1] > SPEED_MATCH_M_S:
-            raise ValueError(f"the job must end at rest, the stretch ends at {v[-1]!r} m/s")
+            raise ValueError(f"the job must end at rest, the stretch ends at {float(v[-1]):.9g} m/s")
+        rests = self.path.rest_points()
+        rests = rests[(rests > s[0] + MIN_PIECE_M) & (rests <= s[-1] + MIN_PIECE_M)]
+        nearest = np.clip(np.searchsorted(s, rests), 1, len(s) - 1)
+        nearest = np.where(np.abs(s[nearest - 1] - rests) < np.abs(s[nearest] - rests), nearest - 1, nearest)
+        missed = np.abs(s[nearest] - rests) > MIN_PIECE_M
+        if missed.any():
+            raise ValueError(f"the path rests at s {float(rests[np.argmax(missed)]):.9g}, which is no point of the stretch")
+        moving = v[nearest] > SPEED_MATCH_M_S
+        if moving.any():
+            i = int(nearest[np.argmax(moving)])
+            raise ValueError(f"point {i} (s {float(s[i]):.9g}) is a rest of the path but has speed {float(v[i]):.9g}")
 
     def _timed(self, s: np.ndarray, v: np.ndarray, dwell_first: bool) -> Segments:
         """Steps and dwells of a stretch, timed from the end of the previous one."""
@@ -169,11 +180,11 @@ class PathSampler:
         stuck = moving & ~(v0 + v1 > 0.0)
         if stuck.any():
             i = int(np.argmax(stuck))
-            raise ValueError(f"step {i} (s {s[i]!r} to {s[i + 1]!r}) has speed 0 at both ends")
+            raise ValueError(f"step {i} (s {float(s[i]):.9g} to {float(s[i + 1]):.9g}) has speed 0 at both ends")
         jumped = ~moving & (np.abs(v1 - v0) > SPEED_MATCH_M_S)
         if jumped.any():
             i = int(np.argmax(jumped))
-            raise ValueError(f"points {i} and {i + 1} coincide (s {s[i]!r}) with different speeds")
+            raise ValueError(f"points {i} and {i + 1} coincide (s {float(s[i]):.9g}) with different speeds")
         duration = np.divide(2.0 * ds, v0 + v1, out=np.zeros_like(ds), where=moving)
         accel = np.divide(v1 ** 2 - v0 ** 2, 2.0 * ds, out=np.zeros_like(ds), where=moving)
         dwell = self.path.dwell_at(s)
@@ -182,7 +193,7 @@ class PathSampler:
         waits = dwell > 0.0
         if np.any(v[waits] > SPEED_MATCH_M_S):
             i = int(np.argmax(waits & (v > SPEED_MATCH_M_S)))
-            raise ValueError(f"point {i} (s {s[i]!r}) has a dwell but speed {v[i]!r}: a dwell is at rest")
+            raise ValueError(f"point {i} (s {float(s[i]):.9g}) has a dwell but speed {float(v[i]):.9g}: a dwell is at rest")
         # Per point i: the dwell at i (if any), then step i (if it moves); dwells first at 0.
         n = len(s)
         kinds = np.zeros((n, 2), bool)  # [dwell at point i, step i -> i + 1]
@@ -205,7 +216,7 @@ class PathSampler:
             rest = np.full(len(times), self._s_end)
             return rest, np.zeros(len(times)), np.zeros(len(times)), np.full(len(times), -1)
         if times.min() < segments.t_begin[0] - 1e-12:
-            raise ValueError(f"time {times.min()!r} lies before the held plan ({segments.t_begin[0]!r})")
+            raise ValueError(f"time {float(times.min()):.9g} lies before the held plan ({float(segments.t_begin[0]):.9g})")
         index = np.clip(np.searchsorted(segments.t_begin, times, side="right") - 1, 0, len(segments) - 1)
         tau = np.clip(times - segments.t_begin[index], 0.0, segments.duration[index])
         v0, a = segments.v_begin[index], segments.accel[index]
