@@ -220,14 +220,9 @@ class BlendedPath:
         pieces = self.pieces
         if not len(pieces):
             return np.zeros(s.shape)
-        limit = np.full(s.shape, np.inf)
-        for side in ("left", "right"):
-            index = self._index(s, side)
-            state = self._state(pieces, index, s)
-            rates = to_actuators(self.machine, state.tangent.reshape(-1, self.n_axes))
-            actuator = component_limit(self._actuator_velocity, rates).reshape(s.shape)
-            limit = np.minimum(limit, np.minimum(pieces.feed[index], actuator))
-        return np.where(self.rest_at(s), 0.0, limit)
+        flat = s.ravel()
+        sides = self._sides(pieces, flat)
+        return self._limit(pieces, flat, sides).reshape(s.shape)
 
     def rest_at(self, s) -> np.ndarray:
         """True where the path comes to rest."""
@@ -265,20 +260,21 @@ class BlendedPath:
             grid.position[:] = self._start
             grid.valid[0] = True
             return Horizon(grid, np.zeros(n_points))
-        right, left = self._index(s, "right"), self._index(s, "left")
-        own = right.copy()
-        own[-1] = left[-1]  # the last point carries the piece it ends
-        state = self._state(pieces, own, s)
+        sides = self._sides(pieces, s)
+        (left, before), (right, after) = sides
+        last = count - 1  # the last point carries the piece it ends, the others the next one
+        position, tangent, line = after.position.copy(), after.tangent.copy(), after.line.copy()
+        position[last], tangent[last], line[last] = before.position[last], before.tangent[last], before.line[last]
         # Where a line meets an arc the curvature jumps; the point takes the larger side, so
         # the arc's load is seen at both of its ends.
-        before, after = (self._state(pieces, index, s).curvature for index in (left, right))
-        larger = np.linalg.norm(before, axis=1) > np.linalg.norm(after, axis=1)
+        larger = np.linalg.norm(before.curvature, axis=1) > np.linalg.norm(after.curvature, axis=1)
         fields = dict(
-            ds=np.append(np.diff(s), 0.0), position=state.position, tangent=state.tangent,
-            curvature=np.where(larger[:, None], before, after), speed_limit=self.speed_limit(s),
+            ds=np.append(np.diff(s), 0.0), position=position, tangent=tangent,
+            curvature=np.where(larger[:, None], before.curvature, after.curvature),
+            speed_limit=self._limit(pieces, s, sides),
             current_scale=np.minimum(pieces.current_scale[right], pieces.current_scale[left]),
             didt_scale=np.minimum(pieces.didt_scale[right], pieces.didt_scale[left]),
-            valid=np.ones(count, bool), line=state.line)
+            valid=np.ones(count, bool), line=line)
         padded = {name: _pad(value, getattr(grid, name)) for name, value in fields.items()}
         return Horizon(PathGrid(**padded), np.concatenate([s, np.full(n_points - count, s[-1])]))
 
@@ -290,6 +286,24 @@ class BlendedPath:
         pieces = self.pieces
         index = np.searchsorted(pieces.s_begin, s, side=side) - 1
         return np.clip(index, 0, len(pieces) - 1)
+
+    def _sides(self, pieces: Pieces, s: np.ndarray):
+        """((index, state) of the piece before each s, the same of the piece after it), in one
+        evaluation: they differ only at piece boundaries."""
+        n = len(s)
+        index = np.concatenate([self._index(s, "left"), self._index(s, "right")])
+        state = self._state(pieces, index, np.concatenate([s, s]))
+        halves = [PathState(*(field[part] for field in state)) for part in (slice(0, n), slice(n, None))]
+        return (index[:n], halves[0]), (index[n:], halves[1])
+
+    def _limit(self, pieces: Pieces, s: np.ndarray, sides) -> np.ndarray:
+        """speed_limit() from the pieces on both sides of each s."""
+        (left, before), (right, after) = sides
+        tangent = np.concatenate([before.tangent, after.tangent])
+        actuator = component_limit(self._actuator_velocity, _actuator_rates(self.machine, tangent))
+        feed = pieces.feed[np.concatenate([left, right])]
+        limit = np.minimum(feed, actuator).reshape(2, -1).min(axis=0)
+        return np.where(self.rest_at(s), 0.0, limit)
 
     def _state(self, pieces: Pieces, index: np.ndarray, s: np.ndarray) -> PathState:
         u = np.clip(s - pieces.s_begin[index], 0.0, pieces.length[index])
@@ -427,6 +441,16 @@ class _Prepared:
                       line=np.asarray(moves.line[:m], np.int64),
                       current_scale=np.minimum(moves.current_scale[:m], moves.current_scale[1:m + 1]).astype(float),
                       didt_scale=np.minimum(moves.didt_scale[:m], moves.didt_scale[1:m + 1]).astype(float))
+
+
+def _actuator_rates(machine: MachineConfig, directions: np.ndarray) -> np.ndarray:
+    """to_actuators of (n, n_axes) directions, padded to a power of two rows so that JAX
+    compiles the map for a few shapes only (a grid's size changes with every horizon)."""
+    n = len(directions)
+    rows = 1 << max(6, (n - 1).bit_length())
+    padded = np.zeros((rows, directions.shape[1]))
+    padded[:n] = directions
+    return to_actuators(machine, padded)[:n]
 
 
 def _line_pieces(prepared: "_Prepared", trim_start, trim_end, rest_end) -> Pieces:
