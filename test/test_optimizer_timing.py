@@ -273,3 +273,38 @@ def test_bad_stretches_are_refused(printer):
     open_path.add(polyline([[0, 0, 0], [0.05, 0, 0]]))
     with pytest.raises(ValueError, match="past the final path"):
         PathSampler(printer, open_path, DT).add([0.0, 0.03], [0.0, 0.05])
+
+
+def test_a_streamed_path_sampled_as_it_grows_equals_one_shot(printer):
+    """Moves arrive in batches; stretches are committed up to final_s as it advances and the
+    consumed head of the path is dropped behind the sampler: the samples are those of the
+    whole job planned at once."""
+    rng = np.random.default_rng(11)
+    points = np.cumsum(rng.uniform(-0.004, 0.004, (60, 4)), axis=0)
+    points[:, 2:] = np.abs(points[:, 2:])
+    moves = polyline(points, feed=0.12)
+    whole = finished_path(printer, moves)
+    horizon = whole.horizon(0.0, 20_000, GridSettings(horizon_m=10.0))
+    s, v = feasible_speeds(horizon, accel=2.0, centripetal=2.0)
+    reference = PathSampler(printer, whole, DT)
+    reference.add(s, v, end_of_job=True)
+    expected = sample_all(reference)
+
+    path = BlendedPath(printer)
+    sampler = PathSampler(printer, path, DT)
+    committed, taken, held = 0, [], []
+    for begin in range(0, len(moves), 9):
+        path.add(moves.slice(begin, begin + 9))
+        if begin + 9 >= len(moves):
+            path.finish()
+        reach = int(np.searchsorted(s, path.final_s + 1e-12, side="right")) - 1
+        if reach > committed:
+            sampler.add(s[committed:reach + 1], v[committed:reach + 1], end_of_job=reach == len(s) - 1)
+            committed = reach
+        taken += sample_all(sampler, 64)
+        path.drop_before(sampler.next_sample_s)
+        held.append(len(path.pieces))
+    assert sampler.done
+    for name in ("positions", "velocities", "accelerations", "line"):
+        np.testing.assert_allclose(joined(taken, name), joined(expected, name), rtol=1e-12, atol=1e-12)
+    assert max(held) < len(whole.pieces) / 2
