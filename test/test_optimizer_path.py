@@ -313,6 +313,13 @@ def test_blend_tolerance_is_validated():
         machine_from_parameters(parameters)
 
 
+def test_a_batch_that_does_not_continue_the_path_is_refused(printer):
+    path = BlendedPath(printer)
+    path.add(polyline([[0, 0, 0], [0.01, 0, 0]]))
+    with pytest.raises(ValueError, match="line 1: the move starts at .* not where the last one ended"):
+        path.add(polyline([[0.02, 0, 0], [0.03, 0, 0]]))
+
+
 def test_zero_feed_is_refused_with_its_line(printer):
     with pytest.raises(ValueError, match="line 1: a move needs a feed > 0"):
         built(printer, polyline([[0, 0, 0], [0.01, 0, 0]], feed=0.0))

@@ -48,6 +48,8 @@ REVERSAL_RAD = math.radians(179.0)
 # Pieces shorter than this (rounding left over where two blends each take half of a move)
 # are dropped; points closer than this are one point.
 MIN_PIECE_M = 1e-12
+# Consecutive moves must join to this (the ingest makes them contiguous exactly).
+CONTIGUOUS_M = 1e-9
 
 
 @dataclass
@@ -118,6 +120,7 @@ class BlendedPath:
         self._open: MoveBatch | None = None  # the last move, its end blend still unknown
         self._open_trim = 0.0                # what the blend before it took of its start
         self._start = np.asarray(machine.start_position_m, float)[:self.n_axes].copy()
+        self._end = self._start.copy()       # where the last move added ends
         self._started = False
         self._finished = False
         self._pieces: Pieces | None = None   # final + provisional tail, rebuilt on change
@@ -132,6 +135,10 @@ class BlendedPath:
         if not self._started:
             self._start = np.asarray(batch.start[0, :self.n_axes], float).copy()
             self._started = True
+        elif not np.allclose(batch.start[0, :self.n_axes], self._end, rtol=0.0, atol=CONTIGUOUS_M):
+            raise ValueError(f"line {int(batch.line[0])}: the move starts at {batch.start[0].tolist()}, "
+                             f"not where the last one ended ({self._end.tolist()})")
+        self._end = np.asarray(batch.end[-1, :self.n_axes], float).copy()
         moves = batch if self._open is None else self._open.concatenate(batch)
         self._extend(moves, self._open_trim, close=False)
 
