@@ -176,7 +176,7 @@ class BlendedPath:
         return self._final_end + max(0.0, 0.5 * length - self._open_trim)
 
     def drop_before(self, s: float) -> None:
-        """Forget pieces that end at or before s (nothing after s is ever asked for again)."""
+        """Forget the pieces that end before s (nothing before s is asked for again)."""
         keep = np.searchsorted(self._final.s_end, s, side="left")
         keep = min(int(keep), max(0, len(self._final) - 1))
         if keep > 0:
@@ -343,8 +343,7 @@ class BlendedPath:
         step = np.where(span.radius > 0.0,
                         np.minimum(settings.max_ds_m, span.radius * math.radians(settings.max_turn_deg)),
                         settings.max_ds_m)
-        steps = np.where(width > MIN_PIECE_M, np.ceil(width / step - 1e-9), 0).astype(np.int64)
-        steps = np.where(width > MIN_PIECE_M, np.maximum(steps, 1), 0)
+        steps = np.where(width > MIN_PIECE_M, np.maximum(np.ceil(width / step - 1e-9), 1), 0).astype(np.int64)
         owner = np.repeat(np.arange(len(span)), steps)
         k = np.arange(len(owner)) - np.repeat(np.cumsum(steps) - steps, steps)
         points = a[owner] + width[owner] * (k / np.maximum(steps[owner], 1))
@@ -360,14 +359,13 @@ class BlendedPath:
         """Pieces of moves (the first starting `trim_in` into its length); the last move stays
         open unless close, or unless it ends at rest whatever follows."""
         prepared = _Prepared(self, moves)
-        n = len(moves)
-        trim, arcs, junction_rest = prepared.junctions(self.tolerance)
+        n, trim, arcs = len(moves), prepared.trim, prepared.arc
         hold = not close and prepared.xyz[-1] and not prepared.rests[-1]
         emitted = n - 1 if hold else n
         trim_start = np.concatenate([[trim_in], trim])
-        rest_end = prepared.rests | np.append(junction_rest, True)
+        rest_end = prepared.rests | np.append(prepared.junction_rest, True)
         lines = _line_pieces(prepared, trim_start, np.append(trim, 0.0), rest_end).slice(0, emitted)
-        pieces = _interleave(lines, prepared.arc_pieces(arcs, trim), arcs)
+        pieces = _interleave(lines, prepared.arc_pieces(), arcs)
         pieces = _select(pieces, (pieces.length > MIN_PIECE_M) | pieces.rest_end)
         # Sequential sums, so each piece's s_begin + length is exactly the next one's s_begin.
         pieces.s_begin = np.cumsum(np.concatenate([[self._final_end], pieces.length]))[:-1]
@@ -380,7 +378,11 @@ class BlendedPath:
 
 
 class _Prepared:
-    """Lengths, directions, feeds and the corner blends of a run of consecutive moves."""
+    """Lengths, directions, feeds and the corner blends of a run of consecutive moves.
+
+    Per junction j (between move j and j + 1): turn (rad), arc (an arc replaces the corner),
+    radius, trim (what the arc takes of each of the two moves) and junction_rest (the path
+    stops there)."""
 
     def __init__(self, path: BlendedPath, moves: MoveBatch):
         n_axes = path.n_axes
@@ -403,33 +405,32 @@ class _Prepared:
             raise ValueError(f"line {int(moves.line[row])}: a move needs a feed > 0, got {float(self.feed[row]):.9g}")
         # e-only moves, stop rows and dwells end at rest whatever follows.
         self.rests = ~self.xyz | (np.asarray(moves.dwell) > 0.0)
+        self._blend(path.tolerance)
 
-    def junctions(self, tolerance: float):
-        """Per junction between move j and j + 1: (trim: what the arc takes of each move,
-        arc: an arc replaces the corner, rest: the path stops there)."""
-        u1, u2 = self.unit[:-1, :3], self.unit[1:, :3]
-        direction1 = _normalised(u1)
-        direction2 = _normalised(u2)
+    def _blend(self, tolerance: float) -> None:
+        direction1 = _normalised(self.unit[:-1, :3])
+        direction2 = _normalised(self.unit[1:, :3])
         blendable = self.xyz[:-1] & self.xyz[1:] & ~self.rests[:-1]
         turn = 2.0 * np.arctan2(np.linalg.norm(direction2 - direction1, axis=1),
                                 np.linalg.norm(direction2 + direction1, axis=1))
         arc = blendable & (turn >= STRAIGHT_RAD) & (turn <= REVERSAL_RAD)
         joined = blendable & (turn < STRAIGHT_RAD)
-        half = np.where(arc, 0.5 * turn, 0.25)
+        half = np.where(arc, 0.5 * turn, 0.25)  # 0.25: any angle that divides safely
         # Deviation from the corner r (1/cos(q/2) - 1) <= tolerance; 1 - cos(x) = 2 sin^2(x/2).
         by_tolerance = tolerance * np.cos(half) / (2.0 * np.sin(0.5 * half) ** 2)
         by_length = 0.5 * np.minimum(self.length[:-1], self.length[1:]) / np.tan(half)
         radius = np.where(arc, np.minimum(by_tolerance, by_length), 0.0)
         trim = np.where(arc, np.minimum(radius * np.tan(half),
                                         0.5 * np.minimum(self.length[:-1], self.length[1:])), 0.0)
-        self.turn, self.radius, self.direction1, self.direction2 = turn, radius, direction1, direction2
-        return trim, arc, ~(arc | joined)
+        self.turn, self.radius, self.trim, self.arc = turn, radius, trim, arc
+        self.junction_rest = ~(arc | joined)
+        self.direction1, self.direction2 = direction1, direction2
 
-    def arc_pieces(self, arcs: np.ndarray, trim: np.ndarray) -> Pieces:
-        """One arc per junction (rows where arcs is False are placeholders, dropped later)."""
-        m = len(arcs)
-        u1, u2 = self.direction1[:m], self.direction2[:m]
-        radius, turn, trim = self.radius[:m], self.turn[:m], trim[:m]
+    def arc_pieces(self) -> Pieces:
+        """One arc per junction (rows where self.arc is False are placeholders, dropped later)."""
+        arcs, m = self.arc, len(self.arc)
+        u1, u2 = self.direction1, self.direction2
+        radius, turn, trim = self.radius, self.turn, self.trim
         inward = u2 - np.sum(u1 * u2, axis=1)[:, None] * u1
         inward = _normalised(inward)
         start = self.end[:m] - self.unit[:m] * trim[:, None]
