@@ -92,10 +92,11 @@ class Horizon(NamedTuple):
 @dataclass(frozen=True)
 class GridSettings:
     """max_ds_m: longest step (lines). max_turn_deg: most an arc turns in one step, so the solver
-    resolves its centripetal acceleration. horizon_m: path length of one horizon (the seed's
+    resolves its centripetal acceleration: between two points a motor's share of it moves by at
+    most 1 - cos(max_turn_deg / 2) (0.1 % at 5 degrees). horizon_m: path length of one horizon (the seed's
     defaults: 0.5 m on the printer, 0.3 m on the mill; the planner's parameter)."""
     max_ds_m: float = 5e-4
-    max_turn_deg: float = 3.0
+    max_turn_deg: float = 5.0
     horizon_m: float = 0.5
 
     def __post_init__(self):
