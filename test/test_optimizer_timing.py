@@ -308,3 +308,51 @@ def test_a_streamed_path_sampled_as_it_grows_equals_one_shot(printer):
     for name in ("positions", "velocities", "accelerations", "line"):
         np.testing.assert_allclose(joined(taken, name), joined(expected, name), rtol=1e-12, atol=1e-12)
     assert max(held) < len(whole.pieces) / 2
+
+
+def test_cut_lets_a_new_plan_follow_from_a_future_sample_time(printer):
+    path = finished_path(printer, polyline([[0, 0, 0], [0.05, 0, 0], [0.05, 0.03, 0]], feed=0.2))
+    horizon = path.horizon(0.0, 2000, GridSettings(horizon_m=1.0))
+    s, v = feasible_speeds(horizon, accel=2.0, centripetal=2.0)
+    original = PathSampler(printer, path, DT)
+    original.add(s, v, end_of_job=True)
+    expected = original.point_at(0.1234)
+    reference = sample_all(original)
+
+    sampler = PathSampler(printer, path, DT)
+    sampler.add(s, v)
+    early = sampler.take(40)
+    with pytest.raises(ValueError, match="samples up to"):
+        sampler.cut(0.02)
+    point = sampler.cut(0.1234)
+    assert point.time_s == 0.1234 and point.speed > 0
+    assert (point.s, point.speed) == pytest.approx((expected.s, expected.speed), abs=1e-15)
+    # a new plan from the cut: brake at 1 m/s^2 to rest on the path
+    stop = point.s + point.speed ** 2 / 2.0
+    brake_s = np.linspace(point.s, stop, 20)
+    brake_v = np.sqrt(np.maximum(point.speed ** 2 - 2.0 * (brake_s - point.s), 0.0))
+    sampler.add(brake_s, brake_v, end_of_job=True)
+    later = sample_all(sampler)
+    positions = np.concatenate([early.positions] + [c.positions for c in later])
+    velocities = np.concatenate([early.velocities] + [c.velocities for c in later])
+    before = int(0.1234 / DT) + 1
+    np.testing.assert_allclose(positions[:before], joined(reference, "positions")[:before], atol=1e-12)
+    # position and speed are continuous through the cut: differences stay within the braking
+    peak = np.abs(joined(reference, "accelerations")).max()
+    assert np.abs(np.diff(velocities, axis=0)).max() <= peak * DT * 1.01
+    assert sampler.done and later[-1].end_of_job
+    assert later[-1].axis_positions[-1, 0] == pytest.approx(stop, abs=1e-12)
+
+
+def test_cut_does_not_shorten_a_dwell(printer):
+    path = finished_path(printer, polyline([[0, 0, 0], [0.01, 0, 0], [0.01, 0, 0], [0.02, 0, 0]],
+                                           dwell=[0, 0.3, 0]))
+    horizon = path.horizon(0.0, 400, GridSettings(horizon_m=1.0))
+    s, v = feasible_speeds(horizon, accel=2.0, centripetal=2.0)
+    sampler = PathSampler(printer, path, DT)
+    sampler.add(s, v)
+    arrive = sampler.point_at(0.0)
+    motion = 0.01 / 0.1 + 0.1 / 2.0  # the first move's trapezoid
+    point = sampler.cut(motion + 0.1)
+    assert point.time_s == pytest.approx(motion + 0.3) and point.s == pytest.approx(0.01)
+    assert point.speed == 0.0 and arrive.s == 0.0
