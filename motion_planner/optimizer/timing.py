@@ -257,22 +257,21 @@ class PathSampler:
     def _evaluate(self, times: np.ndarray):
         s, v, a, index = self._path_values(times)
         segments = self._segments
-        if len(segments):
-            within = np.maximum(index, 0)
-            lo, hi = segments.s_begin[within], segments.s_end[within]
-            lo, hi = np.where(index >= 0, lo, s), np.where(index >= 0, hi, s)
+        held = np.maximum(index, 0)
+        moving = index >= 0
+        if len(segments):  # each sample on the piece of its own step (rest corners)
+            lo = np.where(moving, segments.s_begin[held], s)
+            hi = np.where(moving, segments.s_end[held], s)
+            resting = ~moving | segments.dwell[held]
         else:
             lo = hi = s
+            resting = ~moving
         state = self.path.evaluate(s, lo, hi)
         velocity = state.tangent * v[:, None]
         accel = state.tangent * a[:, None] + state.curvature * (v ** 2)[:, None]
-        resting = index < 0
-        if len(segments):
-            resting |= segments.dwell[np.maximum(index, 0)]
         line = np.where(resting, 0, state.line).astype(np.uint32)
-        if len(segments) and index.max() > 0:  # segments behind every future sample go
-            keep = int(index.max())
-            self._segments = segments.slice(keep)
+        if index.max() > 0:  # segments behind every future sample go
+            self._segments = segments.slice(int(index.max()))
         return state.position, velocity, accel, line
 
     def _last_before_end(self) -> int:
