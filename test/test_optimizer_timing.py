@@ -263,7 +263,96 @@ def test_bad_stretches_are_refused(printer):
         sampler.add([0.0, 0.06], [0.0, 0.05])
     with pytest.raises(ValueError, match="must end at rest"):
         sampler.add([0.0, 0.001], [0.0, 0.05], end_of_job=True)
+    stop = finished_path(printer, polyline([[0, 0, 0], [0.01, 0, 0], [0.01, 0, 0], [0.02, 0, 0]],
+                                           dwell=[0, 0.1, 0]))
+    with pytest.raises(ValueError, match="rests at s 0.01, which is no point"):
+        PathSampler(printer, stop, DT).add([0.0, 0.005, 0.015], [0.0, 0.05, 0.05])
+    with pytest.raises(ValueError, match="is a rest of the path but has speed"):
+        PathSampler(printer, stop, DT).add([0.0, 0.005, 0.01, 0.015], [0.0, 0.05, 0.05, 0.05])
     open_path = BlendedPath(printer)
     open_path.add(polyline([[0, 0, 0], [0.05, 0, 0]]))
     with pytest.raises(ValueError, match="past the final path"):
         PathSampler(printer, open_path, DT).add([0.0, 0.03], [0.0, 0.05])
+
+
+def test_a_streamed_path_sampled_as_it_grows_equals_one_shot(printer):
+    """Moves arrive in batches; stretches are committed up to final_s as it advances and the
+    consumed head of the path is dropped behind the sampler: the samples are those of the
+    whole job planned at once."""
+    rng = np.random.default_rng(11)
+    points = np.cumsum(rng.uniform(-0.004, 0.004, (60, 4)), axis=0)
+    points[:, 2:] = np.abs(points[:, 2:])
+    moves = polyline(points, feed=0.12)
+    whole = finished_path(printer, moves)
+    horizon = whole.horizon(0.0, 20_000, GridSettings(horizon_m=10.0))
+    s, v = feasible_speeds(horizon, accel=2.0, centripetal=2.0)
+    reference = PathSampler(printer, whole, DT)
+    reference.add(s, v, end_of_job=True)
+    expected = sample_all(reference)
+
+    path = BlendedPath(printer)
+    sampler = PathSampler(printer, path, DT)
+    committed, taken, held = 0, [], []
+    for begin in range(0, len(moves), 9):
+        path.add(moves.slice(begin, begin + 9))
+        if begin + 9 >= len(moves):
+            path.finish()
+        reach = int(np.searchsorted(s, path.final_s + 1e-12, side="right")) - 1
+        if reach > committed:
+            sampler.add(s[committed:reach + 1], v[committed:reach + 1], end_of_job=reach == len(s) - 1)
+            committed = reach
+        taken += sample_all(sampler, 64)
+        path.drop_before(sampler.next_sample_s)
+        held.append(len(path.pieces))
+    assert sampler.done
+    for name in ("positions", "velocities", "accelerations", "line"):
+        np.testing.assert_allclose(joined(taken, name), joined(expected, name), rtol=1e-12, atol=1e-12)
+    assert max(held) < len(whole.pieces) / 2
+
+
+def test_cut_lets_a_new_plan_follow_from_a_future_sample_time(printer):
+    path = finished_path(printer, polyline([[0, 0, 0], [0.05, 0, 0], [0.05, 0.03, 0]], feed=0.2))
+    horizon = path.horizon(0.0, 2000, GridSettings(horizon_m=1.0))
+    s, v = feasible_speeds(horizon, accel=2.0, centripetal=2.0)
+    original = PathSampler(printer, path, DT)
+    original.add(s, v, end_of_job=True)
+    expected = original.point_at(0.1234)
+    reference = sample_all(original)
+
+    sampler = PathSampler(printer, path, DT)
+    sampler.add(s, v)
+    early = sampler.take(40)
+    with pytest.raises(ValueError, match="samples up to"):
+        sampler.cut(0.02)
+    point = sampler.cut(0.1234)
+    assert point.time_s == 0.1234 and point.speed > 0
+    assert (point.s, point.speed) == pytest.approx((expected.s, expected.speed), abs=1e-15)
+    # a new plan from the cut: brake at 1 m/s^2 to rest on the path
+    stop = point.s + point.speed ** 2 / 2.0
+    brake_s = np.linspace(point.s, stop, 20)
+    brake_v = np.sqrt(np.maximum(point.speed ** 2 - 2.0 * (brake_s - point.s), 0.0))
+    sampler.add(brake_s, brake_v, end_of_job=True)
+    later = sample_all(sampler)
+    positions = np.concatenate([early.positions] + [c.positions for c in later])
+    velocities = np.concatenate([early.velocities] + [c.velocities for c in later])
+    before = int(0.1234 / DT) + 1
+    np.testing.assert_allclose(positions[:before], joined(reference, "positions")[:before], atol=1e-12)
+    # position and speed are continuous through the cut: differences stay within the braking
+    peak = np.abs(joined(reference, "accelerations")).max()
+    assert np.abs(np.diff(velocities, axis=0)).max() <= peak * DT * 1.01
+    assert sampler.done and later[-1].end_of_job
+    assert later[-1].axis_positions[-1, 0] == pytest.approx(stop, abs=1e-12)
+
+
+def test_cut_does_not_shorten_a_dwell(printer):
+    path = finished_path(printer, polyline([[0, 0, 0], [0.01, 0, 0], [0.01, 0, 0], [0.02, 0, 0]],
+                                           dwell=[0, 0.3, 0]))
+    horizon = path.horizon(0.0, 400, GridSettings(horizon_m=1.0))
+    s, v = feasible_speeds(horizon, accel=2.0, centripetal=2.0)
+    sampler = PathSampler(printer, path, DT)
+    sampler.add(s, v)
+    arrive = sampler.point_at(0.0)
+    motion = 0.01 / 0.1 + 0.1 / 2.0  # the first move's trapezoid
+    point = sampler.cut(motion + 0.1)
+    assert point.time_s == pytest.approx(motion + 0.3) and point.s == pytest.approx(0.01)
+    assert point.speed == 0.0 and arrive.s == 0.0

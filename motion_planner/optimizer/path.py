@@ -48,6 +48,8 @@ REVERSAL_RAD = math.radians(179.0)
 # Pieces shorter than this (rounding left over where two blends each take half of a move)
 # are dropped; points closer than this are one point.
 MIN_PIECE_M = 1e-12
+# Consecutive moves must join to this (the ingest makes them contiguous exactly).
+CONTIGUOUS_M = 1e-9
 
 
 @dataclass
@@ -90,10 +92,11 @@ class Horizon(NamedTuple):
 @dataclass(frozen=True)
 class GridSettings:
     """max_ds_m: longest step (lines). max_turn_deg: most an arc turns in one step, so the solver
-    resolves its centripetal acceleration. horizon_m: path length of one horizon (the seed's
+    resolves its centripetal acceleration: between two points a motor's share of it moves by at
+    most 1 - cos(max_turn_deg / 2) (0.1 % at 5 degrees). horizon_m: path length of one horizon (the seed's
     defaults: 0.5 m on the printer, 0.3 m on the mill; the planner's parameter)."""
     max_ds_m: float = 5e-4
-    max_turn_deg: float = 3.0
+    max_turn_deg: float = 5.0
     horizon_m: float = 0.5
 
     def __post_init__(self):
@@ -111,13 +114,14 @@ class BlendedPath:
         self.n_axes = machine.n_axes
         self.tolerance = float(machine.limits.blend_tolerance_m)
         if not self.tolerance > 0.0:
-            raise ValueError(f"machine.limits.blend_tolerance_m must be > 0, got {self.tolerance!r}")
+            raise ValueError(f"machine.limits.blend_tolerance_m must be > 0, got {float(self.tolerance):.9g}")
         self._actuator_velocity = np.asarray(machine.limits.actuator_max_velocity_rad_s, float)
         self._final = _no_pieces(self.n_axes)
         self._final_end = 0.0                # s at the end of the final pieces
         self._open: MoveBatch | None = None  # the last move, its end blend still unknown
         self._open_trim = 0.0                # what the blend before it took of its start
         self._start = np.asarray(machine.start_position_m, float)[:self.n_axes].copy()
+        self._end = self._start.copy()       # where the last move added ends
         self._started = False
         self._finished = False
         self._pieces: Pieces | None = None   # final + provisional tail, rebuilt on change
@@ -132,6 +136,10 @@ class BlendedPath:
         if not self._started:
             self._start = np.asarray(batch.start[0, :self.n_axes], float).copy()
             self._started = True
+        elif not np.allclose(batch.start[0, :self.n_axes], self._end, rtol=0.0, atol=CONTIGUOUS_M):
+            raise ValueError(f"line {int(batch.line[0])}: the move starts at {batch.start[0].tolist()}, "
+                             f"not where the last one ended ({self._end.tolist()})")
+        self._end = np.asarray(batch.end[-1, :self.n_axes], float).copy()
         moves = batch if self._open is None else self._open.concatenate(batch)
         self._extend(moves, self._open_trim, close=False)
 
@@ -169,7 +177,7 @@ class BlendedPath:
         return self._final_end + max(0.0, 0.5 * length - self._open_trim)
 
     def drop_before(self, s: float) -> None:
-        """Forget pieces that end at or before s (nothing after s is ever asked for again)."""
+        """Forget the pieces that end before s (nothing before s is asked for again)."""
         keep = np.searchsorted(self._final.s_end, s, side="left")
         keep = min(int(keep), max(0, len(self._final) - 1))
         if keep > 0:
@@ -184,8 +192,8 @@ class BlendedPath:
         if self._pieces is None:
             self._pieces = self._final
             if self._open is not None:
-                tail = self._line_pieces(self._open, np.array([self._open_trim]), np.zeros(1),
-                                         np.ones(1, bool))
+                tail = _line_pieces(_Prepared(self, self._open), np.array([self._open_trim]),
+                                    np.zeros(1), np.ones(1, bool))
                 tail.s_begin = np.array([self._final_end])
                 self._pieces = Pieces.concatenate([self._final, tail])
         return self._pieces
@@ -220,22 +228,20 @@ class BlendedPath:
         pieces = self.pieces
         if not len(pieces):
             return np.zeros(s.shape)
-        limit = np.full(s.shape, np.inf)
-        for side in ("left", "right"):
-            index = self._index(s, side)
-            state = self._state(pieces, index, s)
-            rates = to_actuators(self.machine, state.tangent.reshape(-1, self.n_axes))
-            actuator = component_limit(self._actuator_velocity, rates).reshape(s.shape)
-            limit = np.minimum(limit, np.minimum(pieces.feed[index], actuator))
-        return np.where(self.rest_at(s), 0.0, limit)
+        flat = s.ravel()
+        sides = self._sides(pieces, flat)
+        return self._limit(pieces, flat, sides).reshape(s.shape)
 
     def rest_at(self, s) -> np.ndarray:
-        """True where the path comes to rest: the job start, stops, unblendable corners, the
-        end of the known path."""
-        s = np.asarray(s, float)
+        """True where the path comes to rest."""
+        rest_s = self.rest_points()
+        return _sum_near(np.asarray(s, float), rest_s, np.ones(len(rest_s))) > 0.0
+
+    def rest_points(self) -> np.ndarray:
+        """Sorted s of the held rest points: the job start, stops, unblendable corners, the end
+        of the known path."""
         pieces = self.pieces
-        rest_s = np.concatenate([[0.0], pieces.s_end[pieces.rest_end]])
-        return _sum_near(s, rest_s, np.ones(len(rest_s))) > 0.0
+        return np.concatenate([[0.0], pieces.s_end[pieces.rest_end]])
 
     def dwell_at(self, s) -> np.ndarray:
         """Seconds of dwell at each s (0 where none; several stop rows at one point add up)."""
@@ -254,7 +260,7 @@ class BlendedPath:
             raise ValueError(f"n_points must be >= 2, got {n_points}")
         pieces = self.pieces
         if not (self.start_s - MIN_PIECE_M <= s0 <= self.end_s + MIN_PIECE_M):
-            raise ValueError(f"s0 = {s0!r} lies outside the held path [{self.start_s}, {self.end_s}]")
+            raise ValueError(f"s0 = {float(s0):.9g} lies outside the held path [{self.start_s}, {self.end_s}]")
         s = self._grid_points(pieces, float(s0), min(float(s0) + settings.horizon_m, self.end_s),
                               settings)[:n_points]
         grid, count = empty_grid(n_points, self.n_axes), len(s)
@@ -262,20 +268,21 @@ class BlendedPath:
             grid.position[:] = self._start
             grid.valid[0] = True
             return Horizon(grid, np.zeros(n_points))
-        right, left = self._index(s, "right"), self._index(s, "left")
-        own = right.copy()
-        own[-1] = left[-1]  # the last point carries the piece it ends
-        state = self._state(pieces, own, s)
+        sides = self._sides(pieces, s)
+        (left, before), (right, after) = sides
+        last = count - 1  # the last point carries the piece it ends, the others the next one
+        position, tangent, line = after.position.copy(), after.tangent.copy(), after.line.copy()
+        position[last], tangent[last], line[last] = before.position[last], before.tangent[last], before.line[last]
         # Where a line meets an arc the curvature jumps; the point takes the larger side, so
         # the arc's load is seen at both of its ends.
-        before, after = (self._state(pieces, index, s).curvature for index in (left, right))
-        larger = np.linalg.norm(before, axis=1) > np.linalg.norm(after, axis=1)
+        larger = np.linalg.norm(before.curvature, axis=1) > np.linalg.norm(after.curvature, axis=1)
         fields = dict(
-            ds=np.append(np.diff(s), 0.0), position=state.position, tangent=state.tangent,
-            curvature=np.where(larger[:, None], before, after), speed_limit=self.speed_limit(s),
+            ds=np.append(np.diff(s), 0.0), position=position, tangent=tangent,
+            curvature=np.where(larger[:, None], before.curvature, after.curvature),
+            speed_limit=self._limit(pieces, s, sides),
             current_scale=np.minimum(pieces.current_scale[right], pieces.current_scale[left]),
             didt_scale=np.minimum(pieces.didt_scale[right], pieces.didt_scale[left]),
-            valid=np.ones(count, bool), line=state.line)
+            valid=np.ones(count, bool), line=line)
         padded = {name: _pad(value, getattr(grid, name)) for name, value in fields.items()}
         return Horizon(PathGrid(**padded), np.concatenate([s, np.full(n_points - count, s[-1])]))
 
@@ -287,6 +294,24 @@ class BlendedPath:
         pieces = self.pieces
         index = np.searchsorted(pieces.s_begin, s, side=side) - 1
         return np.clip(index, 0, len(pieces) - 1)
+
+    def _sides(self, pieces: Pieces, s: np.ndarray):
+        """((index, state) of the piece before each s, the same of the piece after it), in one
+        evaluation: they differ only at piece boundaries."""
+        n = len(s)
+        index = np.concatenate([self._index(s, "left"), self._index(s, "right")])
+        state = self._state(pieces, index, np.concatenate([s, s]))
+        halves = [PathState(*(field[part] for field in state)) for part in (slice(0, n), slice(n, None))]
+        return (index[:n], halves[0]), (index[n:], halves[1])
+
+    def _limit(self, pieces: Pieces, s: np.ndarray, sides) -> np.ndarray:
+        """speed_limit() from the pieces on both sides of each s."""
+        (left, before), (right, after) = sides
+        tangent = np.concatenate([before.tangent, after.tangent])
+        actuator = component_limit(self._actuator_velocity, _actuator_rates(self.machine, tangent))
+        feed = pieces.feed[np.concatenate([left, right])]
+        limit = np.minimum(feed, actuator).reshape(2, -1).min(axis=0)
+        return np.where(self.rest_at(s), 0.0, limit)
 
     def _state(self, pieces: Pieces, index: np.ndarray, s: np.ndarray) -> PathState:
         u = np.clip(s - pieces.s_begin[index], 0.0, pieces.length[index])
@@ -319,8 +344,7 @@ class BlendedPath:
         step = np.where(span.radius > 0.0,
                         np.minimum(settings.max_ds_m, span.radius * math.radians(settings.max_turn_deg)),
                         settings.max_ds_m)
-        steps = np.where(width > MIN_PIECE_M, np.ceil(width / step - 1e-9), 0).astype(np.int64)
-        steps = np.where(width > MIN_PIECE_M, np.maximum(steps, 1), 0)
+        steps = np.where(width > MIN_PIECE_M, np.maximum(np.ceil(width / step - 1e-9), 1), 0).astype(np.int64)
         owner = np.repeat(np.arange(len(span)), steps)
         k = np.arange(len(owner)) - np.repeat(np.cumsum(steps) - steps, steps)
         points = a[owner] + width[owner] * (k / np.maximum(steps[owner], 1))
@@ -336,15 +360,13 @@ class BlendedPath:
         """Pieces of moves (the first starting `trim_in` into its length); the last move stays
         open unless close, or unless it ends at rest whatever follows."""
         prepared = _Prepared(self, moves)
-        n = len(moves)
-        trim, arcs, junction_rest = prepared.junctions(self.tolerance)
+        n, trim, arcs = len(moves), prepared.trim, prepared.arc
         hold = not close and prepared.xyz[-1] and not prepared.rests[-1]
         emitted = n - 1 if hold else n
         trim_start = np.concatenate([[trim_in], trim])
-        rest_end = prepared.rests | np.append(junction_rest, True)
-        lines = self._line_pieces(moves.slice(0, emitted), trim_start[:emitted],
-                                  np.append(trim, 0.0)[:emitted], rest_end[:emitted])
-        pieces = _interleave(lines, prepared.arc_pieces(arcs, trim), arcs)
+        rest_end = prepared.rests | np.append(prepared.junction_rest, True)
+        lines = _line_pieces(prepared, trim_start, np.append(trim, 0.0), rest_end).slice(0, emitted)
+        pieces = _interleave(lines, prepared.arc_pieces(), arcs)
         pieces = _select(pieces, (pieces.length > MIN_PIECE_M) | pieces.rest_end)
         # Sequential sums, so each piece's s_begin + length is exactly the next one's s_begin.
         pieces.s_begin = np.cumsum(np.concatenate([[self._final_end], pieces.length]))[:-1]
@@ -355,21 +377,13 @@ class BlendedPath:
         self._open_trim = float(trim_start[-1]) if hold else 0.0
         self._pieces = None
 
-    def _line_pieces(self, moves: MoveBatch, trim_start, trim_end, rest_end) -> Pieces:
-        prepared = _Prepared(self, moves)
-        length = np.maximum(prepared.length - trim_start - trim_end, 0.0)
-        n = len(moves)
-        return Pieces(s_begin=np.zeros(n), length=length,
-                      start=prepared.start + prepared.unit * trim_start[:, None],
-                      unit=prepared.unit, radial=np.zeros((n, 3)), radius=np.zeros(n),
-                      feed=prepared.feed, rest_end=np.asarray(rest_end, bool),
-                      dwell=np.asarray(moves.dwell, float), line=np.asarray(moves.line, np.int64),
-                      current_scale=np.asarray(moves.current_scale, float),
-                      didt_scale=np.asarray(moves.didt_scale, float))
-
 
 class _Prepared:
-    """Lengths, directions, feeds and the corner blends of a run of consecutive moves."""
+    """Lengths, directions, feeds and the corner blends of a run of consecutive moves.
+
+    Per junction j (between move j and j + 1): turn (rad), arc (an arc replaces the corner),
+    radius, trim (what the arc takes of each of the two moves) and junction_rest (the path
+    stops there)."""
 
     def __init__(self, path: BlendedPath, moves: MoveBatch):
         n_axes = path.n_axes
@@ -389,36 +403,35 @@ class _Prepared:
         stalled = moving & ~(self.feed > 0.0)
         if stalled.any():
             row = int(np.argmax(stalled))
-            raise ValueError(f"line {int(moves.line[row])}: a move needs a feed > 0, got {self.feed[row]!r}")
+            raise ValueError(f"line {int(moves.line[row])}: a move needs a feed > 0, got {float(self.feed[row]):.9g}")
         # e-only moves, stop rows and dwells end at rest whatever follows.
         self.rests = ~self.xyz | (np.asarray(moves.dwell) > 0.0)
+        self._blend(path.tolerance)
 
-    def junctions(self, tolerance: float):
-        """Per junction between move j and j + 1: (trim: what the arc takes of each move,
-        arc: an arc replaces the corner, rest: the path stops there)."""
-        u1, u2 = self.unit[:-1, :3], self.unit[1:, :3]
-        direction1 = _normalised(u1)
-        direction2 = _normalised(u2)
+    def _blend(self, tolerance: float) -> None:
+        direction1 = _normalised(self.unit[:-1, :3])
+        direction2 = _normalised(self.unit[1:, :3])
         blendable = self.xyz[:-1] & self.xyz[1:] & ~self.rests[:-1]
         turn = 2.0 * np.arctan2(np.linalg.norm(direction2 - direction1, axis=1),
                                 np.linalg.norm(direction2 + direction1, axis=1))
         arc = blendable & (turn >= STRAIGHT_RAD) & (turn <= REVERSAL_RAD)
         joined = blendable & (turn < STRAIGHT_RAD)
-        half = np.where(arc, 0.5 * turn, 0.25)
+        half = np.where(arc, 0.5 * turn, 0.25)  # 0.25: any angle that divides safely
         # Deviation from the corner r (1/cos(q/2) - 1) <= tolerance; 1 - cos(x) = 2 sin^2(x/2).
         by_tolerance = tolerance * np.cos(half) / (2.0 * np.sin(0.5 * half) ** 2)
         by_length = 0.5 * np.minimum(self.length[:-1], self.length[1:]) / np.tan(half)
         radius = np.where(arc, np.minimum(by_tolerance, by_length), 0.0)
         trim = np.where(arc, np.minimum(radius * np.tan(half),
                                         0.5 * np.minimum(self.length[:-1], self.length[1:])), 0.0)
-        self.turn, self.radius, self.direction1, self.direction2 = turn, radius, direction1, direction2
-        return trim, arc, ~(arc | joined)
+        self.turn, self.radius, self.trim, self.arc = turn, radius, trim, arc
+        self.junction_rest = ~(arc | joined)
+        self.direction1, self.direction2 = direction1, direction2
 
-    def arc_pieces(self, arcs: np.ndarray, trim: np.ndarray) -> Pieces:
-        """One arc per junction (rows where arcs is False are placeholders, dropped later)."""
-        m = len(arcs)
-        u1, u2 = self.direction1[:m], self.direction2[:m]
-        radius, turn, trim = self.radius[:m], self.turn[:m], trim[:m]
+    def arc_pieces(self) -> Pieces:
+        """One arc per junction (rows where self.arc is False are placeholders, dropped later)."""
+        arcs, m = self.arc, len(self.arc)
+        u1, u2 = self.direction1, self.direction2
+        radius, turn, trim = self.radius, self.turn, self.trim
         inward = u2 - np.sum(u1 * u2, axis=1)[:, None] * u1
         inward = _normalised(inward)
         start = self.end[:m] - self.unit[:m] * trim[:, None]
@@ -437,6 +450,28 @@ class _Prepared:
                       line=np.asarray(moves.line[:m], np.int64),
                       current_scale=np.minimum(moves.current_scale[:m], moves.current_scale[1:m + 1]).astype(float),
                       didt_scale=np.minimum(moves.didt_scale[:m], moves.didt_scale[1:m + 1]).astype(float))
+
+
+def _actuator_rates(machine: MachineConfig, directions: np.ndarray) -> np.ndarray:
+    """to_actuators of (n, n_axes) directions, padded to a power of two rows so that JAX
+    compiles the map for a few shapes only (a grid's size changes with every horizon)."""
+    n = len(directions)
+    rows = 1 << max(6, (n - 1).bit_length())
+    padded = np.zeros((rows, directions.shape[1]))
+    padded[:n] = directions
+    return to_actuators(machine, padded)[:n]
+
+
+def _line_pieces(prepared: "_Prepared", trim_start, trim_end, rest_end) -> Pieces:
+    """The straight part of each move: what the blends at its ends leave of it."""
+    moves, n = prepared.moves, len(prepared.moves)
+    return Pieces(s_begin=np.zeros(n), length=np.maximum(prepared.length - trim_start - trim_end, 0.0),
+                  start=prepared.start + prepared.unit * trim_start[:, None],
+                  unit=prepared.unit, radial=np.zeros((n, 3)), radius=np.zeros(n),
+                  feed=prepared.feed, rest_end=np.asarray(rest_end, bool),
+                  dwell=np.asarray(moves.dwell, float), line=np.asarray(moves.line, np.int64),
+                  current_scale=np.asarray(moves.current_scale, float),
+                  didt_scale=np.asarray(moves.didt_scale, float))
 
 
 def _interleave(lines: Pieces, arcs: Pieces, has_arc: np.ndarray) -> Pieces:
