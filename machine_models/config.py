@@ -59,6 +59,7 @@ class MachineConfig:
     axes: AxisParams
     true_motors: MotorParams
     true_axes: AxisParams
+    demo_job: str = ""            # the built-in job of `motion-control run` (a motion_planner/data file)
     source: str = ""
     parameters: Mapping[str, Any] = field(default_factory=dict, repr=False)
 
@@ -231,6 +232,14 @@ class _ModelView:
         return self.kinematic_params.matrix.shape[1]
 
 
+def _demo_job(parameters: Mapping[str, Any]) -> str:
+    """machine.demo_job (optional): a file name in motion_planner/data, no folders."""
+    value = parameters.get(PREFIX + "demo_job", "")
+    if not isinstance(value, str) or os.path.basename(value) != value or value.startswith("."):
+        raise ConfigError(f"{PREFIX}demo_job: must be a file name in motion_planner/data, got {value!r}")
+    return value
+
+
 def machine_from_parameters(parameters: Mapping[str, Any], source: str = "") -> MachineConfig:
     """Validate flattened `machine.*` parameters into a MachineConfig (raises ConfigError)."""
     read = _Reader(parameters)
@@ -284,6 +293,7 @@ def machine_from_parameters(parameters: Mapping[str, Any], source: str = "") -> 
         limits=limits,
         motors=motors, axes=axes,
         true_motors=_motors(read, "true_motors", n_act), true_axes=_axes(read, "true_axes", n_axes),
+        demo_job=_demo_job(parameters),
         source=source,
         parameters={k: v for k, v in parameters.items() if k.startswith(PREFIX)},
     )

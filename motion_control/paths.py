@@ -27,6 +27,19 @@ def config_dir() -> str:
     return os.path.join(share_dir(), "config")
 
 
-def builtin_job() -> str:
-    """The built-in demo job (package data of motion_planner)."""
-    return os.path.join(_SOURCE_ROOT, "motion_planner", "data", "demo_part.gcode")
+def data_dir() -> str:
+    """motion_planner's package data: the built-in demo jobs."""
+    return os.path.join(_SOURCE_ROOT, "motion_planner", "data")
+
+
+def builtin_job(machine=None) -> str:
+    """The machine's built-in demo job (machine.demo_job; the printer's without a machine).
+    FileNotFoundError names the key when the machine has none or names a missing file."""
+    if machine is None:
+        return os.path.join(data_dir(), "demo_part.gcode")
+    if not machine.demo_job:
+        raise FileNotFoundError(f"machine {machine.name}: no built-in job (machine.demo_job); give --job FILE")
+    path = os.path.join(data_dir(), machine.demo_job)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"machine {machine.name}: machine.demo_job: no file {path}")
+    return path

@@ -1,28 +1,50 @@
-"""`motion-control run`: the main job. Starts the node graph as separate processes, loads the job
-through gcode_ingest's ~/load_job service once every node is up, waits for the job to end, stops
-the graph cleanly, and summarises the recording (summary.json and PNG plots in the run folder)."""
+"""`motion-control run`: the main job. Starts the node graph of the machine (one driver bridge per
+actuator, the chosen planner) as separate processes, loads the job through gcode_ingest's
+~/load_job service once every node is up, waits for the job to end, stops the graph cleanly, and
+summarises the recording (summary.json and PNG plots in the run folder).
+
+Ctrl-C (or SIGTERM) once halts the job, then summarises and exits with 130; a second Ctrl-C is
+an emergency stop and exits at once. The nodes die with this process however it ends.
+"""
 from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import time
 
 from machine_models.config import ConfigError, load_machine, machine_path
 from motion_control import paths
-from motion_control.graph import GraphError, RunningGraph, load_graph
+from motion_control.graph import PLANNER_EXECUTABLES, GraphError, default_graph, load_graph
 from motion_control.run_drivers import DRIVERS, parse_ports, wire_drivers
 
-PLANNERS = ("trapezoid",)
 DEFAULT_MACHINE = "corexy_printer"
+EXIT_INTERRUPTED = 130
+
+
+class Interrupts:
+    """Counts SIGINT and SIGTERM. While the session runs it polls the count; after it (the
+    report), an interrupt ends the process quietly with 130: never a traceback."""
+
+    def __init__(self):
+        self.count = 0
+        self.stage = "start"          # start -> session -> report
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._on_signal)
+
+    def _on_signal(self, *_):
+        self.count += 1
+        if self.stage == "report" or (self.stage == "start" and self.count > 1):
+            raise SystemExit(EXIT_INTERRUPTED)
 
 
 def parse_args(argv):
-    parser = argparse.ArgumentParser(prog="motion-control run", description=__doc__)
-    parser.add_argument("--job", default=paths.builtin_job(), help="job file (default: the built-in demo part)")
+    parser = argparse.ArgumentParser(prog="motion-control run", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--job", help="job file (default: the machine's built-in job, machine.demo_job)")
     parser.add_argument("--machine", default=DEFAULT_MACHINE, help="machine name or YAML path")
-    parser.add_argument("--planner", default="trapezoid", choices=PLANNERS)
-    parser.add_argument("--graph", help="graph YAML (default: config/graphs/printer_<planner>.yaml)")
+    parser.add_argument("--planner", default="trapezoid", choices=tuple(PLANNER_EXECUTABLES))
+    parser.add_argument("--graph", help="graph YAML (default: config/graphs/motion_control.yaml)")
     parser.add_argument("--out", help="run folder (default: runs/<date-time>)")
     parser.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))
     parser.add_argument("--timeout", type=float, default=600.0, help="give up after this many s")
@@ -31,14 +53,20 @@ def parse_args(argv):
     parser.add_argument("--driver", default="sim", choices=DRIVERS,
                         help="sim: the simulated machine (default); serial: the drivers on --port")
     parser.add_argument("--port", default="", help="serial drivers, one per motor: a=/dev/ttyACM0,b=/dev/ttyACM1,...")
+    parser.add_argument("--recorder-fatal", action="store_true",
+                        help="a crashed recorder ends the run (default: it is restarted into bag.1, ...)")
     return parser.parse_args(argv)
 
 
 def main(argv=None) -> int:
+    started_ns = time.time_ns()
+    interrupts = Interrupts()
     args = parse_args(sys.argv[1:] if argv is None else argv)
     try:
         machine = load_machine(args.machine)
-    except ConfigError as error:
+        args.job = args.job or paths.builtin_job(machine)
+        specs = load_graph(args.graph or default_graph(), machine.actuator_names, args.planner)
+    except (ConfigError, GraphError, OSError) as error:
         print(f"motion-control run: {error}", file=sys.stderr)
         return 2
     if not _job_is_valid(args.job, machine, args.homing):
@@ -48,37 +76,51 @@ def main(argv=None) -> int:
     if os.path.exists(bag):
         print(f"motion-control run: {bag} exists already; choose another --out", file=sys.stderr)
         return 2
-    os.makedirs(run_dir, exist_ok=True)
-    graph_file = args.graph or os.path.join(paths.config_dir(), "graphs", f"printer_{args.planner}.yaml")
     try:
-        specs = wire_drivers(load_graph(graph_file), args.driver, parse_ports(args.port),
-                             os.path.join(run_dir, "sim"))
-    except (GraphError, OSError, ValueError) as error:
+        specs = wire_drivers(specs, args.driver, parse_ports(args.port), os.path.join(run_dir, "sim"))
+    except ValueError as error:
         print(f"motion-control run: {error}", file=sys.stderr)
         return 2
-    shared = {"machine": machine_path(args.machine)}
+    if interrupts.count:
+        return EXIT_INTERRUPTED
+    os.makedirs(run_dir, exist_ok=True)
+    _set_run_parameters(specs, args, machine, bag)
+    print(f"run folder {run_dir}", flush=True)
+    from motion_control.graph import RunningGraph
+    from motion_control.run_session import RunSession  # rclpy only from here on
+    interrupts.stage = "session"
+    with RunSession(RunningGraph(os.path.join(run_dir, "logs")), interrupts, args.recorder_fatal) as session:
+        outcome = session.execute(specs, os.path.abspath(args.job), args.timeout)
+    interrupts.stage = "report"
+    print(outcome.message, flush=True)
+    if outcome.emergency:
+        return EXIT_INTERRUPTED
+    from motion_control.run_report import recordings_of, write_report
+    bags = recordings_of(outcome)
+    if not bags:
+        print("the job did not run; no summary", file=sys.stderr)
+        return EXIT_INTERRUPTED if outcome.interrupted else 1
+    write_report(run_dir, bags, machine, args, outcome, started_ns)
+    if outcome.interrupted:
+        return EXIT_INTERRUPTED
+    return 0 if outcome.done else 1
+
+
+def _set_run_parameters(specs, args, machine, bag: str) -> None:
+    description = (f"motion-control run: job {os.path.abspath(args.job)}; machine {machine.name}; "
+                   f"planner {args.planner}; driver {args.driver}")
     for spec in specs:
-        spec.parameters.update(shared)
+        spec.parameters.update(machine=machine_path(args.machine))
         if spec.executable == "gcode_ingest":
             spec.parameters.update(homing=args.homing)
         if spec.executable == "bag_recorder":
-            spec.parameters.update(output=bag, storage=args.storage)
-    print(f"run folder {run_dir}")
-    from motion_control.run_session import RunSession  # rclpy only from here on
-    with RunSession(RunningGraph(os.path.join(run_dir, "logs"))) as session:
-        outcome = session.execute(specs, os.path.abspath(args.job), args.timeout)
-    print(outcome.message)
-    if not outcome.job_id or not os.path.isdir(bag):
-        print("the job did not run; no summary", file=sys.stderr)
-        return 1
-    from motion_control.run_report import write_report
-    write_report(run_dir, bag, machine, args, outcome)
-    return 0 if outcome.done else 1
+            spec.parameters.update(output=bag, storage=args.storage, description=description)
 
 
 def _job_is_valid(job: str, machine, homing: str) -> bool:
     """Validate before anything starts: a bad job gets its located errors, and no graph."""
     from motion_planner import ingest
+    from motion_planner.ingest.check import empty_job_error
     try:
         result = ingest.validate_job(job, machine, ingest.IngestOptions(homing=homing))
     except OSError as error:
@@ -86,7 +128,10 @@ def _job_is_valid(job: str, machine, homing: str) -> bool:
         return False
     for error in result.errors:
         print(error, file=sys.stderr)
-    return result.ok
+    empty = empty_job_error(result)
+    if empty:
+        print(empty, file=sys.stderr)
+    return result.ok and not empty
 
 
 if __name__ == "__main__":

@@ -1,14 +1,19 @@
 """The run folder's report: summary.json and PNG plots from the recording, and the printed summary
-(with the motors' figures: tracking error, currents, link quality, faults)."""
+(with the motors' figures: tracking error, currents, link quality, faults).
+
+A run may leave several bags (a recorder restarted after a crash: bag, bag.1, ...); a bag cut
+short is recovered beside itself (<bag>.recovered, description kept) and read from there. A job
+that FAILED is summarised from the setpoints due before the failure only."""
 from __future__ import annotations
 
 import json
 import os
 import re
+import sys
 
 from motion_control.run_motors import format_motor_summary, motor_summary
 from motion_control.run_plots import write_plots
-from motion_control.run_summary import format_summary, series_from_chunks, summarize
+from motion_control.run_summary import before, format_summary, series_from_chunks, summarize
 from recording.reader import BagReader
 
 SETPOINTS = "/planner/setpoints"
@@ -16,33 +21,77 @@ TRAJECTORY = "/job/trajectory"
 DIAGNOSTICS = "/diagnostics"
 FAULTS = "/motors/faults"
 MOTOR_STATE = re.compile(r"^/motors/([^/]+)/state$")
+RECOVERED = ".recovered"
 
 
-def recorded(bag: str, topic: str) -> list:
-    with BagReader(bag) as reader:
-        if topic not in reader.topics():
-            return []
-        return [m.message for m in reader.messages([topic])]
+def recorded(bags, topic: str) -> list:
+    """The messages of topic in every bag, in bag order."""
+    messages = []
+    for bag in [bags] if isinstance(bags, str) else bags:
+        with BagReader(bag) as reader:
+            if topic in reader.topics():
+                messages += [m.message for m in reader.messages([topic])]
+    return messages
 
 
-def motor_states(bag: str) -> dict[str, list]:
+def motor_states(bags) -> dict[str, list]:
     """{motor: its MotorState batches} of every /motors/<motor>/state topic recorded."""
-    with BagReader(bag) as reader:
-        topics = [t for t in reader.topics() if MOTOR_STATE.match(t)]
-    return {MOTOR_STATE.match(t).group(1): recorded(bag, t) for t in topics}
+    topics = set()
+    for bag in [bags] if isinstance(bags, str) else bags:
+        with BagReader(bag) as reader:
+            topics |= {t for t in reader.topics() if MOTOR_STATE.match(t)}
+    return {MOTOR_STATE.match(t).group(1): recorded(bags, t) for t in sorted(topics)}
 
 
-def write_report(run_dir: str, bag: str, machine, args, outcome) -> dict:
-    setpoints = recorded(bag, SETPOINTS)
+def recordings_of(outcome) -> list[str]:
+    """The readable bags of a run: each that was closed, and each crashed one recovered."""
+    from recording.recover import recover
+    readable = []
+    for bag in outcome.bags:
+        if not os.path.isdir(bag):
+            continue
+        if bag in outcome.crashed_bags:
+            description = _description(outcome.bags)
+            try:
+                count = recover(bag, bag + RECOVERED, description=description)
+            except Exception as error:  # a bag too damaged to read: said, and the others still count
+                print(f"{bag}: cannot be recovered: {error}", file=sys.stderr)
+                continue
+            print(f"{bag}: cut short; {count} messages recovered into {bag + RECOVERED}", flush=True)
+            bag += RECOVERED
+        readable.append(bag)
+    return readable
+
+
+def _description(bags: list[str]) -> str:
+    """The description the run gave its recorder, from the first bag closed cleanly."""
+    for bag in bags:
+        try:
+            with BagReader(bag) as reader:
+                if reader.description():
+                    return reader.description()
+        except Exception:  # not closed: no metadata to read
+            continue
+    return ""
+
+
+def write_report(run_dir: str, bags: list[str], machine, args, outcome, started_ns: int) -> dict | None:
+    setpoints = recorded(bags, SETPOINTS)
     if not setpoints:
-        raise RuntimeError(f"{bag}: no {SETPOINTS} messages were recorded")
+        print(f"{', '.join(bags)}: no {SETPOINTS} messages were recorded; no summary", file=sys.stderr)
+        return None
     series = series_from_chunks(setpoints)
-    summary = summarize(series, machine, recorded(bag, TRAJECTORY))
-    summary.update(motor_summary(series, machine, motor_states(bag), recorded(bag, DIAGNOSTICS),
-                                 recorded(bag, FAULTS)))
-    summary.update(bag=bag, machine=machine.name, planner=args.planner, driver=args.driver, job=args.job,
-                   job_id=outcome.job_id, outcome=outcome.message, done=outcome.done,
-                   wall_time_s=round(outcome.wall_time_s, 3))
+    samples = len(series.time_s)
+    if outcome.failed_at_ns is not None:
+        series = before(series, outcome.failed_at_ns)
+    summary = summarize(series, machine, recorded(bags, TRAJECTORY))
+    summary.update(motor_summary(series, machine, motor_states(bags), recorded(bags, DIAGNOSTICS),
+                                 recorded(bags, FAULTS)))
+    summary.update(bag=bags[0], bags=bags, machine=machine.name, planner=args.planner, driver=args.driver,
+                   job=args.job, job_id=outcome.job_id, outcome=outcome.message, done=outcome.done,
+                   interrupted=outcome.interrupted, wall_time_s=round(outcome.wall_time_s, 3),
+                   startup_s=round((series.start_ns - started_ns) * 1e-9, 3),
+                   stale_setpoint_samples=samples - len(series.time_s))
     summary["plots"] = write_plots(series, machine, run_dir)
     with open(os.path.join(run_dir, "summary.json"), "w", encoding="utf-8") as stream:
         json.dump(summary, stream, indent=2)
@@ -50,5 +99,5 @@ def write_report(run_dir: str, bag: str, machine, args, outcome) -> dict:
     for line in format_motor_summary(summary):
         print(line)
     print(f"plots           {', '.join(os.path.basename(p) for p in summary['plots'])}")
-    print(f"summary         {os.path.join(run_dir, 'summary.json')}")
+    print(f"summary         {os.path.join(run_dir, 'summary.json')}", flush=True)
     return summary

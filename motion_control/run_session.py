@@ -1,22 +1,47 @@
-"""The live part of `motion-control run`: an rclpy node that starts the graph, waits until every
-node is connected and every driver bridge reports its driver ready, loads the job through
-~/load_job, follows /job/status to the end, and stops the graph (SIGINT, last started first)."""
+"""The live part of `motion-control run`: an rclpy node that starts the graph (every node at
+once), waits until every node is connected and every driver bridge reports its driver ready,
+loads the job through ~/load_job, follows /job/status to the end, and stops the graph (SIGINT,
+last started first).
+
+Interrupts (SIGINT, SIGTERM, counted by run_job.Interrupts): the first halts the job
+(halt_job) and lets it come to an end, then the run is summarised; the second is an emergency
+stop (emergency_stop) and the run ends at once. A crashed recorder is restarted into the next
+bag folder (bag.1, bag.2, ...) unless recorder_fatal; any other node that exits ends the run.
+"""
 from __future__ import annotations
 
+import copy
+import os
+import signal
+import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from motion_control_msgs.msg import JobStatus
 from motion_control_msgs.srv import LoadJob
+from rclpy.signals import SignalHandlerOptions
 
-from motion_control.graph import RunningGraph
+from motion_control.graph import NodeSpec, RunningGraph
 from motion_control.ros import qos
-from motion_control.run_drivers import bridge_names
+from motion_control.run_drivers import BRIDGE, bridge_names
 
 READY_TIMEOUT_S = 120.0   # the simulated machine compiles its loops first (tens of seconds, once)
 RESPONSE_MATCH_S = 1.0
+HALT_SETTLE_S = 1.5       # after a halt: the setpoints the drivers hold (the planner's lead_s, 1 s) run out
+SETTLE_S = 1.0            # after the end, for the recorder to take the last messages
+RECORDER = "bag_recorder"
+RECORDER_RESTARTS = 5
+SETPOINT_SOURCES = ("gcode_ingest", "planner")   # a node whose name holds one of these
+
+
+class Interrupted(Exception):
+    """Raised out of a wait when a new interrupt arrives."""
+
+
+class NodeFailed(RuntimeError):
+    pass
 
 
 @dataclass
@@ -26,16 +51,28 @@ class Outcome:
     job_id: str = ""
     wall_time_s: float = 0.0
     exit_codes: dict | None = None
+    interrupted: bool = False
+    emergency: bool = False
+    failed_at_ns: int | None = None          # ROS time the job FAILED (its setpoints after it are stale)
+    bags: list[str] = field(default_factory=list)
+    crashed_bags: list[str] = field(default_factory=list)   # cut short: to recover
 
 
 class RunSession:
-    def __init__(self, graph: RunningGraph):
+    def __init__(self, graph: RunningGraph, interrupts, recorder_fatal: bool = False):
         self.graph = graph
+        self.interrupts = interrupts
+        self.recorder_fatal = recorder_fatal
         self.status: JobStatus | None = None
         self.bridge_states: dict[str, str] = {}   # driver_bridge node -> its diagnostics message
+        self.seen_interrupts = 0
+        self.bags: list[str] = []
+        self.crashed_bags: list[str] = []
+        self.recorder: NodeSpec | None = None
+        self.reported_failure = False
 
     def __enter__(self):
-        rclpy.init()
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node("motion_control_run")
         self.node.create_subscription(JobStatus, "/job/status", self._on_status, qos.LATCHED)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, qos.MATCHING_DEPTH)
@@ -49,6 +86,10 @@ class RunSession:
 
     def _on_status(self, message: JobStatus) -> None:
         self.status = message
+        if message.state == JobStatus.FAILED and not self.reported_failure:
+            # Said the moment it is known, not after the graph's shutdown.
+            self.reported_failure = True
+            print(f"job {message.job_id} FAILED: {message.reason}", file=sys.stderr, flush=True)
 
     def _on_diagnostics(self, message: DiagnosticArray) -> None:
         for status in message.status:
@@ -57,14 +98,33 @@ class RunSession:
     def _spin_until(self, condition, timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
+            if self.interrupts.count > self.seen_interrupts:
+                self.seen_interrupts = self.interrupts.count
+                raise Interrupted()
             if condition():
                 return True
-            crashed = [(name, code) for name, code in self.graph.exited()]
-            if crashed:
-                name, code = crashed[0]
-                raise RuntimeError(f"node {name} exited with code {code}:\n{self.graph.log_tail(name)}")
+            self._supervise()
             rclpy.spin_once(self.node, timeout_sec=0.05)
         return False
+
+    def _supervise(self) -> None:
+        for name, code in self.graph.exited():
+            if name == RECORDER and not self.recorder_fatal and len(self.bags) <= RECORDER_RESTARTS:
+                self._restart_recorder(code)
+            else:
+                raise NodeFailed(f"node {name} exited with code {code}:\n{self.graph.log_tail(name)}")
+
+    def _restart_recorder(self, code: int) -> None:
+        """The job goes on; the recording goes on in the next folder beside the first."""
+        self.crashed_bags.append(self.bags[-1])
+        self.graph.forget(RECORDER)
+        spec = copy.deepcopy(self.recorder)
+        first = self.bags[0]
+        spec.parameters["output"] = f"{first}.{len(self.bags)}"
+        self.bags.append(spec.parameters["output"])
+        print(f"{RECORDER} exited with code {code}: recording goes on in {spec.parameters['output']}",
+              file=sys.stderr, flush=True)
+        self.graph.start(spec, log_name=f"{RECORDER}.{len(self.bags) - 1}")
 
     def _connected(self, expected_nodes: set[str], bridges: set[str]) -> bool:
         names = set(self.node.get_node_names())
@@ -81,33 +141,67 @@ class RunSession:
                          if self.bridge_states.get(name) != "ready")
         return f"; drivers not ready: {', '.join(waiting)}" if waiting else ""
 
-    def execute(self, specs, job_path: str, timeout_s: float) -> Outcome:
+    def execute(self, specs: list[NodeSpec], job_path: str, timeout_s: float) -> Outcome:
         started = time.monotonic()
+        job_id = ""
+        self.recorder = next((spec for spec in specs if spec.name == RECORDER), None)
+        if self.recorder is not None:
+            self.bags.append(self.recorder.parameters["output"])
         try:
-            for spec in specs:
+            for spec in specs:          # all at once: they find each other over DDS
                 self.graph.start(spec)
             expected, bridges = {spec.name for spec in specs}, bridge_names(specs)
             if not self._spin_until(lambda: self._connected(expected, bridges), READY_TIMEOUT_S):
-                return Outcome(False, f"the graph did not connect within {READY_TIMEOUT_S:.0f} s"
-                               f"{self._not_ready(bridges)}")
+                return self._outcome(False, f"the graph did not connect within {READY_TIMEOUT_S:.0f} s"
+                                     f"{self._not_ready(bridges)}", job_id, started)
             job_id = self._load(job_path)
-            print(f"job {job_id} running")
+            print(f"job {job_id} running", flush=True)
             finished = self._spin_until(lambda: self._ended(job_id), timeout_s)
-        except RuntimeError as error:
-            return Outcome(False, str(error), wall_time_s=time.monotonic() - started)
-        wall = time.monotonic() - started
-        self._spin_until(lambda: False, 1.0)  # let the recorder take the last messages
-        codes = self.graph.stop()
+            self._spin_until(lambda: False, SETTLE_S)
+        except Interrupted:
+            return self._interrupted(job_id, started)
+        except NodeFailed as error:
+            return self._outcome(False, str(error), job_id, started)
         if not finished:
-            return Outcome(False, f"job {job_id} did not finish within {timeout_s:.0f} s", job_id, wall, codes)
+            return self._outcome(False, f"job {job_id} did not finish within {timeout_s:.0f} s", job_id, started)
         if self.status.state == JobStatus.FAILED:
-            return Outcome(False, f"job {job_id} failed: {self.status.reason}", job_id, wall, codes)
-        return Outcome(True, f"job {job_id} done", job_id, wall, codes)
+            return self._outcome(False, f"job {job_id} failed: {self.status.reason}", job_id, started)
+        return self._outcome(True, f"job {job_id} done", job_id, started)
+
+    def _interrupted(self, job_id: str, started: float) -> Outcome:
+        """First interrupt: halt the job on its path, let it end, stop the graph. A second one
+        while that goes on: the emergency stop."""
+        print("interrupted: halting the job (interrupt again for an emergency stop)", file=sys.stderr, flush=True)
+        try:
+            settle_s = halt_job(self.graph)
+            if job_id:
+                self._spin_until(lambda: False, settle_s)
+        except Interrupted:
+            print("emergency stop", file=sys.stderr, flush=True)
+            emergency_stop(self.graph)
+            return self._outcome(False, f"job {job_id or '(not loaded)'}: emergency stop", job_id, started,
+                                 interrupted=True, emergency=True)
+        except NodeFailed:
+            pass                 # the halt stops nodes; the graph is stopped next anyway
+        return self._outcome(False, f"job {job_id or '(not loaded)'} halted by an interrupt", job_id, started,
+                             interrupted=True)
+
+    def _outcome(self, done: bool, message: str, job_id: str, started: float, **flags) -> Outcome:
+        wall = time.monotonic() - started
+        codes = self.graph.stop()
+        failed_at = None
+        if self.status is not None and self.status.job_id == job_id and self.status.state == JobStatus.FAILED:
+            failed_at = self.status.header.stamp.sec * 1_000_000_000 + self.status.header.stamp.nanosec
+        crashed = list(self.crashed_bags)
+        if codes.get(RECORDER, 0) not in (0, None) and self.bags and self.bags[-1] not in crashed:
+            crashed.append(self.bags[-1])
+        return Outcome(done, message, job_id, wall, codes, failed_at_ns=failed_at, bags=list(self.bags),
+                       crashed_bags=crashed, **flags)
 
     def _load(self, job_path: str) -> str:
         client = self.node.create_client(LoadJob, "/gcode_ingest/load_job")
         if not self._spin_until(client.service_is_ready, READY_TIMEOUT_S):
-            raise RuntimeError("gcode_ingest's load_job service did not appear")
+            raise NodeFailed("gcode_ingest's load_job service did not appear")
         # Ready means the request topic matched; the response topic may match a moment later,
         # and a response sent before that is lost (a DDS discovery race). Give it that moment.
         self._spin_until(lambda: False, RESPONSE_MATCH_S)
@@ -116,10 +210,37 @@ class RunSession:
         response = future.result()
         if response is None or not response.accepted:
             errors = "\n".join(response.errors) if response else ""
-            raise RuntimeError(f"job refused: {response.message if response else 'no answer'}\n{errors}")
+            raise NodeFailed(f"job refused: {response.message if response else 'no answer'}\n{errors}")
         return response.job_id
 
     def _ended(self, job_id: str) -> bool:
         status = self.status
         return (status is not None and status.job_id == job_id
                 and status.state in (JobStatus.DONE, JobStatus.FAILED))
+
+
+def _setpoint_sources(graph: RunningGraph) -> set[str]:
+    return {name for name in graph.pids() if any(source in name for source in SETPOINT_SOURCES)}
+
+
+def halt_job(graph: RunningGraph) -> float:
+    """The halt request of an interrupted run: the one place to call the planner's halt on the
+    path when it exists (issue 9 section 1). Until then, what exists: no new setpoints. The
+    ingest and the planner stop, so the drivers follow what they hold (at most the planner's
+    lead_s) and then stop for the setpoint gap, holding position. Returns how long the motion
+    may go on (for the recorder to see it end)."""
+    graph.stop(timeout_s=2.0, names=_setpoint_sources(graph))
+    return HALT_SETTLE_S
+
+
+def emergency_stop(graph: RunningGraph) -> None:
+    """The emergency stop of a second interrupt: the one place to send the drivers' HALT (through
+    the bridges' emergency stop, when it exists). Until then: the setpoint sources are killed at
+    once, the bridges stopped (each disables its driver as it closes), then everything else."""
+    sources = _setpoint_sources(graph)
+    bridges = {name for name in graph.pids() if name.startswith(BRIDGE)}
+    for name, pid in graph.pids().items():
+        if name in sources:
+            os.kill(pid, signal.SIGKILL)
+    graph.stop(timeout_s=1.0, names=bridges)
+    graph.kill()

@@ -30,7 +30,10 @@ def _seconds(stamp) -> float:
 
 
 def series_from_chunks(messages) -> SetpointSeries:
-    messages = sorted(messages, key=lambda m: m.sequence)
+    """The setpoints of the chunks, in sequence order; a chunk recorded twice (in two bags of
+    a restarted recorder) counts once."""
+    messages = list({m.sequence: m for m in messages}.values())
+    messages.sort(key=lambda m: m.sequence)
     if not messages:
         raise ValueError("no setpoints were recorded")
     names = tuple(messages[0].actuator_names)
@@ -49,6 +52,17 @@ def series_from_chunks(messages) -> SetpointSeries:
     gaps = int(sequences[-1] - sequences[0] + 1 - len(set(sequences)))
     return SetpointSeries(np.concatenate(times), names, np.vstack(positions), np.vstack(velocities),
                           np.vstack(accelerations), len(messages), gaps, start_ns)
+
+
+def before(series: SetpointSeries, end_ns: int) -> SetpointSeries:
+    """The samples due before end_ns (ROS time): after a job FAILED, its setpoints are stale,
+    whatever a planner still sent, and nothing is computed from them."""
+    keep = series.start_ns + np.round(series.time_s * 1e9).astype(np.int64) < end_ns
+    if not np.any(keep):
+        raise ValueError("no setpoint was due before the job failed")
+    return SetpointSeries(series.time_s[keep], series.actuator_names, series.positions[keep],
+                          series.velocities[keep], series.accelerations[keep], series.chunks,
+                          series.sequence_gaps, series.start_ns)
 
 
 def path_length(trajectory_messages) -> float:
@@ -105,6 +119,11 @@ def format_summary(summary: dict) -> str:
             for n in summary["peak_actuator_velocity_rad_s"]),
         f"setpoints       {summary['setpoint_samples']} samples in {summary['setpoint_chunks']} chunks",
     ]
+    if summary.get("startup_s") is not None:
+        lines.append(f"start-up        {summary['startup_s']:.1f} s (run start to the first setpoint executed)")
+    if summary.get("stale_setpoint_samples"):
+        lines.append(f"after failure   {summary['stale_setpoint_samples']} setpoint samples due after the "
+                     f"failure left out of every figure")
     if "bag" in summary:
-        lines.append(f"bag             {summary['bag']}")
+        lines.append(f"bag             {', '.join(summary['bags']) if len(summary.get('bags', [])) > 1 else summary['bag']}")
     return "\n".join(lines)

@@ -21,7 +21,7 @@ from rosbags.interfaces import MessageDefinition, MessageDefinitionFormat, Qos
 from rosbags.rosbag2.metadata import parse_qos
 
 from recording.typestore import typestore_for_definitions
-from recording.writer import BagWriter
+from recording.writer import DESCRIPTION_KEY, BagWriter
 
 RECOVERED_FROM_KEY = "recovered_from"
 _FORMATS = {"ros2msg": MessageDefinitionFormat.MSG, "ros2idl": MessageDefinitionFormat.IDL}
@@ -107,7 +107,8 @@ def _mcap_messages(path: Path) -> Iterator[tuple[str, int, bytes]]:
             yield topics[record.channel_id], record.log_time, record.data
 
 
-def _copy(salvage: Salvage, messages: Iterator[tuple[str, int, bytes]], damaged: Path, output: Path) -> int:
+def _copy(salvage: Salvage, messages: Iterator[tuple[str, int, bytes]], damaged: Path, output: Path,
+          description: str | None) -> int:
     store = typestore_for_definitions(salvage.definitions)
     with BagWriter(output, salvage.storage, typestore=store) as writer:
         for topic, (msgtype, qos) in salvage.topics.items():
@@ -115,21 +116,23 @@ def _copy(salvage: Salvage, messages: Iterator[tuple[str, int, bytes]], damaged:
         for topic, timestamp, data in messages:
             writer.write(topic, data, timestamp)
         writer.set_custom_data(RECOVERED_FROM_KEY, str(damaged))
+        if description:
+            writer.set_custom_data(DESCRIPTION_KEY, description)
         return writer.message_count
 
 
-def recover(damaged: str | Path, output: str | Path) -> int:
+def recover(damaged: str | Path, output: str | Path, description: str | None = None) -> int:
     """Write what the interrupted bag `damaged` holds into the new bag `output`; returns the
     number of messages rescued. custom_data (machine name, description) is written at close
-    and so is lost; the machine YAML topic is kept."""
+    and so is lost (give the description again here); the machine YAML topic is kept."""
     damaged, output = Path(damaged), Path(output)
     source = storage_file(damaged)
     if source.suffix == ".mcap":
-        return _copy(_mcap_salvage(source), _mcap_messages(source), damaged, output)
+        return _copy(_mcap_salvage(source), _mcap_messages(source), damaged, output, description)
     # read-write on purpose: sqlite rolls back a half-written transaction (hot journal) on open
     connection = sqlite3.connect(source)
     try:
-        return _copy(_sqlite_salvage(connection), _sqlite_messages(connection), damaged, output)
+        return _copy(_sqlite_salvage(connection), _sqlite_messages(connection), damaged, output, description)
     finally:
         connection.close()
 

@@ -11,6 +11,7 @@
   ros__parameters:
     machine:
       name: cartesian_mill
+      demo_job: demo_mill.ngc       # the built-in job of `motion-control run --machine cartesian_mill`
       kinematics: cartesian
       axis_names: [x, y, z]
       actuator_names: [x, y, z]

@@ -16,6 +16,7 @@
   ros__parameters:
     machine:
       name: corexy_printer
+      demo_job: demo_part.gcode     # the built-in job of `motion-control run`
       kinematics: corexy                # corexy | cartesian | linear
       axis_names: [x, y, z, e]
       actuator_names: [a, b, z, e]

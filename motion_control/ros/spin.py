@@ -8,12 +8,19 @@ The executor is rclpy's EventsExecutor where it exists (Jazzy's rclpy 7.1.4 on):
 dispatch are C++, and a Python node's executor costs less than a quarter of the CPU the
 SingleThreadedExecutor's wait-set rebuild takes per wake-up (measured 143 vs 633 us per timer
 callback); eight nodes of one graph share a two-core machine with a real-time simulator.
+
+Every node watches its parent: when the process that started it (`motion-control run`, a launch
+file, a shell) dies, its parent pid changes and the node shuts down as on SIGTERM, so no node
+drives the machine unsupervised; one still busy (compiling, closing) is ended ORPHAN_GRACE_S later.
+The watch is a thread that calls getppid() 20 times a second: nothing measurable.
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
+import time
 from typing import Callable
 
 import rclpy
@@ -26,9 +33,13 @@ except ImportError:       # rclpy before 7.1.4
     EventsExecutor = None
 from rclpy.signals import SignalHandlerOptions
 
+from motion_control.jax_cache import enable_compilation_cache
 from motion_control.ros.parameters import ParameterError
 
 POLL_S = 0.1
+PARENT_POLL_S = 0.05
+ORPHAN_GRACE_S = 0.6
+EXIT_ORPHANED = 3
 
 
 def stop_on_signals() -> threading.Event:
@@ -37,6 +48,25 @@ def stop_on_signals() -> threading.Event:
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
     return stop
+
+
+def watch_parent(stop: threading.Event, grace_s: float = ORPHAN_GRACE_S) -> threading.Thread:
+    """A daemon thread that sets stop once this process's parent has gone (it was re-parented),
+    and ends the process if it has not shut down grace_s later (a node still compiling at
+    start-up, or stuck closing): an orphan must be gone within a second."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_S)
+        print(f"parent process {parent} is gone: shutting down", file=sys.stderr, flush=True)
+        stop.set()
+        time.sleep(grace_s)
+        os._exit(EXIT_ORPHANED)
+
+    thread = threading.Thread(target=watch, name="parent_watch", daemon=True)
+    thread.start()
+    return thread
 
 
 def spin_until(node, done: Callable[[], bool], poll_s: float = POLL_S) -> None:
@@ -56,6 +86,8 @@ def run(node_factory, args=None) -> int:
 
     A refused start-up parameter exits with code 2 and the reason on stderr."""
     stop = stop_on_signals()
+    watch_parent(stop)
+    enable_compilation_cache()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:

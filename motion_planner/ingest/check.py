@@ -47,6 +47,13 @@ def as_text(result: CheckResult) -> str:
     return "\n".join(lines)
 
 
+def empty_job_error(result: CheckResult) -> str | None:
+    """A valid job that does not move the machine is refused too: there is nothing to run."""
+    if result.ok and result.path_length_m == 0.0:
+        return f"{result.file}: the job has no moves (nothing to run)"
+    return None
+
+
 def main_check(argv: list[str]) -> int:
     args = parse_args(argv)
     try:
@@ -61,8 +68,17 @@ def main_check(argv: list[str]) -> int:
         print(f"motion-control check: {args.file}: {getattr(error, 'strerror', None) or error}",
               file=sys.stderr)
         return 1
-    print(json.dumps(result.to_json_dict()) if args.json else as_text(result))
-    return 0 if result.ok else 1
+    empty = empty_job_error(result)
+    if args.json:
+        report = result.to_json_dict()
+        if empty:
+            report.update(ok=False, empty=True)
+        print(json.dumps(report))
+    else:
+        print(as_text(result))
+    if empty:
+        print(empty, file=sys.stderr)
+    return 0 if result.ok and not empty else 1
 
 
 if __name__ == "__main__":
