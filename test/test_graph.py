@@ -1,26 +1,122 @@
+"""The graph description: it follows the machine, chooses the planner by name, and keeps its
+parameters typed from the YAML through to the node (rcl's own parsing of -p and params files)."""
 import os
 
 import pytest
+import rclpy
+from rclpy.signals import SignalHandlerOptions
 
-from motion_control.graph import GraphError, load_graph, node_command, parameter_argument
-from motion_control.paths import config_dir
+from machine_models.config import load_machine
+from motion_control.graph import (PLANNER_EXECUTABLES, GraphError, default_graph, load_graph, node_command,
+                                  parameter_argument, planner_executable, typed_yaml, write_parameters_file)
+
+YAML11_WORDS = ["y", "n", "on", "off", "yes", "no", "Y", "N", "ON", "Off"]
 
 
-def test_default_graph_names_real_executables_and_files():
-    specs = load_graph(os.path.join(config_dir(), "graphs", "printer_trapezoid.yaml"))
+def bridges(specs):
+    return [s for s in specs if s.executable == "driver_bridge"]
+
+
+def test_the_printer_graph_has_a_bridge_per_actuator_and_the_trapezoid_planner():
+    specs = load_graph(default_graph(), load_machine("corexy_printer").actuator_names, "trapezoid")
     assert [s.executable for s in specs] == ["sim_machine"] + ["driver_bridge"] * 4 + [
         "bag_recorder", "trapezoid_planner", "gcode_ingest"]
-    assert [s.parameters["motor"] for s in specs if s.executable == "driver_bridge"] == ["a", "b", "z", "e"]
+    assert [s.parameters["motor"] for s in bridges(specs)] == ["a", "b", "z", "e"]
+    assert [s.name for s in bridges(specs)] == ["driver_bridge_a", "driver_bridge_b", "driver_bridge_z",
+                                                "driver_bridge_e"]
     for spec in specs:
         command = node_command(spec)
         assert command[1] == "-m" and "--ros-args" in command
         assert all(os.path.isfile(f) for f in spec.params_files)
 
 
-def test_parameter_arguments_are_ros_syntax():
+def test_the_mill_graph_has_its_three_bridges():
+    specs = load_graph(default_graph(), load_machine("cartesian_mill").actuator_names)
+    assert [s.name for s in bridges(specs)] == ["driver_bridge_x", "driver_bridge_y", "driver_bridge_z"]
+    assert [s.parameters["motor"] for s in bridges(specs)] == ["x", "y", "z"]
+
+
+def test_the_planner_table_maps_names_to_executables():
+    assert PLANNER_EXECUTABLES["trapezoid"] == "trapezoid_planner"
+    assert planner_executable("trapezoid") == "trapezoid_planner"
+    with pytest.raises(GraphError, match="unknown.*trapezoid"):
+        planner_executable("fastest")
+
+
+def test_a_planner_that_is_not_installed_is_refused_by_name():
+    # The optimizing planner's node is added by the lead; until its console script exists the
+    # refusal names the planner and the executable.
+    from importlib import metadata
+    installed = {e.name for e in metadata.entry_points(group="console_scripts")}
+    if "optimizing_planner" in installed:
+        pytest.skip("optimizing_planner is installed")
+    with pytest.raises(GraphError, match="'optimizer'.*optimizing_planner is not installed"):
+        load_graph(default_graph(), ("a",), "optimizer")
+
+
+def test_yaml_1_1_words_stay_strings_in_the_graph_description(tmp_path):
+    assert typed_yaml("a: y\nb: on\nc: off\nd: n\ne: true\nf: False\ng: 3\nh: 0.5") == {
+        "a": "y", "b": "on", "c": "off", "d": "n", "e": True, "f": False, "g": 3, "h": 0.5}
+    path = tmp_path / "g.yaml"
+    path.write_text("graph:\n  nodes:\n    - executable: gcode_ingest\n      parameters: {motor: on, start: true}\n")
+    (spec,) = load_graph(str(path))
+    assert spec.parameters == {"motor": "on", "start": True}
+
+
+def test_actuators_named_y_n_on_off_get_bridges_of_those_names():
+    specs = load_graph(default_graph(), ("y", "n", "on", "off"))
+    assert [s.parameters["motor"] for s in bridges(specs)] == ["y", "n", "on", "off"]
+    assert [s.name for s in bridges(specs)] == ["driver_bridge_y", "driver_bridge_n", "driver_bridge_on",
+                                                "driver_bridge_off"]
+
+
+def test_parameter_arguments_are_ros_syntax_with_strings_quoted():
     assert parameter_argument("start", True) == "start:=true"
-    assert parameter_argument("topics", ["/a", "/b"]) == "topics:=[/a,/b]"
+    assert parameter_argument("topics", ["/a", "/b"]) == "topics:=['/a','/b']"
     assert parameter_argument("lead_s", 0.25) == "lead_s:=0.25"
+    assert parameter_argument("motor", "y") == "motor:='y'"
+    assert parameter_argument("description", "it's") == "description:='it''s'"
+
+
+def parameters_as_a_node_gets_them(arguments: list[str], names: list[str]) -> dict:
+    """rcl's own parse of --ros-args: the node's parameter overrides, with their types."""
+    context = rclpy.Context()
+    rclpy.init(args=["node", "--ros-args", *arguments], context=context,
+               signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = rclpy.create_node("typed", context=context, automatically_declare_parameters_from_overrides=True)
+        try:
+            return {name: node.get_parameter(name).value for name in names}
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def test_a_node_receives_yaml_1_1_words_as_strings_from_the_command_line():
+    arguments = []
+    for index, word in enumerate(YAML11_WORDS):
+        arguments += ["-p", parameter_argument(f"motor{index}", word)]
+    arguments += ["-p", parameter_argument("start", True), "-p", parameter_argument("lead_s", 0.25),
+                  "-p", parameter_argument("names", ["y", "on"])]
+    names = [f"motor{i}" for i in range(len(YAML11_WORDS))] + ["start", "lead_s", "names"]
+    values = parameters_as_a_node_gets_them(arguments, names)
+    assert [values[f"motor{i}"] for i in range(len(YAML11_WORDS))] == YAML11_WORDS
+    assert values["start"] is True and values["lead_s"] == 0.25 and list(values["names"]) == ["y", "on"]
+
+
+def test_a_node_receives_yaml_1_1_words_as_strings_from_a_written_parameters_file(tmp_path):
+    words = {f"motor{i}": word for i, word in enumerate(YAML11_WORDS)}
+    path = write_parameters_file({**words, "start": False, "count": 3}, str(tmp_path / "p.yaml"))
+    values = parameters_as_a_node_gets_them(["--params-file", path], [*words, "start", "count"])
+    assert values == {**words, "start": False, "count": 3}
+
+
+def test_an_actuator_that_cannot_name_a_node_is_refused():
+    with pytest.raises(GraphError, match="'x-1'.*cannot name a ROS node"):
+        load_graph(default_graph(), ("x-1", "y"))
+    with pytest.raises(GraphError, match="'2a'"):
+        load_graph(default_graph(), ("2a",))
 
 
 def test_bad_graph_is_refused(tmp_path):
@@ -31,3 +127,9 @@ def test_bad_graph_is_refused(tmp_path):
     path.write_text("graph:\n  nodes:\n    - executable: gcode_ingest\n      params_files: [nope.yaml]\n")
     with pytest.raises(GraphError, match="no parameter file"):
         load_graph(str(path))
+    path.write_text("graph:\n  nodes:\n    - executable: driver_bridge\n      name: b_{motor}\n      per_actuator: true\n")
+    with pytest.raises(GraphError, match="unknown placeholder"):
+        load_graph(str(path), ("a",))
+    path.write_text("graph:\n  nodes:\n    - executable: driver_bridge\n      per_actuator: true\n")
+    with pytest.raises(GraphError, match="unique.*driver_bridge"):
+        load_graph(str(path), ("a", "b"))
