@@ -11,8 +11,8 @@ callback); eight nodes of one graph share a two-core machine with a real-time si
 
 Every node watches its parent: when the process that started it (`motion-control run`, a launch
 file, a shell) dies, its parent pid changes and the node shuts down as on SIGTERM, so no node
-drives the machine unsupervised; one still busy (compiling, closing) is ended ORPHAN_GRACE_S later.
-The watch is a thread that calls getppid() 20 times a second: nothing measurable.
+drives the machine unsupervised; one still busy (compiling, closing) is ended ORPHAN_GRACE_S later
+by a kernel timer. The watch is a thread that calls getppid() 20 times a second: nothing measurable.
 """
 from __future__ import annotations
 
@@ -38,8 +38,7 @@ from motion_control.ros.parameters import ParameterError
 
 POLL_S = 0.1
 PARENT_POLL_S = 0.05
-ORPHAN_GRACE_S = 0.6
-EXIT_ORPHANED = 3
+ORPHAN_GRACE_S = 0.3       # within the 1 s an orphan may live: its exit takes the rest under load
 
 
 def stop_on_signals() -> threading.Event:
@@ -50,23 +49,45 @@ def stop_on_signals() -> threading.Event:
     return stop
 
 
-def watch_parent(stop: threading.Event, grace_s: float = ORPHAN_GRACE_S) -> threading.Thread:
-    """A daemon thread that sets stop once this process's parent has gone (it was re-parented),
-    and ends the process if it has not shut down grace_s later (a node still compiling at
-    start-up, or stuck closing): an orphan must be gone within a second."""
-    parent = os.getppid()
+class ParentWatch:
+    """Shuts the node down when this process's parent has gone (it was re-parented): sets stop,
+    and arms a kernel timer whose SIGALRM (default action: terminate) ends the process
+    grace_s later if it is still busy (compiling at start-up, stuck closing). The timer needs
+    no GIL: a thread of ours could wait for it behind a long C call."""
 
-    def watch() -> None:
-        while os.getppid() == parent:
+    def __init__(self, stop: threading.Event, grace_s: float = ORPHAN_GRACE_S):
+        self.stop, self.grace_s, self.parent = stop, grace_s, os.getppid()
+        self.armed = threading.Lock()
+        signal.signal(signal.SIGALRM, signal.SIG_DFL)
+        threading.Thread(target=self._watch, name="parent_watch", daemon=True).start()
+
+    def orphaned(self) -> bool:
+        return os.getppid() != self.parent
+
+    def _watch(self) -> None:
+        while not self.orphaned():
             time.sleep(PARENT_POLL_S)
-        print(f"parent process {parent} is gone: shutting down", file=sys.stderr, flush=True)
-        stop.set()
-        time.sleep(grace_s)
-        os._exit(EXIT_ORPHANED)
+        self.shut_down()
 
-    thread = threading.Thread(target=watch, name="parent_watch", daemon=True)
-    thread.start()
-    return thread
+    def shut_down(self) -> None:
+        if self.armed.acquire(blocking=False):
+            signal.setitimer(signal.ITIMER_REAL, self.grace_s)
+            print(f"parent process {self.parent} is gone: shutting down", file=sys.stderr, flush=True)
+            self.stop.set()
+
+
+def stop_on_signals_or_orphan() -> threading.Event:
+    """stop_on_signals and a ParentWatch; the SIGTERM of the parent-death signal (graph.py)
+    arms the watch's timer at once, before the watch's next look."""
+    stop = stop_on_signals()
+    watch = ParentWatch(stop)
+
+    def on_term(*_):
+        if watch.orphaned():
+            watch.shut_down()
+        stop.set()
+    signal.signal(signal.SIGTERM, on_term)
+    return stop
 
 
 def spin_until(node, done: Callable[[], bool], poll_s: float = POLL_S) -> None:
@@ -85,8 +106,7 @@ def run(node_factory, args=None) -> int:
     """Create the node, spin it until a signal, then close() it (if it has one) and exit.
 
     A refused start-up parameter exits with code 2 and the reason on stderr."""
-    stop = stop_on_signals()
-    watch_parent(stop)
+    stop = stop_on_signals_or_orphan()
     enable_compilation_cache()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
