@@ -84,7 +84,7 @@ def main(argv=None) -> int:
     if interrupts.count:
         return EXIT_INTERRUPTED
     os.makedirs(run_dir, exist_ok=True)
-    _set_run_parameters(specs, args, machine, bag)
+    description = _set_run_parameters(specs, args, machine, bag)
     print(f"run folder {run_dir}", flush=True)
     from motion_control.graph import RunningGraph
     from motion_control.run_session import RunSession  # rclpy only from here on
@@ -96,7 +96,7 @@ def main(argv=None) -> int:
     if outcome.emergency:
         return EXIT_INTERRUPTED
     from motion_control.run_report import recordings_of, write_report
-    bags = recordings_of(outcome)
+    bags = recordings_of(outcome, description)
     if not bags:
         print("the job did not run; no summary", file=sys.stderr)
         return EXIT_INTERRUPTED if outcome.interrupted else 1
@@ -106,7 +106,8 @@ def main(argv=None) -> int:
     return 0 if outcome.done else 1
 
 
-def _set_run_parameters(specs, args, machine, bag: str) -> None:
+def _set_run_parameters(specs, args, machine, bag: str) -> str:
+    """The machine, job options and bag for the nodes; returns the recording's description."""
     description = (f"motion-control run: job {os.path.abspath(args.job)}; machine {machine.name}; "
                    f"planner {args.planner}; driver {args.driver}")
     for spec in specs:
@@ -115,6 +116,7 @@ def _set_run_parameters(specs, args, machine, bag: str) -> None:
             spec.parameters.update(homing=args.homing)
         if spec.executable == "bag_recorder":
             spec.parameters.update(output=bag, storage=args.storage, description=description)
+    return description
 
 
 def _job_is_valid(job: str, machine, homing: str) -> bool:

@@ -43,15 +43,15 @@ def motor_states(bags) -> dict[str, list]:
     return {MOTOR_STATE.match(t).group(1): recorded(bags, t) for t in sorted(topics)}
 
 
-def recordings_of(outcome) -> list[str]:
-    """The readable bags of a run: each that was closed, and each crashed one recovered."""
+def recordings_of(outcome, description: str) -> list[str]:
+    """The readable bags of a run: each that was closed, and each crashed one recovered (with
+    the run's description: recovery cannot read it from a bag that was never closed)."""
     from recording.recover import recover
     readable = []
     for bag in outcome.bags:
         if not os.path.isdir(bag):
             continue
         if bag in outcome.crashed_bags:
-            description = _description(outcome.bags)
             try:
                 count = recover(bag, bag + RECOVERED, description=description)
             except Exception as error:  # a bag too damaged to read: said, and the others still count
@@ -61,18 +61,6 @@ def recordings_of(outcome) -> list[str]:
             bag += RECOVERED
         readable.append(bag)
     return readable
-
-
-def _description(bags: list[str]) -> str:
-    """The description the run gave its recorder, from the first bag closed cleanly."""
-    for bag in bags:
-        try:
-            with BagReader(bag) as reader:
-                if reader.description():
-                    return reader.description()
-        except Exception:  # not closed: no metadata to read
-            continue
-    return ""
 
 
 def write_report(run_dir: str, bags: list[str], machine, args, outcome, started_ns: int) -> dict | None:

@@ -112,6 +112,7 @@ class RunSession:
             if name == RECORDER and not self.recorder_fatal and len(self.bags) <= RECORDER_RESTARTS:
                 self._restart_recorder(code)
             else:
+                print(f"node {name} exited with code {code}: stopping the run", file=sys.stderr, flush=True)
                 raise NodeFailed(f"node {name} exited with code {code}:\n{self.graph.log_tail(name)}")
 
     def _restart_recorder(self, code: int) -> None:

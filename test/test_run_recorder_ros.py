@@ -37,7 +37,7 @@ def test_a_killed_recorder_is_restarted_and_the_job_finishes(tmp_path):
         assert summary["bags"] == [str(folder / "bag.recovered"), str(folder / "bag.1")]
         for bag in ("bag.recovered", "bag.1"):
             with BagReader(folder / bag) as reader:
-                assert "cartesian_mill" in reader.description()
+                assert "machine cartesian_mill" in reader.info().description
     finally:
         kill_all(nodes)
         run.kill()
