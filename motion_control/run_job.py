@@ -58,8 +58,17 @@ def parse_args(argv):
     return parser.parse_args(argv)
 
 
+def process_start_ns() -> int:
+    """When this process started (ROS/wall time, ns): the start-up time counts the imports too."""
+    with open("/proc/self/stat") as stream:
+        ticks = int(stream.read().rsplit(")", 1)[1].split()[19])
+    with open("/proc/uptime") as stream:
+        uptime_s = float(stream.read().split()[0])
+    return time.time_ns() - int((uptime_s - ticks / os.sysconf("SC_CLK_TCK")) * 1e9)
+
+
 def main(argv=None) -> int:
-    started_ns = time.time_ns()
+    started_ns = process_start_ns()
     interrupts = Interrupts()
     args = parse_args(sys.argv[1:] if argv is None else argv)
     try:
