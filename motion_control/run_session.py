@@ -3,16 +3,14 @@ once), waits until every node is connected and every driver bridge reports its d
 loads the job through ~/load_job, follows /job/status to the end, and stops the graph (SIGINT,
 last started first).
 
-Interrupts (SIGINT, SIGTERM, counted by run_job.Interrupts): the first halts the job
-(halt_job) and lets it come to an end, then the run is summarised; the second is an emergency
-stop (emergency_stop) and the run ends at once. A crashed recorder is restarted into the next
+Interrupts (SIGINT, SIGTERM, counted by run_job.Interrupts): the first halts the job on its
+path (the ingest's cancel) and lets the stop end, then the run is summarised; the second is an
+emergency stop (/emergency_stop) and the run ends at once. A crashed recorder is restarted into the next
 bag folder (bag.1, bag.2, ...) unless recorder_fatal; any other node that exits ends the run.
 """
 from __future__ import annotations
 
 import copy
-import os
-import signal
 import sys
 import time
 from dataclasses import dataclass, field
@@ -22,18 +20,19 @@ from diagnostic_msgs.msg import DiagnosticArray
 from motion_control_msgs.msg import JobStatus
 from motion_control_msgs.srv import LoadJob
 from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
 
 from motion_control.graph import NodeSpec, RunningGraph
 from motion_control.ros import qos
-from motion_control.run_drivers import BRIDGE, bridge_names
+from motion_control.run_drivers import bridge_names
 
 READY_TIMEOUT_S = 120.0   # the simulated machine compiles its loops first (tens of seconds, once)
 RESPONSE_MATCH_S = 1.0
-HALT_SETTLE_S = 1.5       # after a halt: the setpoints the drivers hold (the planner's lead_s, 1 s) run out
+HALT_TIMEOUT_S = 5.0      # a halt on the path the ingest has not confirmed by then: stop the graph anyway
 SETTLE_S = 1.0            # after the end, for the recorder to take the last messages
 RECORDER = "bag_recorder"
 RECORDER_RESTARTS = 5
-SETPOINT_SOURCES = ("gcode_ingest", "planner")   # a node whose name holds one of these
 
 
 class Interrupted(Exception):
@@ -174,12 +173,11 @@ class RunSession:
         while that goes on: the emergency stop."""
         print("interrupted: halting the job (interrupt again for an emergency stop)", file=sys.stderr, flush=True)
         try:
-            settle_s = halt_job(self.graph)
             if job_id:
-                self._spin_until(lambda: False, settle_s)
+                self._halt_job(job_id)
         except Interrupted:
             print("emergency stop", file=sys.stderr, flush=True)
-            emergency_stop(self.graph)
+            self._emergency_stop()
             return self._outcome(False, f"job {job_id or '(not loaded)'}: emergency stop", job_id, started,
                                  interrupted=True, emergency=True)
         except NodeFailed:
@@ -217,31 +215,21 @@ class RunSession:
     def _ended(self, job_id: str) -> bool:
         status = self.status
         return (status is not None and status.job_id == job_id
-                and status.state in (JobStatus.DONE, JobStatus.FAILED))
+                and status.state in (JobStatus.DONE, JobStatus.FAILED, JobStatus.CANCELLED))
 
+    def _halt_job(self, job_id: str) -> None:
+        """The halt of an interrupted run: the ingest's cancel, so the planner stops the machine
+        on its path (JobStatus STOPPING), then waits until the stop is executed (CANCELLED)."""
+        client = self.node.create_client(Trigger, "/gcode_ingest/cancel")
+        if not self._spin_until(client.service_is_ready, 1.0):
+            raise NodeFailed("gcode_ingest's cancel service is gone: the drivers hold when their setpoints end")
+        future = client.call_async(Trigger.Request())
+        self._spin_until(future.done, 2.0)
+        self._spin_until(lambda: self._ended(job_id), HALT_TIMEOUT_S)
 
-def _setpoint_sources(graph: RunningGraph) -> set[str]:
-    return {name for name in graph.pids() if any(source in name for source in SETPOINT_SOURCES)}
-
-
-def halt_job(graph: RunningGraph) -> float:
-    """The halt request of an interrupted run: the one place to call the planner's halt on the
-    path when it exists (issue 9 section 1). Until then, what exists: no new setpoints. The
-    ingest and the planner stop, so the drivers follow what they hold (at most the planner's
-    lead_s) and then stop for the setpoint gap, holding position. Returns how long the motion
-    may go on (for the recorder to see it end)."""
-    graph.stop(timeout_s=2.0, names=_setpoint_sources(graph))
-    return HALT_SETTLE_S
-
-
-def emergency_stop(graph: RunningGraph) -> None:
-    """The emergency stop of a second interrupt: the one place to send the drivers' HALT (through
-    the bridges' emergency stop, when it exists). Until then: the setpoint sources are killed at
-    once, the bridges stopped (each disables its driver as it closes), then everything else."""
-    sources = _setpoint_sources(graph)
-    bridges = {name for name in graph.pids() if name.startswith(BRIDGE)}
-    for name, pid in graph.pids().items():
-        if name in sources:
-            os.kill(pid, signal.SIGKILL)
-    graph.stop(timeout_s=1.0, names=bridges)
-    graph.kill()
+    def _emergency_stop(self) -> None:
+        """The emergency stop of a second interrupt: /emergency_stop, latched; every bridge
+        stops its driver at once (held position, full current) until a reset."""
+        publisher = self.node.create_publisher(Bool, "/emergency_stop", qos.LATCHED)
+        publisher.publish(Bool(data=True))
+        self._spin_until(lambda: False, 0.2)   # let the latched sample reach the bridges
