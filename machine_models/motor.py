@@ -158,8 +158,9 @@ def smooth_dq_current_bounds(motor: MotorParams, speed, margin=1.0, saturation="
         # sqrt(softplus) keeps a finite gradient where the circle closes (sqrt(max(x, 0)) has none).
         squared_width = width_a * width_a
         half_width = jnp.sqrt(squared_width * jax.nn.softplus(half_width_squared / squared_width))
-        lower = soft_clip(centre - half_width, -limit, limit, width_a)
-        upper = soft_clip(centre + half_width, -limit, limit, width_a)
+        # One corner each: the lower bound never nears +limit, nor the upper one -limit.
+        lower = centre - half_width + width_a * jax.nn.softplus((half_width - centre - limit) / width_a)
+        upper = centre + half_width - width_a * jax.nn.softplus((centre + half_width - limit) / width_a)
     else:
         half_width = jnp.sqrt(jnp.maximum(half_width_squared, 0.0) + 1e-12 * limit * limit)
         lower = jnp.tanh((centre - half_width) / limit) * limit

@@ -9,7 +9,7 @@ from machine_models.envelope import (acceleration_interval, coupled_groups, move
                                      torque_speed_curve, trapezoid_limits_from_models,
                                      trapezoid_move_time)
 from machine_models.inverse_model import current_excess, plant_from_machine
-from machine_models.motor import current_bounds
+from machine_models.motor import dq_current_bounds
 
 MARGIN = 0.8
 MACHINES = ("corexy_printer", "cartesian_mill")
@@ -83,11 +83,11 @@ def test_acceleration_interval_edges_are_where_the_current_runs_out():
         assert (float(jnp.max(excess)) > 0) == (step > 1)
 
 
-def test_torque_speed_curve_is_kt_times_the_current_bounds():
+def test_torque_speed_curve_is_kt_times_the_dq_current_bounds():
     plant = plant_from_machine(load_machine("corexy_printer"))
     speeds = np.linspace(-150.0, 150.0, 31)
     lower, upper = torque_speed_curve(plant.motors, speeds)
-    current_lower, current_upper = current_bounds(plant.motors, speeds[:, None])
+    current_lower, current_upper = dq_current_bounds(plant.motors, speeds[:, None])
     assert upper.shape == (31, 4)
     np.testing.assert_allclose(upper, 0.17 * np.asarray(current_upper), rtol=1e-6)
     np.testing.assert_allclose(lower, 0.17 * np.asarray(current_lower), rtol=1e-6)

@@ -1,0 +1,330 @@
+"""The optimizing planner's numerical core: path speeds along one horizon, by Adam (seed 5.6.1).
+
+Per iteration, for the speeds V at the grid points (seed 5.6.1.1 - 5.6.1.5, corrected):
+- dt per step from the kinematic equation dt = 2 ds / (v[i] + v[i+1]), soft-clamped (in log
+  space, so it stays positive) into [dt_min_s, dt_max_s]; path acceleration (v[i+1] - v[i]) / dt;
+- axis velocity tangent * v and acceleration tangent * a + curvature * v^2 at both ends of every
+  step (the setpoints are sampled all along it); required currents through the shared inverse
+  model; dI/dt by numerical difference of the currents along the path;
+- available current from the smooth dq bounds (machine_models.motor.smooth_dq_current_bounds),
+  available dI/dt from the back-EMF-aware dq_current_rate_bounds, both times margin and the
+  point's effort scalar (current_scale, didt_scale);
+- cost = time / time_scale + weighted means of softplus-blended, normalised violations (the
+  seed's soft_err_over, violations in units of the current limit and of V / L).
+
+Parametrisation: v = speed_limit * sigmoid(theta) at the free points, so feed limits and stops
+(speed_limit 0) hold by construction; point 0 is v0 (continuity with what was already sent),
+the last valid point and padding are at rest. All iterations run inside one jax.lax.scan of one
+jit-compiled program, compiled once per (n_points, n_axes, n_actuators); the plant, margin,
+grid and numeric settings are arguments, so a new model or a new horizon never recompiles.
+
+The best iterate (lowest cost) is returned, judged against the hard dq bounds; speeds are
+always finite (a non-finite solve returns rest after v0, and says so).
+"""
+from __future__ import annotations
+
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from machine_models import kinematics
+from machine_models.inverse_model import Plant, required_currents
+from machine_models.motor import (apply_margin, current_use, dq_current_bounds, dq_current_rate_bounds,
+                                  smooth_dq_current_bounds, soft_clip)
+from motion_planner.optimizer.grid import PathGrid
+from motion_planner.optimizer.reference import path_time, time_optimal_speeds
+from motion_planner.optimizer.settings import SolverKnobs, SolverSettings
+
+LOGIT_EDGE = 1e-3     # warm starts are held within [LOGIT_EDGE, 1 - LOGIT_EDGE] of the speed limit
+DT_SOFTNESS = 0.05    # width of the dt clamp's corners, in ln units (5%)
+
+
+class Horizon(NamedTuple):
+    """The PathGrid fields the solver reads, as device arrays (a pytree)."""
+    ds: jax.Array
+    tangent: jax.Array
+    curvature: jax.Array
+    speed_limit: jax.Array
+    current_scale: jax.Array
+    didt_scale: jax.Array
+    valid: jax.Array
+
+
+class StepCurrents(NamedTuple):
+    dt: jax.Array            # (n - 1,) s, 0 on masked steps
+    mask: jax.Array          # (n - 1,) step joins two valid points and has length
+    start: jax.Array         # (n - 1, n_actuators) A required at the step's start
+    end: jax.Array           # (n - 1, n_actuators) A required at its end
+    rotor_start: jax.Array   # (n - 1, n_actuators) rad/s
+    rotor_end: jax.Array
+
+
+class SolveResult(NamedTuple):
+    v: np.ndarray            # (n_points,) m/s, always finite
+    cost: float              # cost of v
+    costs: np.ndarray        # (iterations,) cost before each Adam step
+    ok: bool                 # finite and converged and within_limits
+    finite: bool
+    converged: bool
+    within_limits: bool      # currents and dI/dt within (1 + tolerance) x margin x scale x hard bound
+    current_use: float       # peak required / (margin x current_scale x hard available)
+    didt_use: float          # peak required / (margin x didt_scale x available) dI/dt
+    time_s: float            # time of v over the horizon
+
+
+def free_points(horizon: Horizon):
+    """Points whose speed the solver chooses: valid, not point 0, not the last valid one."""
+    index = jnp.arange(horizon.ds.shape[0])
+    last = jnp.sum(horizon.valid) - 1
+    return horizon.valid & (index > 0) & (index < last) & (horizon.speed_limit > 0)
+
+
+def speeds_from_logits(theta, horizon: Horizon, v0):
+    v = jnp.maximum(horizon.speed_limit, 0.0) * jax.nn.sigmoid(theta)
+    v = jnp.where(free_points(horizon), v, 0.0)
+    return v.at[0].set(jnp.where(horizon.valid[0], v0, 0.0))
+
+
+def logits_from_speeds(v, horizon: Horizon):
+    limit = jnp.where(horizon.speed_limit > 0, horizon.speed_limit, 1.0)
+    fraction = jnp.clip(jnp.nan_to_num(v) / limit, LOGIT_EDGE, 1.0 - LOGIT_EDGE)
+    return jnp.log(fraction) - jnp.log1p(-fraction)
+
+
+def step_currents(v, horizon: Horizon, plant: Plant, knobs: SolverKnobs) -> StepCurrents:
+    """Durations and the currents required at both ends of every step (seed 5.6.1.1 - 5.6.1.2)."""
+    v_start, v_end = v[:-1], v[1:]
+    mask = horizon.valid[:-1] & horizon.valid[1:] & (horizon.ds[:-1] > 0)
+    length = jnp.where(mask, horizon.ds[:-1], 1.0)
+    mean_speed = jnp.maximum(0.5 * (v_start + v_end), 1e-12)
+    log_dt = soft_clip(jnp.log(length) - jnp.log(mean_speed), jnp.log(knobs.dt_min_s),
+                       jnp.log(knobs.dt_max_s), DT_SOFTNESS)
+    dt = jnp.where(mask, jnp.exp(log_dt), 0.0)
+    accel = jnp.where(mask, (v_end - v_start) / jnp.where(mask, dt, 1.0), 0.0)[:, None]
+    tangent_start, tangent_end = horizon.tangent[:-1], horizon.tangent[1:]
+    velocity_start = tangent_start * v_start[:, None]
+    velocity_end = tangent_end * v_end[:, None]
+    accel_start = tangent_start * accel + horizon.curvature[:-1] * (v_start ** 2)[:, None]
+    accel_end = tangent_end * accel + horizon.curvature[1:] * (v_end ** 2)[:, None]
+    return StepCurrents(
+        dt=dt, mask=mask,
+        start=required_currents(plant, velocity_start, accel_start),
+        end=required_currents(plant, velocity_end, accel_end),
+        rotor_start=kinematics.inverse_kinematics(plant.kinematics, velocity_start),
+        rotor_end=kinematics.inverse_kinematics(plant.kinematics, velocity_end))
+
+
+def current_rates(currents: StepCurrents, plant: Plant, horizon: Horizon, margin):
+    """(required dI/dt, lower, upper, mask), each (n - 2, n_actuators): the numerical difference
+    of the step-start currents along the path against the margined, scaled dq rate bounds."""
+    step = jnp.where(currents.mask[:-1], currents.dt[:-1], 1.0)[:, None]
+    rate = (currents.start[1:] - currents.start[:-1]) / step
+    lower, upper = dq_current_rate_bounds(plant.motors, currents.rotor_start[:-1], currents.start[:-1])
+    lower, upper = apply_margin(lower, upper, (margin * horizon.didt_scale[:-2])[:, None])
+    mask = (currents.mask[:-1] & currents.mask[1:])[:, None]
+    return rate, lower, upper, mask
+
+
+def _masked_mean(values, mask):
+    mask = jnp.broadcast_to(mask, values.shape)
+    return jnp.sum(jnp.where(mask, values, 0.0)) / jnp.maximum(jnp.sum(mask), 1)
+
+
+def _soft_excess(value, lower, upper, norm, blend):
+    """The seed's soft_err_over_under, summed: softplus-blended overshoot beyond either bound,
+    in units of norm."""
+    over = (value - upper) / norm
+    under = (lower - value) / norm
+    return blend * (jax.nn.softplus(over / blend) + jax.nn.softplus(under / blend))
+
+
+def cost(theta, horizon: Horizon, v0, plant: Plant, margin, knobs: SolverKnobs, time_scale,
+         saturation="softplus"):
+    """Scalar cost of the speeds sigmoid(theta) (seed 5.6.1.4)."""
+    v = speeds_from_logits(theta, horizon, v0)
+    currents = step_currents(v, horizon, plant, knobs)
+    motors = plant.motors
+    scale = margin * horizon.current_scale
+    limit = motors.current_limit_a
+    current_terms = []
+    for required, rotor, point_scale in ((currents.start, currents.rotor_start, scale[:-1]),
+                                         (currents.end, currents.rotor_end, scale[1:])):
+        lower, upper = smooth_dq_current_bounds(motors, rotor, point_scale[:, None], saturation,
+                                                knobs.bound_width_a)
+        current_terms.append(_masked_mean(_soft_excess(required, lower, upper, limit, knobs.violation_blend),
+                                          currents.mask[:, None]))
+    rate, rate_lower, rate_upper, rate_mask = current_rates(currents, plant, horizon, margin)
+    standstill_rate = motors.supply_voltage_v / motors.inductance_h
+    rate_term = _masked_mean(_soft_excess(rate, rate_lower, rate_upper, standstill_rate, knobs.violation_blend),
+                             rate_mask)
+    travel = jnp.sum(currents.dt) / time_scale
+    return travel + knobs.current_weight * 0.5 * (current_terms[0] + current_terms[1]) + knobs.didt_weight * rate_term
+
+
+def hard_use(v, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
+    """(peak current use, peak dI/dt use) of speeds v against margin x scale x the hard dq bounds."""
+    currents = step_currents(v, horizon, plant, knobs)
+    scale = margin * horizon.current_scale
+    peaks = []
+    for required, rotor, point_scale in ((currents.start, currents.rotor_start, scale[:-1]),
+                                         (currents.end, currents.rotor_end, scale[1:])):
+        lower, upper = dq_current_bounds(plant.motors, rotor, margin=point_scale[:, None])
+        use = current_use(required, lower, upper)
+        peaks.append(jnp.max(jnp.where(currents.mask[:, None], use, 0.0)))
+    rate, lower, upper, mask = current_rates(currents, plant, horizon, margin)
+    rate_use = jnp.max(jnp.where(mask, current_use(rate, lower, upper), 0.0))
+    return jnp.maximum(peaks[0], peaks[1]), rate_use
+
+
+def time_scale_of(horizon: Horizon):
+    """Normaliser of the time term: the horizon at its top speed limit (finite, > 0)."""
+    length = jnp.sum(jnp.where(horizon.valid[:-1] & horizon.valid[1:], horizon.ds[:-1], 0.0))
+    return jnp.maximum(length / jnp.maximum(jnp.max(horizon.speed_limit), 1e-6), 1e-6)
+
+
+def adam_solve(horizon: Horizon, v0, plant: Plant, margin, v_init, knobs: SolverKnobs,
+               iterations: int, saturation: str):
+    """(v, cost, costs, current use, dI/dt use) after `iterations` Adam steps from v_init."""
+    time_scale = time_scale_of(horizon)
+
+    def loss(theta):
+        return cost(theta, horizon, v0, plant, margin, knobs, time_scale, saturation)
+
+    optimizer = optax.adam(knobs.learning_rate)
+    value_and_grad = jax.value_and_grad(loss)
+
+    def step(carry, _):
+        theta, state, best_theta, best_cost = carry
+        value, grad = value_and_grad(theta)
+        better = value < best_cost          # False for NaN: a NaN iterate is never kept
+        best_theta = jnp.where(better, theta, best_theta)
+        best_cost = jnp.where(better, value, best_cost)
+        updates, state = optimizer.update(jnp.nan_to_num(grad, nan=0.0, posinf=0.0, neginf=0.0), state)
+        return (optax.apply_updates(theta, updates), state, best_theta, best_cost), value
+
+    theta0 = logits_from_speeds(v_init, horizon)
+    carry = (theta0, optimizer.init(theta0), theta0, jnp.asarray(jnp.inf, theta0.dtype))
+    (theta, _, best_theta, best_cost), costs = jax.lax.scan(step, carry, None, length=iterations)
+    last_cost = loss(theta)
+    better = last_cost < best_cost
+    best_theta = jnp.where(better, theta, best_theta)
+    best_cost = jnp.where(better, last_cost, best_cost)
+    v = speeds_from_logits(best_theta, horizon, v0)
+    use, rate_use = hard_use(v, horizon, plant, margin, knobs)
+    return v, best_cost, costs, use, rate_use
+
+
+class Solver:
+    """One compiled solver for horizons of n_points on a machine of n_axes and n_actuators.
+
+    Compiles both programs (reference and Adam) at construction; compile_s says how long that
+    took. Every call afterwards reuses them whatever the plant, margin, grid or numeric settings."""
+
+    def __init__(self, settings: SolverSettings, n_points: int, n_axes: int, n_actuators: int | None = None):
+        if n_points < 3:
+            raise ValueError(f"n_points must be at least 3, got {n_points}")
+        self.settings = settings
+        self.n_points, self.n_axes = int(n_points), int(n_axes)
+        self.n_actuators = self.n_axes if n_actuators is None else int(n_actuators)
+        self.trace_count = 0
+        self._dtype = jnp.zeros(()).dtype
+        started = time.perf_counter()
+        self._solve = self._compile(self._traced_solve, with_v_init=True)
+        self._reference = self._compile(self._traced_reference, with_v_init=False)
+        self.compile_s = time.perf_counter() - started
+
+    def _traced_solve(self, horizon, v0, plant, margin, v_init, knobs):
+        self.trace_count += 1
+        return adam_solve(horizon, v0, plant, margin, v_init, knobs, self.settings.iterations,
+                          self.settings.saturation)
+
+    def _traced_reference(self, horizon, v0, plant, margin):
+        self.trace_count += 1
+        return time_optimal_speeds(plant, horizon.ds, horizon.tangent, horizon.curvature, horizon.speed_limit,
+                                   horizon.current_scale, horizon.valid, v0, margin)
+
+    def _compile(self, function, with_v_init):
+        n, dtype = self.n_points, self._dtype
+        shape = lambda *dims: jax.ShapeDtypeStruct(dims, dtype)
+        horizon = Horizon(ds=shape(n), tangent=shape(n, self.n_axes), curvature=shape(n, self.n_axes),
+                          speed_limit=shape(n), current_scale=shape(n), didt_scale=shape(n),
+                          valid=jax.ShapeDtypeStruct((n,), jnp.bool_))
+        plant = self._plant_shapes()
+        arguments = [horizon, shape(), plant, shape()]
+        if with_v_init:
+            arguments += [shape(n), SolverKnobs(*(shape() for _ in SolverKnobs._fields))]
+        return jax.jit(function).lower(*arguments).compile()
+
+    def _plant_shapes(self):
+        from machine_models.params import AxisParams, KinematicParams, MotorParams
+        act = jax.ShapeDtypeStruct((self.n_actuators,), self._dtype)
+        axis = jax.ShapeDtypeStruct((self.n_axes,), self._dtype)
+        return Plant(MotorParams(*(act for _ in MotorParams._fields)), AxisParams(*(axis for _ in AxisParams._fields)),
+                     KinematicParams(jax.ShapeDtypeStruct((self.n_actuators, self.n_axes), self._dtype)))
+
+    def _horizon(self, grid: PathGrid) -> Horizon:
+        expected = {"ds": (self.n_points,), "tangent": (self.n_points, self.n_axes),
+                    "curvature": (self.n_points, self.n_axes), "speed_limit": (self.n_points,),
+                    "current_scale": (self.n_points,), "didt_scale": (self.n_points,), "valid": (self.n_points,)}
+        for name, shape in expected.items():
+            got = np.shape(getattr(grid, name))
+            if got != shape:
+                raise ValueError(f"grid.{name} has shape {got}, the solver was compiled for {shape}")
+        values = {name: jnp.asarray(getattr(grid, name), self._dtype) for name in expected if name != "valid"}
+        return Horizon(valid=jnp.asarray(grid.valid, bool), **values)
+
+    def _plant(self, plant: Plant) -> Plant:
+        cast = jax.tree.map(lambda value: jnp.asarray(value, self._dtype), plant)
+        for given, wanted in zip(jax.tree.leaves(cast), jax.tree.leaves(self._plant_shapes())):
+            if given.shape != wanted.shape:
+                raise ValueError(f"plant parameter of shape {given.shape} where the solver was compiled "
+                                 f"for {wanted.shape} ({self.n_axes} axes, {self.n_actuators} actuators)")
+        return cast
+
+    def _scalar(self, value):
+        return jnp.asarray(value, self._dtype)
+
+    def reference(self, grid: PathGrid, v0, plant: Plant, margin) -> np.ndarray:
+        """The time-optimal speeds (n_points,) under the hard model (reference.py); finite:
+        a non-finite grid or plant gives rest after v0."""
+        v = np.asarray(self._reference(self._horizon(grid), self._scalar(v0), self._plant(plant),
+                                       self._scalar(margin)))
+        return v if np.all(np.isfinite(v)) else self._at_rest(grid, v0)
+
+    def solve(self, grid: PathGrid, v0, plant: Plant, margin, v_init) -> SolveResult:
+        """Adam from v_init (the previous solution rolled forward, or the reference)."""
+        v_init = np.asarray(v_init, float)
+        if v_init.shape != (self.n_points,):
+            raise ValueError(f"v_init has shape {v_init.shape}, the solver was compiled for ({self.n_points},)")
+        v, best_cost, costs, use, rate_use = self._solve(
+            self._horizon(grid), self._scalar(v0), self._plant(plant), self._scalar(margin),
+            jnp.asarray(v_init, self._dtype), jax.tree.map(self._scalar, self.settings.knobs()))
+        v, costs = np.asarray(v, float), np.asarray(costs, float)
+        best_cost, use, rate_use = float(best_cost), float(use), float(rate_use)
+        finite = bool(np.all(np.isfinite(v)) and np.isfinite(best_cost) and np.isfinite(use)
+                      and np.isfinite(rate_use))
+        if not np.all(np.isfinite(v)):
+            v = self._at_rest(grid, v0)
+        converged = finite and self._converged(costs)
+        tolerance = 1.0 + self.settings.violation_tolerance
+        within = finite and use <= tolerance and rate_use <= tolerance
+        travel = float(path_time(jnp.asarray(grid.ds), jnp.asarray(v), jnp.asarray(grid.valid, bool)))
+        return SolveResult(v=v, cost=best_cost, costs=costs, ok=finite and converged and within, finite=finite,
+                           converged=converged, within_limits=within, current_use=use, didt_use=rate_use,
+                           time_s=travel)
+
+    def _converged(self, costs) -> bool:
+        tail = costs[-max(2, len(costs) // 10):]
+        if not np.all(np.isfinite(tail)):
+            return False
+        return bool((tail.max() - tail.min()) <= self.settings.convergence_tolerance * abs(tail[-1]))
+
+    def _at_rest(self, grid: PathGrid, v0) -> np.ndarray:
+        v = np.zeros(self.n_points)
+        if np.isfinite(v0) and bool(np.asarray(grid.valid)[0]):
+            v[0] = float(v0)
+        return v

@@ -1,0 +1,234 @@
+"""The optimizing planner's solver and its time-optimal reference, on grids built by hand."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from machine_models.config import load_machine
+from machine_models.envelope import acceleration_interval
+from machine_models.inverse_model import plant_from_machine, required_currents
+from machine_models.motor import dq_current_bounds
+from motion_planner.optimizer import sample_grids, solver as solver_module
+from motion_planner.optimizer.reference import path_time
+from motion_planner.optimizer.settings import SolverSettings
+from motion_planner.optimizer.solver import Solver
+
+MARGIN = 0.8
+N_POINTS = 400
+DS = 0.0005
+
+
+@pytest.fixture(scope="module")
+def printer():
+    machine = load_machine("corexy_printer")
+    return machine, plant_from_machine(machine)
+
+
+@pytest.fixture(scope="module")
+def solver():
+    return Solver(SolverSettings(), N_POINTS, 4)
+
+
+def straight_grid(length=0.1, speed_limit=1.0, current_scale=1.0):
+    return sample_grids.grid_from_pieces([sample_grids.Line([0, 0], [length, 0])], DS, N_POINTS, 4,
+                                         speed_limit, current_scale)
+
+
+def rounded_square_grid(radius=0.002, speed_limit=0.5):
+    corners = np.array([[0, 0], [0.04, 0], [0.04, 0.04], [0.0, 0.04], [0.0, 0.08]])
+    return sample_grids.grid_from_pieces(sample_grids.rounded_polyline(corners, radius), DS, N_POINTS, 4, speed_limit)
+
+
+def analytic_straight_profile(plant, length, speed_limit, s):
+    """Time-optimal speed on a rest-to-rest x move at positions s: the acceleration envelope
+    integrated finely by scipy in x = v^2 (forward from rest, backward from the end), capped."""
+    direction = np.array([1.0, 0, 0, 0])
+
+    def envelope(x, side):
+        lo, hi = acceleration_interval(plant, direction, np.sqrt(max(x, 0.0)), MARGIN)
+        return 2.0 * float(hi if side == "hi" else lo)
+
+    def curve(side, start, end):
+        solution = solve_ivp(lambda _, x: [envelope(x[0], side)], (start, end), [0.0], dense_output=True,
+                             max_step=length / 2000, rtol=1e-8, atol=1e-12)
+        return np.maximum(solution.sol(s)[0], 0.0)
+
+    return np.sqrt(np.minimum.reduce([curve("hi", 0.0, length), curve("lo", length, 0.0),
+                                      np.full_like(s, speed_limit ** 2)]))
+
+
+def hard_current_use(plant, grid, v, margin):
+    """Peak required / (margin x scale x hard dq bound) over both ends of every step, computed
+    here from the grid and the speeds alone."""
+    valid = np.asarray(grid.valid)
+    count = int(valid.sum())
+    ds, t, k = grid.ds[:count - 1], grid.tangent[:count], grid.curvature[:count]
+    v = np.asarray(v[:count], float)
+    accel = (v[1:] ** 2 - v[:-1] ** 2) / (2 * ds)
+    worst = 0.0
+    for rows, speeds in ((slice(0, count - 1), v[:-1]), (slice(1, count), v[1:])):
+        velocity = t[rows] * speeds[:, None]
+        acceleration = t[rows] * accel[:, None] + k[rows] * speeds[:, None] ** 2
+        required = np.asarray(required_currents(plant, velocity, acceleration))
+        rotor = velocity @ np.asarray(plant.kinematics.matrix).T
+        lower, upper = (np.asarray(b) for b in dq_current_bounds(
+            plant.motors, rotor, margin=(margin * grid.current_scale[rows])[:, None]))
+        worst = max(worst, float(np.max(np.maximum(required / upper, required / lower))))
+    return worst
+
+
+def test_reference_matches_the_analytic_straight_move(printer, solver):
+    _, plant = printer
+    grid = straight_grid()
+    s = np.concatenate([[0.0], np.cumsum(grid.ds[:grid.count - 1])])
+    analytic = analytic_straight_profile(plant, 0.1, 1.0, s)
+    v = solver.reference(grid, 0.0, plant, MARGIN)
+    analytic_time = float(path_time(jnp.asarray(grid.ds[:grid.count]), jnp.asarray(analytic), jnp.ones(grid.count, bool)))
+    reference_time = float(path_time(jnp.asarray(grid.ds), jnp.asarray(v), jnp.asarray(grid.valid)))
+    assert analytic_time <= reference_time <= 1.02 * analytic_time
+    assert np.all(v[:grid.count] <= analytic * 1.01 + 1e-3)
+    assert hard_current_use(plant, grid, v, MARGIN) <= 1.0 + 1e-3
+
+
+def test_solver_reaches_95_percent_of_the_analytic_straight_move(printer, solver):
+    _, plant = printer
+    grid = straight_grid()
+    s = np.concatenate([[0.0], np.cumsum(grid.ds[:grid.count - 1])])
+    analytic = analytic_straight_profile(plant, 0.1, 1.0, s)
+    result = solver.solve(grid, 0.0, plant, MARGIN, solver.reference(grid, 0.0, plant, MARGIN))
+    analytic_time = float(path_time(jnp.asarray(grid.ds[:grid.count]), jnp.asarray(analytic), jnp.ones(grid.count, bool)))
+    assert result.ok
+    assert analytic_time / result.time_s >= 0.95
+    inner = slice(2, grid.count - 2)
+    assert np.all(result.v[inner] >= 0.95 * analytic[inner] - 2e-3)
+    assert hard_current_use(plant, grid, result.v, MARGIN) <= 1.02
+
+
+def test_reference_on_an_arc_respects_the_centripetal_limit(printer, solver):
+    _, plant = printer
+    radius = 0.001
+    arc = sample_grids.Arc([0.0, 0.0], radius, 0.0, 3 * np.pi)
+    grid = sample_grids.grid_from_pieces([arc], DS / 4, N_POINTS, 4, 1.0)
+    v = solver.reference(grid, 0.0, plant, MARGIN)
+    middle = grid.count // 2
+    # Constant speed on the arc: the current for v^2 / r alone must fit, and 5% more speed must not.
+    tangent, curvature = grid.tangent[middle], grid.curvature[middle]
+    lo, hi = acceleration_interval(plant, tangent, v[middle], MARGIN, curvature)
+    assert float(lo) <= 0.0 <= float(hi) and v[middle] < 0.9
+    lo, hi = acceleration_interval(plant, tangent, 1.05 * v[middle], MARGIN, curvature)
+    assert float(lo) > 0.0 or float(hi) < 0.0 or float(lo) > float(hi)
+    assert hard_current_use(plant, grid, v, MARGIN) <= 1.0 + 1e-3
+
+
+def test_solver_keeps_feed_limits_start_speed_and_final_rest(printer, solver):
+    _, plant = printer
+    grid = rounded_square_grid()
+    v0 = 0.05
+    result = solver.solve(grid, v0, plant, MARGIN, solver.reference(grid, v0, plant, MARGIN))
+    assert result.finite and result.within_limits
+    assert result.v[0] == pytest.approx(v0)
+    assert result.v[grid.count - 1] == 0.0 and np.all(result.v[grid.count:] == 0.0)
+    assert np.all(result.v <= grid.speed_limit + 1e-6)
+    # the corners slow it down and it recovers between them
+    corner = np.argmax(np.linalg.norm(grid.curvature, axis=1))
+    assert result.v[corner] < 0.8 * result.v[corner + 40]
+
+
+def test_solver_stays_near_the_reference_and_within_the_margin(printer, solver):
+    _, plant = printer
+    grid = rounded_square_grid()
+    reference = solver.reference(grid, 0.0, plant, MARGIN)
+    result = solver.solve(grid, 0.0, plant, MARGIN, reference)
+    reference_time = float(path_time(jnp.asarray(grid.ds), jnp.asarray(reference), jnp.asarray(grid.valid)))
+    assert result.ok
+    assert result.time_s <= 1.03 * reference_time
+    assert hard_current_use(plant, grid, result.v, MARGIN) <= 1.02
+
+
+def test_effort_scale_half_keeps_currents_within_half_the_limit(printer, solver):
+    _, plant = printer
+    grid = straight_grid(current_scale=0.5)
+    result = solver.solve(grid, 0.0, plant, MARGIN, solver.reference(grid, 0.0, plant, MARGIN))
+    assert result.within_limits
+    full = straight_grid()
+    assert hard_current_use(plant, full, result.v, MARGIN) <= 0.5 * 1.02
+    faster = solver.solve(full, 0.0, plant, MARGIN, solver.reference(full, 0.0, plant, MARGIN))
+    assert faster.time_s < result.time_s
+
+
+def test_solver_is_deterministic(printer, solver):
+    _, plant = printer
+    grid = rounded_square_grid()
+    reference = solver.reference(grid, 0.0, plant, MARGIN)
+    first, second = (solver.solve(grid, 0.0, plant, MARGIN, reference) for _ in range(2))
+    np.testing.assert_array_equal(first.v, second.v)
+    np.testing.assert_array_equal(first.costs, second.costs)
+
+
+def test_model_swap_changes_the_result_without_a_recompile(printer, solver):
+    machine, plant = printer
+    grid = rounded_square_grid()
+    traces = solver.trace_count
+    nominal = solver.solve(grid, 0.0, plant, MARGIN, solver.reference(grid, 0.0, plant, MARGIN))
+    weak_motors = plant.motors._replace(kt_nm_per_a=0.7 * plant.motors.kt_nm_per_a)
+    weak = plant._replace(motors=weak_motors)
+    swapped = solver.solve(grid, 0.0, weak, 0.7, solver.reference(grid, 0.0, weak, 0.7))
+    assert solver.trace_count == traces
+    assert swapped.time_s > 1.05 * nominal.time_s
+    assert swapped.within_limits
+
+
+@pytest.mark.parametrize("where", ["grid", "plant"])
+def test_injected_nan_is_reported_and_speeds_stay_finite(printer, solver, where):
+    _, plant = printer
+    grid = rounded_square_grid()
+    reference = solver.reference(grid, 0.0, plant, MARGIN)
+    if where == "grid":
+        curvature = grid.curvature.copy()
+        curvature[50, 0] = np.nan
+        grid = grid._replace(curvature=curvature)
+    else:
+        plant = plant._replace(axes=plant.axes._replace(moving_mass_kg=plant.axes.moving_mass_kg.at[0].set(jnp.nan)))
+    result = solver.solve(grid, 0.0, plant, MARGIN, reference)
+    assert not result.ok and not result.finite
+    assert np.all(np.isfinite(result.v))
+    assert np.all(np.isfinite(solver.reference(grid, 0.0, plant, MARGIN)))
+
+
+def test_cost_gradient_matches_finite_differences(printer):
+    _, plant = printer
+    grid = rounded_square_grid()
+    with jax.enable_x64(True):
+        wide = jax.tree.map(lambda a: jnp.asarray(np.asarray(a), jnp.float64), plant)
+        horizon = solver_module.Horizon(*(jnp.asarray(np.asarray(getattr(grid, name)))
+                                          for name in solver_module.Horizon._fields))
+        knobs = solver_module.SolverKnobs(*(jnp.float64(x) for x in SolverSettings().knobs()))
+        theta = jnp.asarray(np.random.default_rng(3).normal(0.0, 1.0, N_POINTS))
+
+        def loss(t):
+            return solver_module.cost(t, horizon, 0.0, wide, MARGIN, knobs, 0.2)
+
+        gradient = np.asarray(jax.grad(loss)(theta))
+        for index in (1, 40, 77, grid.count // 2, grid.count - 3):
+            step = jnp.zeros(N_POINTS).at[index].set(1e-6)
+            numeric = (float(loss(theta + step)) - float(loss(theta - step))) / 2e-6
+            assert gradient[index] == pytest.approx(numeric, rel=1e-4, abs=1e-8)
+        assert np.all(gradient[grid.count:] == 0.0) and gradient[0] == 0.0
+
+
+def test_wrong_shapes_and_settings_are_refused_by_name(printer, solver):
+    _, plant = printer
+    with pytest.raises(ValueError, match="grid.ds"):
+        solver.solve(straight_grid()._replace(ds=np.zeros(5)), 0.0, plant, MARGIN, np.zeros(N_POINTS))
+    with pytest.raises(ValueError, match="v_init"):
+        solver.solve(straight_grid(), 0.0, plant, MARGIN, np.zeros(5))
+    with pytest.raises(ValueError, match="solver.learning_rate"):
+        SolverSettings(learning_rate=-1.0)
+    with pytest.raises(ValueError, match="solver.saturation"):
+        SolverSettings(saturation="relu")
+    with pytest.raises(ValueError, match="solver.iterations"):
+        SolverSettings(iterations=0)
+    with pytest.raises(ValueError, match="solver.bogus"):
+        SolverSettings.from_parameters({"solver.bogus": 1})
+    assert SolverSettings.from_parameters({"solver.iterations": 7}).iterations == 7
