@@ -44,14 +44,17 @@ def analytic_straight_profile(plant, length, speed_limit, s):
     """Time-optimal speed on a rest-to-rest x move at positions s: the acceleration envelope
     integrated finely by scipy in x = v^2 (forward from rest, backward from the end), capped."""
     direction = np.array([1.0, 0, 0, 0])
+    # The envelope tabulated once on a fine speed grid (the model evaluated per ODE step is slow).
+    speeds = np.linspace(0.0, speed_limit, 20001)
+    table = {side: np.asarray(bound) for side, bound in zip(("lo", "hi"),
+                                                             acceleration_interval(plant, direction, speeds, MARGIN))}
 
     def envelope(x, side):
-        lo, hi = acceleration_interval(plant, direction, np.sqrt(max(x, 0.0)), MARGIN)
-        return 2.0 * float(hi if side == "hi" else lo)
+        return 2.0 * np.interp(np.sqrt(max(x, 0.0)), speeds, table[side])
 
     def curve(side, start, end):
         solution = solve_ivp(lambda _, x: [envelope(x[0], side)], (start, end), [0.0], dense_output=True,
-                             max_step=length / 2000, rtol=1e-8, atol=1e-12)
+                             max_step=length / 4000, rtol=1e-8, atol=1e-12)
         return np.maximum(solution.sol(s)[0], 0.0)
 
     return np.sqrt(np.minimum.reduce([curve("hi", 0.0, length), curve("lo", length, 0.0),

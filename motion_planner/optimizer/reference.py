@@ -11,15 +11,16 @@ start at x[i] with point i's geometry, the end at x[i+1] with point i + 1's): th
 sampled all along the step, not only where it begins.
 
 1. Maximum velocity curve: per point the largest x <= speed_limit^2 whose interval is not
-   empty (bisection, all points at once).
-2. Backward pass: the largest x[i] from which the next point's controllable x[i+1] can be
-   reached by braking; ends at rest at the last valid point.
+   empty and lets the step end short of rest (bisection, all points at once).
+2. Backward pass: the largest x[i] from which the next point's controllable set [0, K[i+1]]
+   can be reached by braking (a few arrival speeds tried); ends at rest at the last valid point.
 3. Forward pass from x[0] = v0^2: the hardest feasible acceleration that stays controllable.
 
-The intervals depend on x nonlinearly (back-EMF, friction, the dq voltage circle), so each pass
-re-evaluates the interval once at the step's other end and takes the tighter value; while the
-binding bound tightens with speed (braking harder at speed, driving weaker at speed, as the dq
-bounds do) that one correction is enough for the step to be feasible at both ends.
+The intervals depend on x nonlinearly (back-EMF, friction, the dq voltage circle, centripetal
+demand), so the backward pass checks braking at the step's start and bisects where it fails,
+and the forward pass re-evaluates the interval once at the step's end and takes the tighter
+value where that keeps the start feasible (exact while driving gets weaker with speed, as the
+dq bounds make it).
 """
 from __future__ import annotations
 
@@ -32,6 +33,9 @@ from machine_models.envelope import acceleration_interval
 # of an interval so that ds * bound stays finite (0 * inf would be NaN on padding rows).
 UNBOUNDED_ACCEL = 1e6
 MVC_BISECTIONS = 24
+STEP_BISECTIONS = 16
+FORCED_BRAKING_KEEPS = 0.25   # of x a step's forced braking must leave
+ARRIVAL_FRACTIONS = jnp.array([1.0, 0.8, 0.6, 0.4, 0.2, 0.0])   # of the next point's controllable x
 
 
 def point_interval(plant, tangent, curvature, bound_scale, speed_squared):
@@ -50,14 +54,17 @@ def speed_caps(speed_limit, valid):
     return jnp.where(index == last, 0.0, cap)
 
 
-def maximum_velocity_curve(plant, tangent, curvature, bound_scale, cap):
-    """Largest x in [0, cap] per point where the acceleration interval is not empty.
+def maximum_velocity_curve(plant, tangent, curvature, bound_scale, cap, ds):
+    """Largest x in [0, cap] per point where the acceleration interval is not empty and does
+    not force braking to (near) rest within the step: on a tight blend the centripetal demand
+    can leave only strong braking, and a step forced to end at rest inside the path would stop
+    the machine there (x + 2 ds hi >= FORCED_BRAKING_KEEPS x).
 
-    Emptiness grows with speed (centripetal demand, back-EMF), so bisection finds the edge; a
-    point where even rest is infeasible (gravity beyond the motor) gets 0."""
+    Both fail from some speed upwards (centripetal demand, back-EMF), so bisection finds the
+    edge; a point where even rest is infeasible (gravity beyond the motor) gets 0."""
     def feasible(x):
         lo, hi = point_interval(plant, tangent, curvature, bound_scale, x)
-        return lo <= hi
+        return (lo <= hi) & (x + 2.0 * ds * hi >= FORCED_BRAKING_KEEPS * x)
 
     def bisect(_, bracket):
         low, high = bracket
@@ -69,37 +76,68 @@ def maximum_velocity_curve(plant, tangent, curvature, bound_scale, cap):
     return jnp.where(feasible(cap), cap, low)
 
 
-def time_optimal_speeds(plant, ds, tangent, curvature, speed_limit, current_scale, valid, v0, margin):
-    """Path speeds (n_points,) m/s: the fastest profile the hard model allows, from v0 at point 0
-    to rest at the last valid point, 0 on padding. Pure JAX, fixed shapes: jit it once."""
-    bound_scale = margin * current_scale
-    cap = speed_caps(speed_limit, valid)
-    mvc = maximum_velocity_curve(plant, tangent, curvature, bound_scale, cap)
+def controllable_speeds(plant, ds, tangent, curvature, bound_scale, mvc):
+    """Largest x (n_points,) per point from which rest at the last valid point stays reachable."""
     step_length = ds[:-1]
     here = (tangent[:-1], curvature[:-1], bound_scale[:-1])
     there = (tangent[1:], curvature[1:], bound_scale[1:])
 
     def backward(reachable_next, step):
         length, mvc_here, geometry_here, geometry_there = step
-        brake_there, _ = point_interval(plant, *geometry_there, reachable_next)
-        first = jnp.clip(reachable_next - 2.0 * length * brake_there, 0.0, mvc_here)
-        brake_here, _ = point_interval(plant, *geometry_here, first)
-        brake = jnp.maximum(brake_there, brake_here)
-        reachable = jnp.clip(reachable_next - 2.0 * length * brake, 0.0, mvc_here)
+        # Arriving below the next point's top can pay where its interval forces acceleration
+        # there (lo > 0 at speed on a tight blend): try a few arrival speeds, keep the best.
+        arrivals = reachable_next * ARRIVAL_FRACTIONS
+        brakes_there, pushes_there = point_interval(plant, *(g[None] for g in geometry_there), arrivals)
+        departures = jnp.where(brakes_there <= pushes_there, arrivals - 2.0 * length * brakes_there, -1.0)
+        best = jnp.argmax(jnp.minimum(departures, mvc_here))
+        arrival, brake_there = arrivals[best], brakes_there[best]
+        first = jnp.clip(arrival - 2.0 * length * brake_there, 0.0, mvc_here)
+
+        def brakes_in_time(x):
+            lo, _ = point_interval(plant, *geometry_here, x)
+            return lo * 2.0 * length <= arrival - x
+
+        def bisect(_, bracket):
+            low, high = bracket
+            middle = 0.5 * (low + high)
+            ok = brakes_in_time(middle)
+            return jnp.where(ok, middle, low), jnp.where(ok, high, middle)
+
+        # Usually braking from `first` works here too; where it does not (braking weaker at
+        # speed, or a blend whose interval turns positive at speed) bisect for the edge.
+        reachable = jax.lax.cond(
+            brakes_in_time(first), lambda: first,
+            lambda: jax.lax.fori_loop(0, STEP_BISECTIONS, bisect, (jnp.zeros_like(first), first))[0])
         reachable = jnp.where(length > 0, reachable, jnp.minimum(reachable_next, mvc_here))
         return reachable, reachable
 
     _, controllable_head = jax.lax.scan(backward, mvc[-1], (step_length, mvc[:-1], here, there),
                                         reverse=True)
-    controllable = jnp.concatenate([controllable_head, mvc[-1:]])
+    return jnp.concatenate([controllable_head, mvc[-1:]])
+
+
+def time_optimal_speeds(plant, ds, tangent, curvature, speed_limit, current_scale, valid, v0, margin):
+    """Path speeds (n_points,) m/s: the fastest profile the hard model allows, from v0 at point 0
+    to rest at the last valid point, 0 on padding. Pure JAX, fixed shapes: jit it once."""
+    bound_scale = margin * current_scale
+    cap = speed_caps(speed_limit, valid)
+    mvc = maximum_velocity_curve(plant, tangent, curvature, bound_scale, cap, ds)
+    controllable = controllable_speeds(plant, ds, tangent, curvature, bound_scale, mvc)
+    step_length = ds[:-1]
+    here = (tangent[:-1], curvature[:-1], bound_scale[:-1])
+    there = (tangent[1:], curvature[1:], bound_scale[1:])
 
     def forward(x, step):
         length, reachable_next, geometry_here, geometry_there = step
-        _, push_here = point_interval(plant, *geometry_here, x)
+        brake_here, push_here = point_interval(plant, *geometry_here, x)
         safe_length = jnp.where(length > 0, length, 1.0)
         accel = jnp.minimum(push_here, (reachable_next - x) / (2.0 * safe_length))
         _, push_there = point_interval(plant, *geometry_there, jnp.maximum(x + 2.0 * length * accel, 0.0))
-        accel = jnp.minimum(accel, push_there)
+        # The end's limit only where it keeps the start feasible and the step short of rest:
+        # on a coarse blend it can ask for more braking than the step has speed.
+        corrected = jnp.minimum(accel, push_there)
+        keep = (corrected >= brake_here) & (x + 2.0 * length * corrected > 0.0)
+        accel = jnp.where(keep, corrected, accel)
         x_next = jnp.clip(x + 2.0 * length * accel, 0.0, reachable_next)
         x_next = jnp.where(length > 0, x_next, jnp.minimum(x, reachable_next))
         return x_next, x_next

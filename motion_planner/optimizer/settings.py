@@ -27,7 +27,7 @@ class SolverKnobs(NamedTuple):
 @dataclasses.dataclass(frozen=True)
 class SolverSettings:
     iterations: int = 60             # Adam steps per solve, all inside one jax.lax.scan
-    learning_rate: float = 0.05      # Adam step in the logit of v / speed_limit
+    learning_rate: float = 0.01      # Adam step in the logit of v / speed_limit
     dt_min_s: float = 1e-5           # soft band for a step's duration (seed 5.6.1.1)
     dt_max_s: float = 2.0
     current_weight: float = 1000.0   # cost of a mean current violation of one current limit, per unit time cost
