@@ -27,7 +27,7 @@ setup(
         "model_fitting", "model_fitting.*",
         "recording", "recording.*",
     ]),
-    package_data={"motion_planner": ["data/*.gcode"]},
+    package_data={"motion_planner": ["data/*.gcode", "data/*.ngc"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
