@@ -12,7 +12,8 @@ callback); eight nodes of one graph share a two-core machine with a real-time si
 Every node watches its parent: when the process that started it (`motion-control run`, a launch
 file, a shell) dies, its parent pid changes and the node shuts down as on SIGTERM, so no node
 drives the machine unsupervised; one still busy (compiling, closing) is ended ORPHAN_GRACE_S later
-by a kernel timer. The watch is a thread that calls getppid() 20 times a second: nothing measurable.
+by a kernel timer. The watch is a thread that calls getppid() 10 times a second: about 0.04% of a core
+(benchmarks/bench_parent_watch.py).
 """
 from __future__ import annotations
 
@@ -37,7 +38,7 @@ from motion_control.jax_cache import enable_compilation_cache
 from motion_control.ros.parameters import ParameterError
 
 POLL_S = 0.1
-PARENT_POLL_S = 0.05
+PARENT_POLL_S = 0.1        # a look at getppid() 10 times a second
 ORPHAN_GRACE_S = 0.3       # within the 1 s an orphan may live: its exit takes the rest under load
 
 
