@@ -4,16 +4,24 @@ compiling them again (the simulator's loops take about 14 s to compile on this m
 from __future__ import annotations
 
 import os
+import sys
 
 CACHE_DIR = os.path.join(os.path.expanduser("~"), ".cache", "motion_control", "jax")
+# Every program, however quick to compile or small: start-up is many small ones.
+SETTINGS = {"jax_compilation_cache_dir": CACHE_DIR,
+            "jax_persistent_cache_min_compile_time_secs": 0.0,
+            "jax_persistent_cache_min_entry_size_bytes": 0}
 
 
-def enable_compilation_cache(directory: str = CACHE_DIR) -> str:
-    import jax
-
-    os.makedirs(directory, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", directory)
-    # Every program, however quick to compile: start-up is many small ones.
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    return directory
+def enable_compilation_cache() -> None:
+    """Set the cache for this process: through jax.config when JAX is imported already, else
+    through the environment JAX reads when it is imported (a process that never imports JAX
+    does not pay for importing it here)."""
+    os.makedirs(CACHE_DIR, exist_ok=True)
+    if "jax" in sys.modules:
+        jax = sys.modules["jax"]
+        for name, value in SETTINGS.items():
+            jax.config.update(name, value)
+    else:
+        for name, value in SETTINGS.items():
+            os.environ[name.upper()] = str(value)
