@@ -109,7 +109,10 @@ def main(argv=None) -> int:
     if not bags:
         print("the job did not run; no summary", file=sys.stderr)
         return EXIT_INTERRUPTED if outcome.interrupted else 1
-    write_report(run_dir, bags, machine, args, outcome, started_ns)
+    try:
+        write_report(run_dir, bags, machine, args, outcome, started_ns)
+    except (ValueError, OSError) as error:   # e.g. the job failed before its first setpoint was due
+        print(f"no summary: {error}", file=sys.stderr)
     if outcome.interrupted:
         return EXIT_INTERRUPTED
     return 0 if outcome.done else 1
