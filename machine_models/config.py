@@ -43,6 +43,28 @@ class Limits:
     square_corner_velocity_m_s: float
 
 
+CODE_POLICIES = ("error", "warn")
+
+
+@dataclass(frozen=True)
+class GcodeSettings:
+    """How the G-code ingest treats this machine's dialect (machine.gcode.*, all optional).
+
+    unknown_codes: "error" refuses a G/M-code the ingest does not know (a mill's default), "warn"
+    counts and reports it and goes on (a printer's, as Klipper); code_policy overrides it per
+    code ({"M1002": "warn"}). Firmware retraction (G10/G11 on a printer) moves E by
+    retract_length_m at retract_speed_m_s, and back by the same plus unretract_extra_length_m at
+    unretract_speed_m_s; 0 length: G10/G11 are refused. tool_table: a LinuxCNC-format tool
+    table file (docs/gcode.md), "" for none."""
+    unknown_codes: str = "error"
+    code_policy: Mapping[str, str] = field(default_factory=dict)
+    retract_length_m: float = 0.0
+    retract_speed_m_s: float = 0.0
+    unretract_extra_length_m: float = 0.0
+    unretract_speed_m_s: float = 0.0
+    tool_table: str = ""
+
+
 @dataclass(frozen=True)
 class MachineConfig:
     name: str
@@ -61,6 +83,7 @@ class MachineConfig:
     true_axes: AxisParams
     source: str = ""
     parameters: Mapping[str, Any] = field(default_factory=dict, repr=False)
+    gcode: GcodeSettings = field(default_factory=GcodeSettings)
 
     @property
     def n_axes(self) -> int:
@@ -286,4 +309,45 @@ def machine_from_parameters(parameters: Mapping[str, Any], source: str = "") -> 
         true_motors=_motors(read, "true_motors", n_act), true_axes=_axes(read, "true_axes", n_axes),
         source=source,
         parameters={k: v for k, v in parameters.items() if k.startswith(PREFIX)},
+        gcode=_gcode_settings(read, source),
     )
+
+
+def _gcode_settings(read: "_Reader", source: str) -> GcodeSettings:
+    def given(key):
+        return PREFIX + "gcode." + key in read.parameters
+
+    unknown = read.string("gcode.unknown_codes", CODE_POLICIES) if given("unknown_codes") else "error"
+    policy_prefix = PREFIX + "gcode.code_policy."
+    policy = {}
+    for name in sorted(k for k in read.parameters if k.startswith(policy_prefix)):
+        code = name[len(policy_prefix):].upper()
+        if not (len(code) > 1 and code[0] in "GM" and code[1:].replace(".", "", 1).isdigit()):
+            raise ConfigError(f"{name}: not a G- or M-code name like M1002 or G29.2")
+        policy[code] = read.string(name[len(PREFIX):], CODE_POLICIES)
+
+    def length(key):
+        return read.number("gcode." + key, minimum=0.0) if given(key) else 0.0
+
+    settings = GcodeSettings(
+        unknown_codes=unknown, code_policy=policy,
+        retract_length_m=length("retract_length_m"), retract_speed_m_s=length("retract_speed_m_s"),
+        unretract_extra_length_m=length("unretract_extra_length_m"),
+        unretract_speed_m_s=length("unretract_speed_m_s"),
+        tool_table=_tool_table_path(read, source))
+    if settings.retract_length_m > 0 and not (settings.retract_speed_m_s > 0 and settings.unretract_speed_m_s > 0):
+        raise ConfigError(f"{PREFIX}gcode.retract_speed_m_s: with retract_length_m > 0, retract_speed_m_s "
+                          "and unretract_speed_m_s must be > 0")
+    return settings
+
+
+def _tool_table_path(read: "_Reader", source: str) -> str:
+    """machine.gcode.tool_table, relative to the machine file's folder; must exist."""
+    if PREFIX + "gcode.tool_table" not in read.parameters or read.parameters[PREFIX + "gcode.tool_table"] == "":
+        return ""
+    path = read.string("gcode.tool_table")
+    if not os.path.isabs(path) and source and os.path.isfile(source):
+        path = os.path.join(os.path.dirname(os.path.abspath(source)), path)
+    if not os.path.isfile(path):
+        raise ConfigError(f"{PREFIX}gcode.tool_table: no such file {path!r}")
+    return path

@@ -31,8 +31,9 @@ def test_json_output_is_one_object(tmp_path, capsys):
     assert report["ok"] is False and report["error_count"] == 1
     assert report["errors"][0] == {"file": path, "line": 2, "column": 4, "word": "X250",
                                    "message": report["errors"][0]["message"]}
-    assert report["bounds_m"] == [[0.0, 0.0, 0.0], [0.01, 0.0, 0.0]]
-    assert report["end_position_m"] == [0.01, 0.0, 0.0] and report["move_count"] == 1
+    # the refused move still advances the program (no cascade), so the bounds show where it goes
+    assert report["bounds_m"] == [[0.0, 0.0, 0.0], [0.25, 0.0, 0.0]]
+    assert report["end_position_m"] == [0.25, 0.0, 0.0] and report["move_count"] == 2
 
 
 def test_homing_option(tmp_path, capsys):

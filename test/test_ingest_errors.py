@@ -31,7 +31,6 @@ from motion_planner import ingest
     ("G81 X1 Y1 Z-1 R1\n", (1, 1, "G81"), "canned cycles"),
     ("G53 G0 X1\n", (1, 1, "G53"), "machine coordinates"),
     ("G93\n", (1, 1, "G93"), "inverse-time"),
-    ("M600\n", (1, 1, "M600"), "filament change"),
     ("M98 P100\n", (1, 1, "M98"), "subprogram"),
     ("G1 A10 F100\n", (1, 4, "A10"), "axis A is unsupported"),
     ("X1\n", (1, 1, "X1"), "without a motion mode"),
@@ -95,7 +94,7 @@ def test_an_arc_bulging_out_of_the_work_volume_is_refused(tmp_path):
 
 
 def test_all_errors_are_reported_not_only_the_first(tmp_path):
-    result = check(tmp_path, "G1 X1\nG12\nG1 X1 X2 F1\nG1 F100\nG2 X1\nM600\n")
+    result = check(tmp_path, "G1 X1\nG12\nG1 X1 X2 F1\nG1 F100\nG2 X1\nM125\n")
     assert [e.line for e in result.errors] == [1, 2, 3, 5, 6]
     assert result.error_count == 5 and not result.ok
 

@@ -11,7 +11,7 @@ from motion_planner.ingest.words import Tokenizer
 
 def tokenize(text):
     log = ErrorLog("t.gcode")
-    words = Tokenizer(log, m_owns_rest).words(text, 7)
+    words = Tokenizer(log, m_owns_rest("reprap")).words(text, 7)
     return words, log.errors
 
 

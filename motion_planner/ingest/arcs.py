@@ -102,6 +102,12 @@ class Arc:
         delta += 2 * math.pi * (self.turns - 1)
         return -delta if self.clockwise else delta
 
+    def length(self) -> float:
+        """Path length in xyz (m): the spiral's mean radius over the sweep, with the helix rise."""
+        _, _, normal = self.axes
+        mean_radius = sum(self.radii()) / 2
+        return math.hypot(abs(self.sweep()) * mean_radius, self.end[normal] - self.start[normal])
+
     def segment_count(self, chordal_tolerance: float) -> int:
         """Fewest chords whose sagitta r (1 - cos(step / 2)) = 2 r sin^2(step / 4) stays within the
         tolerance (this form keeps its precision when the tolerance is tiny against r)."""

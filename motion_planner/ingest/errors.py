@@ -47,11 +47,18 @@ class ErrorLog:
         self.cap = cap
         self.errors: list[GcodeError] = []
         self.total = 0
+        self.context = ""   # where a line runs from, when an RS274NGC program calls or loops
 
     def add(self, line: int, column: int, word: str, message: str) -> None:
         self.total += 1
         if len(self.errors) < self.cap:
-            self.errors.append(GcodeError(self.file, line, max(1, column), word, message))
+            self.errors.append(GcodeError(self.file, line, max(1, column), word, message + self.context))
+
+    def put_first(self, error: GcodeError) -> None:
+        """An error that explains the others, in front of them."""
+        self.total += 1
+        self.errors.insert(0, error)
+        del self.errors[self.cap:]
 
     def raise_if_any(self) -> None:
         if self.total:

@@ -1,39 +1,49 @@
 """G-code interpreter: the modal state machine turning words into straight moves (m, m/s).
 
 Supported: G0 (rapid: feed inf), G1, G2/G3 (I/J/K centre or R radius, R < 0 the long arc, full
-circles, P turns, helices; linearised by arcs.py), G4 dwell, G17/G18/G19, G20/G21, G90/G91,
-G90.1/G91.1, G92 (with E), G92.1/G92.2, M82/M83, F (modal, program units per minute), E (the
-4th column, metres of filament), N line numbers and `*` checksums (words.py), modal motion (a
-line of axis words continues the last G0-G3).
+circles, with no axis words too, P turns, helices; linearised by arcs.py), G4 dwell, G17/G18/G19,
+G20/G21, G90/G91, G90.1/G91.1, G93/G94, G92 (with E), G92.1/G92.2, G54-G59.3 with G10 L2/L20
+and G53 (offsets.py), G28/G30 with G28.1/G30.1 (LinuxCNC files), canned cycles G73 G81 G82 G83
+G85 G89 with G98/G99 and L repeats (cycles.py), M70-M73 (LinuxCNC files), firmware retraction
+G10/G11 (RepRap files, lengths and speeds from the machine), M82/M83, F (modal, program units
+per minute), E (the 4th column, metres of filament), N line numbers and `*` checksums (words.py),
+modal motion (a line of axis words continues the last motion mode). docs/gcode.md has the table.
 
 Policy:
-- Coordinates: machine = offset + unit * program value. G92 changes the offset only, so moves
-  stay contiguous in machine coordinates; a G92 E0 resets the E count, not the extruder.
-  E is relative under M83 or G91 (as Klipper), absolute otherwise.
+- Coordinates: machine = WCS origin + G92 offset + unit * program value. They change offsets
+  only, so moves stay contiguous in machine coordinates; a G92 E0 resets the E count, not the
+  extruder. E is relative under M83 or G91 (as Klipper), absolute otherwise.
 - Ignored (accepted, counted, no effect): M201/M203/M204/M205, because the machine's limits
   come from its configuration and models; G61/G61.1/G64 (the planner's junction deviation
-  blends corners); G43 Hn/G49 (no tool table, so tool length 0); G98/G99.
+  blends corners); G43 Hn/G49 (tool length 0).
 - Skipped (counted): M-codes that do not move (temperatures, fans, M3/M5 spindle, M6, M73
-  progress, ...), S and T words, G96/G97, and G29 under homing="start". Accepted as the only
-  state there is: G17-G19, G40, G54, G80, G94.
-- Stops: M0/M1 (pause) and M400 come to rest; G4 comes to rest and waits (P in ms and S in s
-  for the RepRap flavour, P in s for LinuxCNC). Each is a stop row (see moves.py).
+  progress, ...), S and T words, G96/G97, and G29 under homing="start".
+- Unknown codes: the machine's policy (machine.gcode.unknown_codes, per-code overrides):
+  "error" refuses them; "warn" skips the line holding one, counts it and keeps its first place.
+- Stops: M400 comes to rest; G4 comes to rest and waits (P in ms and S in s for the RepRap
+  flavour, P in s for LinuxCNC). M0/M1/M600/M601 are pause points: a stop row, listed in
+  `pauses` (line, code) for the job status. Each is a stop row (see moves.py).
 - M2/M30 end the program; a second `%` line does too. Nothing after them is read.
-- Homing: G28/G29 are refused by default, since the home position is not known here. With
-  homing="start", G28 is a rapid to the machine's start position on the named axes (all of
-  x, y, z when none) followed by a stop, clearing their G92 offsets (as Klipper); G29 is skipped.
-- Refused with a located error: G41/G42, G54.1-G59.3 other than G54, G53, G10, G28/G30 (see
-  above), canned cycles, probing, G93/G95, splines; O-words, `#` parameters, `[ ]` expressions;
-  A/B/C/U/V/W axes, D and L words; M-codes that move on their own (M600, M125, M701, ...).
+- Homing in RepRap files: G28/G29 are refused by default, since the home position is not
+  known here. With homing="start", G28 is a rapid to the machine's start position on the named
+  axes (all of x, y, z when none) followed by a stop, clearing their G92 offsets (as Klipper);
+  G29 is skipped. In LinuxCNC files G28/G30 go to their stored positions (the machine's start
+  position until G28.1/G30.1 stores another), through the point the axis words give.
+- Refused with a located error: cutter compensation G41/G42, probing, G95, splines, lathe
+  codes; A/B/C/U/V/W axes; M-codes that move on their own (M125, M701, ...).
 - Any error refuses the whole job; the line holding it does nothing, parsing goes on so that
-  every error is found.
+  every error is found. A move outside the work volume is an error but the program's position
+  still advances to its end, so each real problem is reported once (no cascade).
 
 Speed: a `G0`/`G1` line in the slicer's canonical form (upper case, single spaces, X Y Z E F in
 that order) is matched by one compiled regex and applied directly (`_fast`); anything unusual
 falls back to the general path, which alone reports errors, so both agree by construction.
+RS274NGC programs with parameters and O-words run through ngc_program.py, which hands each
+evaluated line to `run_words`.
 """
 from __future__ import annotations
 
+import math
 import re
 from collections import Counter
 from typing import Iterable, Iterator
@@ -42,9 +52,11 @@ from motion_planner.ingest import codes
 from motion_planner.ingest.arcs import (CENTRE_WORDS, MAX_SEGMENTS, OFF_PLANE_WORD, PLANES, Arc,
                                         ArcError, centre_from_radius, check_radii)
 from motion_planner.ingest.buffer import INF, MoveBuffer
-from motion_planner.ingest.errors import ErrorLog
+from motion_planner.ingest.cycles import CycleError, hole_moves
+from motion_planner.ingest.errors import ErrorLog, GcodeError
 from motion_planner.ingest.machine_view import MachineView
 from motion_planner.ingest.moves import MoveBatch
+from motion_planner.ingest.offsets import Coordinates
 from motion_planner.ingest.options import IngestOptions
 from motion_planner.ingest.source import MAX_LINE, TOO_LONG, too_long_message
 from motion_planner.ingest.words import CONTROL, Tokenizer, Word
@@ -57,22 +69,21 @@ FAST = re.compile(rf"G([01])(?: X{_NUM})?+(?: Y{_NUM})?+(?: Z{_NUM})?+(?: E{_NUM
 # An M-code alone on its line with printable parameters holding no '*' (checksum) and no G.
 FAST_M = re.compile(r"M(\d{1,4}+(?:\.\d)?+)(?:[ \t][ -)+-FH-fh-~]*+)?$")
 AXES = "XYZE"
-CLAIM_AXES = ("offset", "home", "probe")   # non-modal codes whose axis words are not a move
-BAD_LETTERS = {
-    **{letter: f"axis {letter} is unsupported (x, y, z and e only)" for letter in "ABCUVW"},
-    "D": "D word (cutter compensation) is unsupported",
-    "L": "L word (G10, canned cycles) is unsupported",
-}
+CLAIM_AXES = ("offset", "home", "probe", "g10")   # non-modal codes whose axis words are not a move
+BAD_LETTERS = {letter: f"axis {letter} is unsupported (x, y, z and e only)" for letter in "ABCUVW"}
+BAD_LETTERS["D"] = "D word (cutter compensation) is unsupported"
+CYCLES = (73, 81, 82, 83, 85, 89)
 
 
 class Block:
     """One line's words, sorted: G-codes by modal group, M-codes, and the other words."""
-    __slots__ = ("g", "m", "p")
+    __slots__ = ("g", "m", "p", "warned")
 
     def __init__(self):
         self.g: dict[str, tuple[int, object, Word]] = {}
         self.m: list[tuple[int, Word]] = []
         self.p: dict[str, Word] = {}
+        self.warned = False   # holds a code the policy says to skip with a warning
 
     def group_value(self, group: str):
         entry = self.g.get(group)
@@ -90,11 +101,25 @@ class GcodeInterpreter:
         self.view, self.options, self.log = view, options, log
         self.has_e, self.lower, self.upper = view.has_e, view.lower, view.upper
         self.reprap = flavor == "reprap"
-        self.tokenizer = Tokenizer(log, codes.m_owns_rest)
+        self.policy = view.gcode
+        self.tokenizer = Tokenizer(log, codes.m_owns_rest(flavor))
         self.buffer = MoveBuffer(view.start, options.batch_size, options.current_scale, options.didt_scale)
         self.append = self.buffer.rows.append
         self.pos = list(view.start)
-        self.offset = [0.0, 0.0, 0.0, 0.0]
+        self.coordinates = Coordinates(view.start)
+        self.offset = self.coordinates.offset
+        self.inverse_time = False
+        self.line_feed: float | None = None   # G93: this line's F (inverse time, 1/min)
+        self.retract_mode = 98
+        self.cycle_words: dict[str, float] = {}   # sticky R, Z, Q, P of canned cycles, program units
+        self.retracted = False
+        self.saved_modes: tuple | None = None     # M70
+        self.autosave: tuple | None = None        # M73: the state a subroutine's return restores
+        self.pauses: list[tuple[int, str]] = []   # (line, code) of M0/M1/M600/M601
+        self.warned: Counter = Counter()
+        self.warnings: list[GcodeError] = []      # the first place of each code warned about
+        self.outside_count = 0
+        self.first_outside: GcodeError | None = None
         self.unit = codes.MM_M
         self.absolute = True
         self.e_absolute = True
@@ -188,7 +213,7 @@ class GcodeInterpreter:
     def _fast_m(self, match: re.Match) -> bool:
         """Count an M-code line that only skips or ignores; False sends it to the general path."""
         key = codes.code_key(float(match.group(1)))
-        if key in codes.M_SHARE_LINE or key in codes.UNSUPPORTED_M or (
+        if key in codes.M_SHARE_LINE or key in codes.M_PAUSE or key in codes.UNSUPPORTED_M or (
                 self.reprap and key in codes.UNSUPPORTED_M_REPRAP):
             return False
         self._count_m(key)
@@ -216,9 +241,13 @@ class GcodeInterpreter:
             return
         words = self.tokenizer.words(text, lineno)
         if words:
-            block = self._block(words, lineno)
-            if block is not None and self._check_words(block, lineno):
-                self._execute(block, lineno)
+            self.run_words(words, lineno)
+
+    def run_words(self, words: list[Word], lineno: int) -> None:
+        """One line's words (values known), through the modal machine."""
+        block = self._block(words, lineno)
+        if block is not None and not block.warned and self._check_words(block, lineno):
+            self._execute(block, lineno)
 
     def _error(self, lineno: int, word: Word, message: str) -> None:
         self.log.add(lineno, word.column, word.text, message)
@@ -250,9 +279,10 @@ class GcodeInterpreter:
             self._add_m(block, key, word, lineno)
             return
         entry = codes.G_CODES.get(key)
-        if entry is None:
-            self._error(lineno, word, codes.UNSUPPORTED_G.get(key) or f"unknown G-code {word.text}")
-        elif key in codes.HOMING_REFUSED and self.options.homing == "error":
+        reason = codes.UNSUPPORTED_G.get(key) or (self.reprap and codes.UNSUPPORTED_G_REPRAP.get(key))
+        if entry is None or reason or (key in codes.REPRAP_ONLY_G and not self.reprap):
+            self._refuse(block, word, key, reason or None, lineno)
+        elif self.reprap and key in codes.HOMING_REFUSED and self.options.homing == "error":
             self._error(lineno, word, codes.HOMING_REFUSED[key])
         elif entry[0] in block.g:
             self._error(lineno, word, f"{block.g[entry[0]][2].text} and {word.text} are in one modal group")
@@ -260,14 +290,26 @@ class GcodeInterpreter:
             block.g[entry[0]] = (key, entry[1], word)
 
     def _add_m(self, block: Block, key: int | None, word: Word, lineno: int) -> None:
-        if key is None:
-            reason = f"unknown M-code {word.text}"
-        else:
-            reason = codes.UNSUPPORTED_M.get(key) or (self.reprap and codes.UNSUPPORTED_M_REPRAP.get(key))
-        if reason:
-            self._error(lineno, word, reason)
+        reason = key is not None and (codes.UNSUPPORTED_M.get(key)
+                                      or (self.reprap and codes.UNSUPPORTED_M_REPRAP.get(key)))
+        if key is None or reason:
+            self._refuse(block, word, key, reason or None, lineno)
         else:
             block.m.append((key, word))
+
+    def _refuse(self, block: Block, word: Word, key: int | None, reason: str | None, lineno: int) -> None:
+        """A code the ingest does not run: an error, or a warning when the machine's policy (or
+        its per-code override) says so; reason None: the code is unknown."""
+        name = codes.code_name(word.letter, key) if key is not None else word.text.upper()
+        default = self.policy.unknown_codes if reason is None else "error"
+        if self.policy.code_policy.get(name, default) == "warn":
+            block.warned = True
+            if not self.warned[name]:
+                self.warnings.append(GcodeError(self.log.file, lineno, word.column, word.text,
+                                                f"{name} skipped with its line: " + (reason or "unknown code")))
+            self.warned[name] += 1
+        else:
+            self._error(lineno, word, reason or f"unknown {'G' if word.letter == 'G' else 'M'}-code {word.text}")
 
     # --- which words are used by what ------------------------------------------------------
     def _check_words(self, block: Block, lineno: int) -> bool:
@@ -300,19 +342,26 @@ class GcodeInterpreter:
             return None
         if not axis_words:
             if explicit and explicit[1] in (2, 3):
+                if any(letter in block.p for letter in CENTRE_WORDS[self.plane]) and "R" not in block.p:
+                    return explicit[1]   # a full circle: I/J/K and no end point (LinuxCNC)
                 self._error(lineno, explicit[2], f"{explicit[2].text} without axis words (its end point)")
             return None
         motion = explicit[1] if explicit else self.motion
         if motion is None:
             first = min(axis_words, key=lambda w: w.column)
             self._error(lineno, first, "axis words without a motion mode (G0, G1, G2 or G3)")
+        if non_modal == "machine" and motion not in (0, 1):
+            self._error(lineno, block.g["non_modal"][2], "G53 works with G0 or G1 only")
         return motion
 
     def _check_parameters(self, block: Block, non_modal, motion, lineno: int) -> None:
-        arc = motion in (2, 3) or block.group_value("motion") in (2, 3)
-        g64 = block.has_code(640)
-        users = {"I": arc, "J": arc, "K": arc, "R": arc, "P": arc or non_modal == "dwell" or g64,
-                 "Q": g64, "H": block.has_code(430)}
+        explicit = block.group_value("motion")
+        arc = motion in (2, 3) or explicit in (2, 3)
+        cycle = motion in CYCLES or explicit in CYCLES
+        g10, g64 = non_modal == "g10" and not self.reprap, block.has_code(640)
+        users = {"I": arc, "J": arc, "K": arc, "R": arc or cycle or g10,
+                 "P": arc or non_modal == "dwell" or g64 or g10 or cycle,
+                 "Q": g64 or cycle, "H": block.has_code(430), "L": g10 or cycle}
         for letter, used in users.items():
             if letter in block.p and not used:
                 self._error(lineno, block.p[letter], f"{letter} word with nothing on the line to use it")
@@ -320,6 +369,8 @@ class GcodeInterpreter:
             self._error(lineno, block.g["non_modal"][2], "G4 needs P (seconds)")
         if non_modal == "offset" and not block.axis_words():
             self._error(lineno, block.g["non_modal"][2], "G92 needs at least one axis word")
+        if non_modal == "machine" and not self.absolute:
+            self._error(lineno, block.g["non_modal"][2], "G53 needs G90 (absolute distance)")
 
     # --- execution, in LinuxCNC's order ----------------------------------------------------
     def _execute(self, block: Block, lineno: int) -> None:
@@ -334,19 +385,41 @@ class GcodeInterpreter:
         elif non_modal == "offset":
             self._set_offset(block)
         elif non_modal == "clear_offset":
-            self.offset = [0.0, 0.0, 0.0, 0.0]
+            self.coordinates.clear_g92()
         elif non_modal == "home":
             self._home(block, lineno)
+        elif non_modal == "store":
+            self.coordinates.stored[block.g["non_modal"][0] // 10] = list(self.pos[:3])
+        elif non_modal == "g10":
+            self._g10(block, lineno)
+        elif non_modal == "unretract":
+            self._firmware_retract(False, block.g["non_modal"][2], lineno)
         elif non_modal == "probe":
             self.skipped["G29"] += 1
+        self.offset = self.coordinates.offset
         explicit = block.g.get("motion")
         if explicit:
+            if explicit[1] != self.motion:
+                self.cycle_words = {}   # R, Z, Q, P stay only while the same cycle goes on
             self.motion = explicit[1]
-        if non_modal not in CLAIM_AXES and block.axis_words():
+        if non_modal not in CLAIM_AXES and (block.axis_words() or self._full_circle(block)):
             self._move(block, lineno)
         self._stops(block, lineno)
 
+    def _full_circle(self, block: Block) -> bool:
+        explicit = block.group_value("motion")
+        return explicit in (2, 3) and any(letter in block.p for letter in CENTRE_WORDS[self.plane])
+
     def _set_modes(self, block: Block, lineno: int) -> None:
+        mode = block.g.get("feed_mode")
+        if mode is not None:
+            self.inverse_time = mode[1]
+        self._set_feed(block, lineno)
+        for key, word in block.m:
+            if key in codes.M_E_MODE:
+                self.e_absolute = codes.M_E_MODE[key]
+            elif key in codes.M_MODAL_STATE and not self.reprap:
+                self._modal_state(key, word, lineno)
         for group, (key, value, word) in block.g.items():
             if group == "plane":
                 self.plane = value
@@ -356,25 +429,59 @@ class GcodeInterpreter:
                 self.absolute = value
             elif group == "arc_distance":
                 self.arc_centre_absolute = value
+            elif group == "coordinates":
+                self.coordinates.select(value)
+            elif group == "retract":
+                self.retract_mode = value
             elif group in codes.IGNORED_GROUPS:
                 self.ignored[codes.code_name("G", key)] += 1
             elif group in codes.SKIPPED_GROUPS:
                 self.skipped[codes.code_name("G", key)] += 1
-        feed = block.p.get("F")
-        if feed is not None:
-            if feed.value <= 0:
-                self._error(lineno, feed, f"feed {feed.text} must be > 0")
-            else:
-                self.feed = feed.value
         if self.feed is not None:
             self.feed_m_s = self.feed * self.unit / 60.0
-        for key, word in block.m:
-            if key in codes.M_E_MODE:
-                self.e_absolute = codes.M_E_MODE[key]
+
+    def _set_feed(self, block: Block, lineno: int) -> None:
+        feed = block.p.get("F")
+        self.line_feed = None
+        if feed is None:
+            return
+        if feed.value <= 0:
+            self._error(lineno, feed, f"feed {feed.text} must be > 0")
+        elif self.inverse_time:
+            self.line_feed = feed.value
+        else:
+            self.feed = feed.value
+
+    def modes(self) -> tuple:
+        """The modal state M70 saves and M72 restores (LinuxCNC's list, where it applies here)."""
+        return (self.unit, self.absolute, self.e_absolute, self.arc_centre_absolute, self.plane,
+                self.feed, self.coordinates.index, self.inverse_time, self.retract_mode)
+
+    def restore_modes(self, state: tuple) -> None:
+        (self.unit, self.absolute, self.e_absolute, self.arc_centre_absolute, self.plane,
+         self.feed, index, self.inverse_time, self.retract_mode) = state
+        self.coordinates.select(index)
+        self.offset = self.coordinates.offset
+
+    def _modal_state(self, key: int, word: Word, lineno: int) -> None:
+        if key == 700:
+            self.saved_modes = self.modes()
+        elif key == 710:
+            self.saved_modes = None
+        elif key == 720:
+            if self.saved_modes is None:
+                self._error(lineno, word, "M72 without a state saved by M70 (or after M71)")
+            else:
+                self.restore_modes(self.saved_modes)
+        else:
+            self.autosave = self.modes()   # ngc_program.py restores it when the subroutine returns
 
     def _count_words(self, block: Block) -> None:
         for key, word in block.m:
-            if key not in codes.M_PAUSE and key not in codes.M_END and key not in codes.M_E_MODE:
+            if key in codes.M_MODAL_STATE and not self.reprap:
+                continue
+            if key not in codes.M_PAUSE and key not in codes.M_STOP and key not in codes.M_END \
+                    and key not in codes.M_E_MODE:
                 self._count_m(key)
         dwell_s = self.reprap and block.group_value("non_modal") == "dwell"
         for letter in ("S", "T"):
@@ -397,20 +504,82 @@ class GcodeInterpreter:
         for axis, letter in enumerate(AXES):
             word = block.p.get(letter)
             if word is not None:
-                self.offset[axis] = self.pos[axis] - word.value * self.unit
+                self.coordinates.set_g92(axis, self.pos[axis], word.value * self.unit)
 
     def _home(self, block: Block, lineno: int) -> None:
-        axes = [axis for axis, letter in enumerate("XYZ") if letter in block.p] or [0, 1, 2]
+        word = block.g["non_modal"][2]
+        if self.reprap:
+            axes = [axis for axis, letter in enumerate("XYZ") if letter in block.p] or [0, 1, 2]
+            target = list(self.pos)
+            for axis in axes:
+                target[axis] = self.view.start[axis]
+                self.coordinates.g92[axis] = 0.0
+            self.coordinates.update()
+            self._linear(target, True, block, word, lineno)
+            self._stop(0.0, lineno)
+            return
+        stored = self.coordinates.stored[block.g["non_modal"][0] // 10]
+        axes = [axis for axis, letter in enumerate("XYZ") if letter in block.p]
+        if axes:   # through the point the axis words give, then those axes home
+            self._linear(self._target(block), True, block, word, lineno)
         target = list(self.pos)
-        for axis in axes:
-            target[axis] = self.view.start[axis]
-            self.offset[axis] = 0.0
-        self._linear(target, True, block, block.g["non_modal"][2], lineno)
-        self._stop(0.0, lineno)
+        for axis in axes or (0, 1, 2):
+            target[axis] = stored[axis]
+        self._linear(target, True, block, word, lineno)
+
+    def _g10(self, block: Block, lineno: int) -> None:
+        word = block.g["non_modal"][2]
+        if self.reprap:
+            if block.p.keys() & set("PLRSXYZ"):
+                self._error(lineno, word, "G10 with P/L/S/axis words sets tool offsets or temperatures "
+                                          "(RepRapFirmware): unsupported; G10 alone is firmware retraction")
+            else:
+                self._firmware_retract(True, word, lineno)
+            return
+        level, system = block.p.get("L"), block.p.get("P")
+        if level is None or level.value not in (2, 20):
+            self._error(lineno, level or word, "G10 sets work offsets with L2 or L20 "
+                                               "(tool table edits L1/L10/L11 are unsupported)")
+            return
+        index = self.coordinates.index if system is None or system.value == 0 else system.value - 1
+        if index != int(index) or not 0 <= index < 9:
+            self._error(lineno, system, f"G10 P{system.value:g}: the system is P0 (current) or P1..P9")
+            return
+        if "R" in block.p and block.p["R"].value != 0:
+            self._error(lineno, block.p["R"], "rotated coordinate systems (G10 R) are unsupported")
+            return
+        for axis, letter in enumerate("XYZ"):
+            if letter in block.p:
+                value = block.p[letter].value * self.unit
+                if level.value == 2:
+                    self.coordinates.set_origin(int(index), axis, value)
+                else:
+                    self.coordinates.set_origin_here(int(index), axis, self.pos[axis], value)
+
+    def _firmware_retract(self, retract: bool, word: Word, lineno: int) -> None:
+        """G10/G11 in a RepRap file: move E by the machine's retraction, once each way."""
+        settings = self.policy
+        if not self.view.has_e or settings.retract_length_m <= 0:
+            self._error(lineno, word, f"firmware retraction ({word.text}) needs an e axis and "
+                                      f"machine.gcode.retract_length_m > 0 ({self.view.name or 'no machine'})")
+            return
+        if retract == self.retracted:
+            return   # firmware ignores a second G10 (or a G11 with nothing retracted)
+        self.buffer.settle()
+        self.retracted = retract
+        length = settings.retract_length_m if retract else -(settings.retract_length_m
+                                                             + settings.unretract_extra_length_m)
+        speed = settings.retract_speed_m_s if retract else settings.unretract_speed_m_s
+        p = self.pos
+        self.pos = [p[0], p[1], p[2], p[3] - length]
+        self.append((p[0], p[1], p[2], p[3] - length, speed, 0.0, lineno, 0.0))
 
     def _stops(self, block: Block, lineno: int) -> None:
         for key, word in block.m:
             if key in codes.M_PAUSE:
+                self.pauses.append((lineno, codes.code_name("M", key)))
+                self._stop(0.0, lineno)
+            elif key in codes.M_STOP:
                 self._stop(0.0, lineno)
             elif key in codes.M_END:
                 self.ended = True
@@ -424,48 +593,146 @@ class GcodeInterpreter:
     # --- motion ----------------------------------------------------------------------------
     def _move(self, block: Block, lineno: int) -> None:
         explicit = block.g.get("motion")
-        word = explicit[2] if explicit else min(block.axis_words(), key=lambda w: w.column)
-        target = self._target(block)
+        axis_words = block.axis_words()
+        word = explicit[2] if explicit else min(axis_words, key=lambda w: w.column)
+        if self.motion in CYCLES:
+            self._cycle(block, word, lineno)
+            return
+        target = self._target(block, block.group_value("non_modal") == "machine")
         if self.motion in (0, 1):
             self._linear(target, self.motion == 0, block, word, lineno)
         else:
             self._arc(target, self.motion == 2, block, word, lineno)
 
-    def _target(self, block: Block) -> list[float]:
+    def _target(self, block: Block, machine: bool = False) -> list[float]:
         target = list(self.pos)
         for axis, letter in enumerate(AXES):
             word = block.p.get(letter)
             if word is None:
                 continue
             absolute = self.absolute and (axis < 3 or self.e_absolute)
-            base = self.offset if absolute else self.pos
+            base = (0.0, 0.0, 0.0, self.offset[3]) if machine else self.offset if absolute else self.pos
             target[axis] = base[axis] + word.value * self.unit
         return target
 
-    def _has_feed(self, word: Word, lineno: int) -> bool:
+    def _feed_for(self, word: Word, lineno: int, length: float) -> float | None:
+        """The feed of a G1/G2/G3 move of this length (m/s), None (logged) when there is none."""
+        if self.inverse_time:
+            if self.line_feed is None:
+                self._error(lineno, word, f"{word.text} in inverse time (G93) needs F on its line")
+                return None
+            return length * self.line_feed / 60.0 if length > 0 else INF
         if self.feed is None:
             self._error(lineno, word, f"{word.text} with no feed rate: set F before the first G1/G2/G3")
-        return self.feed is not None
+            return None
+        return self.feed_m_s
 
     def _linear(self, target: list[float], rapid: bool, block: Block, word: Word, lineno: int) -> None:
-        if not rapid and not self._has_feed(word, lineno):
-            return
+        if rapid:
+            feed = INF
+        else:
+            delta = [t - p for t, p in zip(target, self.pos)]
+            length = math.hypot(*delta[:3]) or abs(delta[3])
+            feed = self._feed_for(word, lineno, length)
+            if feed is None:
+                return
         axis = self.view.outside(target[0], target[1], target[2])
         if axis >= 0:
             self._outside_error(target, axis, block.p.get("XYZ"[axis], word), lineno)
-            return
         if target != self.pos:
-            feed = INF if rapid else self.feed_m_s
             self.append((target[0], target[1], target[2], target[3], feed, 0.0, lineno, float(rapid)))
             self.pos = target
 
     def _outside_error(self, point, axis: int, word: Word, lineno: int) -> None:
         low, high = self.view.lower[axis], self.view.upper[axis]
+        self.outside_count += 1
+        before = len(self.log.errors)
         self._error(lineno, word, f"outside the work volume of {self.view.name}: "
                                   f"{'xyz'[axis]} = {point[axis]:.6g} m, not in [{low:.6g}, {high:.6g}] m")
+        if self.first_outside is None and len(self.log.errors) > before:
+            self.first_outside = self.log.errors[-1]
+
+    def _cycle(self, block: Block, word: Word, lineno: int) -> None:
+        """One canned-cycle line: L holes (LinuxCNC: G91 steps the plane position each time)."""
+        if self.inverse_time:
+            self._error(lineno, word, "canned cycles cannot run in inverse time (G93)")
+            return
+        if self.feed is None:
+            self._error(lineno, word, f"{word.text} with no feed rate: set F before the first cycle")
+            return
+        sticky = self.cycle_words
+        for letter in "RQP":
+            if letter in block.p:
+                sticky[letter] = block.p[letter].value
+        a1, a2, normal = PLANES[self.plane]
+        normal_letter = "XYZ"[normal]
+        if normal_letter in block.p:
+            sticky["Z"] = block.p[normal_letter].value
+        missing = [letter for letter in ("R", "Z") if letter not in sticky]
+        if missing:
+            self._error(lineno, word, f"{word.text} needs {' and '.join(missing)} (R level and bottom "
+                                      f"{normal_letter}), on this line or an earlier one of the cycle")
+            return
+        repeats = block.p.get("L")
+        count = 1 if repeats is None else repeats.value
+        if count != int(count) or count < 0:
+            self._error(lineno, repeats, f"L{count:g}: repeats are a whole number >= 0")
+            return
+        self._holes(block, word, lineno, int(count), (a1, a2, normal), sticky)
+
+    def _holes(self, block: Block, word: Word, lineno: int, count: int, axes, sticky) -> None:
+        a1, a2, normal = axes
+        unit, start = self.unit, self.pos[normal]
+        if self.absolute:
+            r = self.offset[normal] + sticky["R"] * unit
+            bottom = self.offset[normal] + sticky["Z"] * unit
+        else:   # G91: R from where the cycle starts, the bottom from R
+            r = start + sticky["R"] * unit
+            bottom = r + sticky["Z"] * unit
+        clear = r if self.retract_mode == 99 else max(start, r)
+        if self.pos[normal] < r:   # LinuxCNC's preliminary move up to R
+            self._to(self._with(normal, r), True, block, word, lineno)
+        for _ in range(count):
+            hole = []
+            for axis in (a1, a2):
+                letter = "XYZ"[axis]
+                if letter not in block.p:
+                    hole.append(self.pos[axis])
+                elif self.absolute:
+                    hole.append(self.offset[axis] + block.p[letter].value * unit)
+                else:
+                    hole.append(self.pos[axis] + block.p[letter].value * unit)
+            try:
+                moves = hole_moves(self.motion, self.pos, tuple(hole), axes, r, bottom, clear,
+                                   sticky.get("Q", 0.0) * unit, sticky.get("P", 0.0))
+            except CycleError as error:
+                self._error(lineno, word, str(error))
+                return
+            for point, rapid, wait in moves:
+                self._to(point, rapid, block, word, lineno)
+                if wait:
+                    self._stop(wait, lineno)
+
+    def _with(self, axis: int, value: float) -> list[float]:
+        point = list(self.pos)
+        point[axis] = value
+        return point
+
+    def _to(self, point, rapid: bool, block: Block, word: Word, lineno: int) -> None:
+        """A move of a cycle: the feed is the modal one."""
+        axis = self.view.outside(point[0], point[1], point[2])
+        if axis >= 0:
+            self._outside_error(point, axis, word, lineno)
+        if list(point) != self.pos:
+            self.append((point[0], point[1], point[2], point[3], INF if rapid else self.feed_m_s,
+                         0.0, lineno, float(rapid)))
+            self.pos = list(point)
 
     def _arc(self, target: list[float], clockwise: bool, block: Block, word: Word, lineno: int) -> None:
-        if not self._has_feed(word, lineno) or not self._arc_words(block, word, lineno):
+        if not self.inverse_time and self._feed_for(word, lineno, 0.0) is None:
+            self._advance(target, lineno)
+            return
+        if not self._arc_words(block, word, lineno):
             return
         turns = self._turns(block, lineno)
         if turns is None:
@@ -481,9 +748,22 @@ class GcodeInterpreter:
                 raise ArcError(f"arc needs {count} segments at this tolerance (at most {MAX_SEGMENTS})")
         except ArcError as error:
             self._error(lineno, located, str(error))
+            self._advance(target, lineno)
             return
-        self.buffer.pending = self._arc_rows(arc, count, self.feed_m_s, word, lineno)
+        feed = self._feed_for(word, lineno, arc.length())
+        if feed is None:
+            self._advance(target, lineno)
+            return
+        self.buffer.pending = self._arc_rows(arc, count, feed, word, lineno)
         self.pos = target
+
+    def _advance(self, target: list[float], lineno: int) -> None:
+        """After a refused move: the program's position goes on where the program meant it to be,
+        so later moves are judged as written (the job is refused anyway)."""
+        if target != self.pos:
+            self.buffer.settle()
+            self.append((target[0], target[1], target[2], target[3], INF, 0.0, lineno, 1.0))
+            self.pos = target
 
     def _arc_words(self, block: Block, word: Word, lineno: int) -> bool:
         off_plane = OFF_PLANE_WORD[self.plane]

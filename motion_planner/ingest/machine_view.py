@@ -1,9 +1,11 @@
-"""What the ingest needs of a MachineConfig: start point, e axis, work volume."""
+"""What the ingest needs of a MachineConfig: start point, e axis, work volume, G-code dialect."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+
+from machine_models.config import GcodeSettings
 
 SLACK_M = 1e-9  # mm/inch to m conversion rounding must not push an edge point outside
 
@@ -15,6 +17,7 @@ class MachineView:
     has_e: bool
     lower: tuple[float, float, float] | None   # work volume with SLACK_M, None: unbounded
     upper: tuple[float, float, float] | None
+    gcode: GcodeSettings = field(default_factory=GcodeSettings)
 
     def outside(self, x: float, y: float, z: float) -> int:
         """Index of the first axis out of the work volume, -1 when inside."""
@@ -47,4 +50,4 @@ def view_of(machine) -> MachineView:
     start.append(float(position[names.index("e")]) if "e" in names else 0.0)
     lower = tuple(float(v) - SLACK_M for v in machine.workspace_min_m)
     upper = tuple(float(v) + SLACK_M for v in machine.workspace_max_m)
-    return MachineView(machine.name, tuple(start), "e" in names, lower, upper)
+    return MachineView(machine.name, tuple(start), "e" in names, lower, upper, machine.gcode)

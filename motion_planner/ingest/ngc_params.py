@@ -1,0 +1,80 @@
+"""RS274NGC parameters: numbered #1..#5602, named local #<x> and global #<_x>.
+
+Numbered parameters default to 0. #1..#30 are a subroutine's arguments: a call saves them and
+the return restores them, as LinuxCNC. Named parameters without a leading underscore belong to
+the subroutine (or the main program) that set them; reading one never set is an error, as is
+setting a read-only one. Parameters that mirror the machine state (G28/G30 positions, G92 and
+work offsets, the current WCS, tool, position) are read from and written to the interpreter
+through `linked` (ngc_program.MachineParameters), so they always agree with what moves.
+"""
+from __future__ import annotations
+
+from motion_planner.ingest.ngc_expr import NgcValueError
+
+MAX_NUMBERED = 5602
+ARGUMENTS = 30
+
+
+class Parameters:
+    def __init__(self, linked):
+        self.numbered: dict[int, float] = {}
+        self.globals: dict[str, float] = {}
+        self.scopes: list[dict[str, float]] = [{}]
+        self.linked = linked   # read(n) -> float | None, write(n, v) -> bool, named(name) -> float | None
+
+    @staticmethod
+    def index(value: float) -> int:
+        number = round(value)
+        if abs(value - number) > 1e-6 or not 1 <= number <= MAX_NUMBERED:
+            raise NgcValueError(f"parameter number #{value:g} is not a whole number in 1..{MAX_NUMBERED}")
+        return number
+
+    def read(self, value: float) -> float:
+        number = self.index(value)
+        linked = self.linked.read(number)
+        return linked if linked is not None else self.numbered.get(number, 0.0)
+
+    def named(self, name: str) -> float:
+        if name.startswith("_"):
+            if name in self.globals:
+                return self.globals[name]
+            predefined = self.linked.named(name)
+            if predefined is not None:
+                return predefined
+        elif name in self.scopes[-1]:
+            return self.scopes[-1][name]
+        raise NgcValueError(f"named parameter #<{name}> is not defined")
+
+    def exists(self, name: str) -> bool:
+        try:
+            self.named(name)
+        except NgcValueError:
+            return False
+        return True
+
+    def write(self, reference: tuple, value: float) -> None:
+        kind, key = reference
+        if kind == "named":
+            if key.startswith("_"):
+                if self.linked.named(key) is not None:
+                    raise NgcValueError(f"#<{key}> is read-only")
+                self.globals[key] = value
+            else:
+                self.scopes[-1][key] = value
+            return
+        number = self.index(key)
+        if not self.linked.write(number, value):
+            self.numbered[number] = value
+
+    def enter(self, arguments: list[float]) -> list[float]:
+        """A subroutine call: a new local scope, #1..#30 saved then set; returns the saved ones."""
+        saved = [self.numbered.get(n, 0.0) for n in range(1, ARGUMENTS + 1)]
+        for n in range(1, ARGUMENTS + 1):
+            self.numbered[n] = arguments[n - 1] if n <= len(arguments) else 0.0
+        self.scopes.append({})
+        return saved
+
+    def leave(self, saved: list[float]) -> None:
+        self.scopes.pop()
+        for n, value in enumerate(saved, 1):
+            self.numbered[n] = value
