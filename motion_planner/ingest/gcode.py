@@ -147,7 +147,7 @@ class GcodeInterpreter:
                 match = fast(text)
                 if match is not None and self._fast(match, lineno):
                     if len(rows) >= size:
-                        yield from self._ready(strict)
+                        yield from self.ready(strict)
                     continue
             elif first == "M":
                 match = fast_m(text)
@@ -157,17 +157,22 @@ class GcodeInterpreter:
                 continue
             general(text, lineno)
             if buffer.full():
-                yield from self._ready(strict)
+                yield from self.ready(strict)
             if self.ended:
                 break
-        yield from self._ready(strict)
+        yield from self.finish(strict)
+
+    def finish(self, strict: bool) -> Iterator[MoveBatch]:
+        """What is left at the end of the job (strict: raises JobError first if any error)."""
+        yield from self.ready(strict)
         if strict:
             self.log.raise_if_any()
-        rest = buffer.rest()
+        rest = self.buffer.rest()
         if rest is not None:
             yield rest
 
-    def _ready(self, strict: bool) -> Iterator[MoveBatch]:
+    def ready(self, strict: bool) -> Iterator[MoveBatch]:
+        """The full batches the buffer holds."""
         while self.buffer.full():
             batch = self.buffer.take()
             if batch is None:

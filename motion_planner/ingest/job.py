@@ -7,12 +7,14 @@ Both run the same reader, so they agree.
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from typing import Iterator
 
 from motion_planner.ingest.errors import ErrorLog
 from motion_planner.ingest.gcode import GcodeInterpreter
 from motion_planner.ingest.machine_view import view_of
 from motion_planner.ingest.moves import MoveBatch
+from motion_planner.ingest.ngc_program import NgcProgram, needs_program
 from motion_planner.ingest.options import IngestOptions
 from motion_planner.ingest.points import CsvReader, JsonReader
 from motion_planner.ingest.source import read_lines
@@ -25,12 +27,50 @@ EXTENSIONS = (*GCODE_FLAVORS, *POINT_READERS)
 
 
 class GcodeReader:
+    """A G-code file. A LinuxCNC-flavour file that uses parameters, expressions or O-words is
+    read whole and run by ngc_program.NgcProgram; any other file streams line by line."""
+
     def __init__(self, path: str, view, options: IngestOptions, log: ErrorLog, flavor: str):
-        self.path, self.view, self.log = path, view, log
+        self.path, self.view, self.log, self.options = path, view, log, options
         self.interpreter = GcodeInterpreter(view, options, flavor, log)
+        self.program: NgcProgram | None = None
+        if flavor == "linuxcnc" and needs_program(read_lines(path)):
+            self.program = NgcProgram(self.interpreter, log, list(read_lines(path)),
+                                      options.max_executed_lines)
 
     def batches(self, strict: bool) -> Iterator[MoveBatch]:
+        if self.program is not None:
+            return self.program.batches(strict)
         return self.interpreter.batches(read_lines(self.path), strict)
+
+    def details(self) -> dict:
+        """What the check summary reports beyond moves: warnings, pauses, program messages."""
+        it = self.interpreter
+        return {"warned": dict(it.warned), "warnings": list(it.warnings),
+                "pauses": [{"line": line, "code": code} for line, code in it.pauses],
+                "messages": [{"line": line, "kind": kind, "text": text}
+                             for line, kind, text in (self.program.messages.lines if self.program else [])]}
+
+    def explain_outside(self, low, high) -> None:
+        """Say in the first error whether the program fits the machine at all (no placement
+        does when it spans more than the travel) or only where it is placed."""
+        first, view = self.interpreter.first_outside, self.view
+        if first is None:
+            return
+        span = [h - l for l, h in zip(low, high)]
+        travel = [u - l for l, u in zip(view.lower, view.upper)]
+        too_big = [f"{'xyz'[a]} {span[a]:.6g} m > {travel[a]:.6g} m" for a in range(3) if span[a] > travel[a]]
+        if too_big:
+            note = (f"; the program fits no placement on {view.name}: it spans more than the travel "
+                    f"({', '.join(too_big)}), {self.interpreter.outside_count} move(s) outside in all")
+        else:
+            note = (f"; the program's extent fits {view.name}'s travel: move its origin (G54/G10 L2, "
+                    f"G92) to place it inside; {self.interpreter.outside_count} move(s) outside in all")
+        errors = self.log.errors
+        index = next(i for i, e in enumerate(errors) if e is first)
+        amended = replace(first, message=first.message + note)
+        del errors[index]
+        errors.insert(0, amended)
 
     @property
     def line_count(self) -> int:
@@ -64,7 +104,11 @@ def validate_job(path: str, machine=None, options: IngestOptions | None = None) 
     summary = Summary(reader.view.start)
     for batch in reader.batches(strict=False):
         summary.add(batch)
-    return summary.result(reader.log, reader.line_count, reader.ignored, reader.skipped)
+    details = {}
+    if isinstance(reader, GcodeReader):
+        reader.explain_outside(summary.low, summary.high)
+        details = reader.details()
+    return summary.result(reader.log, reader.line_count, reader.ignored, reader.skipped, **details)
 
 
 def iter_moves(path: str, machine=None, options: IngestOptions | None = None) -> Iterator[MoveBatch]:

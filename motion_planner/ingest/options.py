@@ -20,6 +20,7 @@ class IngestOptions:
     flavor: str | None = None           # G4 P in ms ("reprap") or s ("linuxcnc"); None: by extension
     point_feed_m_s: float | None = None  # feed for point rows that carry none
     max_errors: int = MAX_ERRORS
+    max_executed_lines: int = 1_000_000  # RS274NGC loops: more executed lines is a runaway program
 
     def __post_init__(self):
         if not (math.isfinite(self.chordal_tolerance_m) and self.chordal_tolerance_m > 0):
@@ -37,5 +38,7 @@ class IngestOptions:
         feed = self.point_feed_m_s
         if feed is not None and not (math.isfinite(feed) and feed > 0):
             raise ValueError(f"point_feed_m_s must be > 0, got {feed!r}")
+        if int(self.max_executed_lines) != self.max_executed_lines or self.max_executed_lines < 1:
+            raise ValueError(f"max_executed_lines must be a positive integer, got {self.max_executed_lines!r}")
         if self.max_errors < 1:
             raise ValueError(f"max_errors must be >= 1, got {self.max_errors!r}")

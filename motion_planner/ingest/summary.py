@@ -22,6 +22,10 @@ class CheckResult:
     bounds_m: list[list[float]]     # [[xmin, ymin, zmin], [xmax, ymax, zmax]] over all vertices
     ignored: dict[str, int] = field(default_factory=dict)   # accepted, no effect (M204, G64, ...)
     skipped: dict[str, int] = field(default_factory=dict)   # do not move (M104, S, T, ...)
+    warned: dict[str, int] = field(default_factory=dict)    # unknown codes skipped by the "warn" policy
+    warnings: list[GcodeError] = field(default_factory=list)   # the first place of each warned code
+    pauses: list[dict] = field(default_factory=list)   # {"line", "code"}: M0/M1/M600/M601 stop rows
+    messages: list[dict] = field(default_factory=list)  # {"line", "kind", "text"}: (print,) (debug,) (msg,)
 
     def to_json_dict(self) -> dict:
         return {
@@ -30,6 +34,8 @@ class CheckResult:
             "line_count": self.line_count, "move_count": self.move_count,
             "path_length_m": self.path_length_m, "end_position_m": self.end_position_m,
             "bounds_m": self.bounds_m, "ignored": dict(self.ignored), "skipped": dict(self.skipped),
+            "warned": dict(self.warned), "warnings": [w.to_json_dict() for w in self.warnings],
+            "pauses": list(self.pauses), "messages": list(self.messages),
         }
 
 
@@ -54,8 +60,8 @@ class Summary:
         self.high = np.maximum(self.high, ends.max(axis=0))
         self.end = ends[-1].copy()
 
-    def result(self, log: ErrorLog, line_count: int, ignored=None, skipped=None) -> CheckResult:
-        return CheckResult(
+    def result(self, log: ErrorLog, line_count: int, ignored=None, skipped=None, **details) -> CheckResult:
+        return CheckResult(**details,
             file=log.file, ok=log.total == 0, errors=list(log.errors), error_count=log.total,
             line_count=line_count, move_count=self.moves, path_length_m=self.length,
             end_position_m=self.end.tolist(), bounds_m=[self.low.tolist(), self.high.tolist()],
