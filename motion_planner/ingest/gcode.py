@@ -366,7 +366,8 @@ class GcodeInterpreter:
         g10, g64 = non_modal == "g10" and not self.reprap, block.has_code(640)
         users = {"I": arc, "J": arc, "K": arc, "R": arc or cycle or g10,
                  "P": arc or non_modal == "dwell" or g64 or g10 or cycle,
-                 "Q": g64 or cycle, "H": block.has_code(430), "L": g10 or cycle}
+                 "Q": g64 or cycle or any(key == 610 for key, _ in block.m),   # M61 Q: tool number
+                 "H": block.has_code(430), "L": g10 or cycle}
         for letter, used in users.items():
             if letter in block.p and not used:
                 self._error(lineno, block.p[letter], f"{letter} word with nothing on the line to use it")

@@ -282,8 +282,9 @@ class NgcProgram:
         return re.sub(r"#(?:<([^>]*)>|(\d+))", value, message)
 
     def _polar(self, words: list[Word], lineno: int) -> list[Word] | None:
-        """`@` radius and `^` angle (degrees) -> X and Y words (LinuxCNC's polar coordinates:
-        from the origin under G90, from the current point under G91)."""
+        """`@` radius and `^` angle (degrees) -> X and Y words, as LinuxCNC: about the program
+        origin; a missing one keeps the current point's; under G91 both add to the current
+        point's radius and angle."""
         polar = {w.letter: w for w in words if w.letter in "@^"}
         if not polar:
             return words
@@ -291,13 +292,22 @@ class NgcProgram:
         if any(w.letter in "XY" for w in words):
             self.log.add(lineno, first.column, first.text, "polar words (@ ^) and X/Y on one line")
             return None
-        if len(polar) != 2:
-            self.log.add(lineno, first.column, first.text, "polar coordinates need both @ (radius) and ^ (angle)")
-            return None
-        radius, angle = polar["@"].value, math.radians(polar["^"].value)
+        it = self.interpreter
+        x, y = ((it.pos[axis] - it.offset[axis]) / it.unit for axis in (0, 1))
+        radius, angle = math.hypot(x, y), math.degrees(math.atan2(y, x))
+        given_radius = polar["@"].value if "@" in polar else None
+        given_angle = polar["^"].value if "^" in polar else None
+        if it.absolute:
+            radius = radius if given_radius is None else given_radius
+            angle = angle if given_angle is None else given_angle
+        else:
+            radius += given_radius or 0.0
+            angle += given_angle or 0.0
+        new_x, new_y = radius * math.cos(math.radians(angle)), radius * math.sin(math.radians(angle))
+        if not it.absolute:
+            new_x, new_y = new_x - x, new_y - y
         rest = [w for w in words if w.letter not in "@^"]
-        return rest + [Word("X", radius * math.cos(angle), polar["@"].column, polar["@"].text),
-                       Word("Y", radius * math.sin(angle), polar["^"].column, polar["^"].text)]
+        return rest + [Word("X", new_x, first.column, first.text), Word("Y", new_y, first.column, first.text)]
 
     def _autosave(self) -> None:
         """M73 in a subroutine: its return restores the modal state as it was."""
