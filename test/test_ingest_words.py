@@ -81,7 +81,7 @@ def test_checksum_on_an_m_code_line_is_verified_too():
     ("G1 X" + "9" * 400, 4, "X" + "9" * 400, "number out of range"),
     ("G1 X#1", 5, "#1", "parameters (#)"),
     ("G1 X[1+2]", 5, "[1+2]", "expressions ([ ])"),
-    ("o100 sub", 1, "o100", "O-words"),
+    ("o100 sub", 1, "o100", "O-word"),
     ("G1 X1 (unclosed", 7, "(", "not closed"),
     ("G1 (a (b) c) X1", 7, "(", "nested comment"),
     ("G1 X1 @", 7, "@", "unexpected character"),

@@ -91,7 +91,8 @@ class Tokenizer:
         end, column, word_text = match.end(), match.start() + 1, match.group().strip()
         after = text[end:end + 1]
         if letter == "O":
-            self.log.add(lineno, column, word_text, "O-words (subroutines, control flow) are unsupported")
+            self.log.add(lineno, column, word_text, "an O-word must begin its line, and O-words run in "
+                                                    "LinuxCNC files only (.ngc .nc .tap)")
             return len(text)
         if number is None and after in UNSUPPORTED_CHARS:
             return self._bad_char(text, end, lineno)
