@@ -183,6 +183,8 @@ class GcodeInterpreter:
 
     def _fast(self, match: re.Match, lineno: int) -> bool:
         """Apply a canonical G0/G1 line; False (nothing changed) sends it to the general path."""
+        if self.inverse_time:
+            return False
         code, xs, ys, zs, es, fs = match.groups()
         p, unit = self.pos, self.unit
         base = self.offset if self.absolute else p
@@ -218,7 +220,7 @@ class GcodeInterpreter:
     def _fast_m(self, match: re.Match) -> bool:
         """Count an M-code line that only skips or ignores; False sends it to the general path."""
         key = codes.code_key(float(match.group(1)))
-        if key in codes.M_SHARE_LINE or key in codes.M_PAUSE or key in codes.UNSUPPORTED_M or (
+        if key in codes.M_SHARE_LINE or key in codes.M_PAUSE or key in codes.M_MODAL_STATE or key in codes.UNSUPPORTED_M or (
                 self.reprap and key in codes.UNSUPPORTED_M_REPRAP):
             return False
         self._count_m(key)

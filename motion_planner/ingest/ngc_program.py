@@ -203,6 +203,7 @@ class NgcProgram:
             self.log.context = ""
         if not SPECIAL.search(text) and not O_LINE.match(text):
             self.interpreter.line(text, lineno)
+            self._autosave()
             return index + 1
         line = self._parse(index)
         if line is None:
