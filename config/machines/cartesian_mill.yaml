@@ -18,6 +18,9 @@
       workspace_min_m: [-0.15, -0.10, -0.10]
       workspace_max_m: [0.15, 0.10, 0.10]
       start_position_m: [0.0, 0.0, 0.0]
+      gcode:
+        # G-code dialect (docs/gcode.md): a code the ingest does not know is refused on a mill.
+        unknown_codes: error
       limits:
         # models: per-axis max velocity and acceleration derived from the motor and axis models
         # below, keeping required current within model_margin of what the motors can deliver

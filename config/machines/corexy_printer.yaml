@@ -24,6 +24,17 @@
       workspace_min_m: [0.0, 0.0, 0.0]
       workspace_max_m: [0.22, 0.22, 0.20]
       start_position_m: [0.0, 0.0, 0.0, 0.0]
+      gcode:
+        # G-code dialect (docs/gcode.md): like Klipper, a printer skips a code it does not know
+        # (BambuStudio's G392, M1002, ...) with a counted warning; code_policy overrides per code.
+        unknown_codes: warn
+        code_policy:
+          G29.2: warn
+        # Firmware retraction G10/G11 (as Klipper's [firmware_retraction] defaults, in m, m/s).
+        retract_length_m: 0.0008
+        retract_speed_m_s: 0.035
+        unretract_extra_length_m: 0.0
+        unretract_speed_m_s: 0.035
       limits:
         # models: per-axis max velocity and acceleration derived from the motor and axis models
         # below, keeping required current within model_margin of what the motors can deliver

@@ -41,9 +41,14 @@ def as_text(result: CheckResult) -> str:
         f"  bounds x [{x0:.4f}, {x1:.4f}] y [{y0:.4f}, {y1:.4f}] z [{z0:.4f}, {z1:.4f}] m, "
         f"end {', '.join(f'{v:.4f}' for v in result.end_position_m)} m",
     ]
-    for name, counts in (("ignored", result.ignored), ("skipped", result.skipped)):
+    for name, counts in (("ignored", result.ignored), ("skipped", result.skipped),
+                         ("warned (skipped with their line)", result.warned)):
         if counts:
             lines.append(f"  {name}: " + ", ".join(f"{code} x{count}" for code, count in counts.items()))
+    lines += [f"  warning: {warning}" for warning in result.warnings]
+    if result.pauses:
+        lines.append("  pauses at line " + ", ".join(f"{p['line']} ({p['code']})" for p in result.pauses))
+    lines += [f"  {m['kind']} (line {m['line']}): {m['text']}" for m in result.messages]
     return "\n".join(lines)
 
 

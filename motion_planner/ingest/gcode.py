@@ -323,9 +323,10 @@ class GcodeInterpreter:
         errors_before = self.log.total
         non_modal = block.group_value("non_modal")
         for letter, word in block.p.items():
-            if letter in BAD_LETTERS:
+            if letter in BAD_LETTERS and not self._home_flag(letter, word, non_modal):
                 self._error(lineno, word, BAD_LETTERS[letter])
-            elif word.value is None and not (letter in "XYZ" and non_modal == "home"):
+            elif word.value is None and not (letter in "XYZ" and non_modal == "home") \
+                    and not self._home_flag(letter, word, non_modal):
                 self._error(lineno, word, f"{letter} word without a number")
         if "E" in block.p and not self.view.has_e:
             self._error(lineno, block.p["E"], f"E word on a machine without an e axis ({self.view.name})")
@@ -334,6 +335,10 @@ class GcodeInterpreter:
         motion = self._check_motion(block, non_modal, lineno)
         self._check_parameters(block, non_modal, motion, lineno)
         return self.log.total == errors_before
+
+    def _home_flag(self, letter: str, word: Word, non_modal) -> bool:
+        """Prusa's `G28 W` (home without the mesh bed levelling): a flag, not the W axis."""
+        return letter == "W" and word.value is None and non_modal == "home" and self.reprap
 
     def _check_motion(self, block: Block, non_modal, lineno: int) -> int | None:
         """The motion this line makes (None: none), logging axis words nothing can use."""
@@ -365,7 +370,7 @@ class GcodeInterpreter:
         explicit = block.group_value("motion")
         arc = motion in (2, 3) or explicit in (2, 3)
         cycle = motion in CYCLES or explicit in CYCLES
-        g10, g64 = non_modal == "g10" and not self.reprap, block.has_code(640)
+        g10, g64 = non_modal == "g10", block.has_code(640)
         users = {"I": arc, "J": arc, "K": arc, "R": arc or cycle or g10,
                  "P": arc or non_modal == "dwell" or g64 or g10 or cycle,
                  "Q": g64 or cycle or any(key == 610 for key, _ in block.m),   # M61 Q: tool number

@@ -21,7 +21,8 @@ MAX_NUMBER = 1e9   # program units; beyond this no machine position makes sense
 CONTROL = re.compile(r"[\x00-\x08\x0b-\x1f\x7f]")   # newlines are split off by the reader
 TOKEN = re.compile(r"[ \t]+|(?P<letter>[A-Za-z])(?:[ \t]*(?P<number>[+-]?(?:\d+\.?\d*|\.\d+)))?")
 CHECKSUM = re.compile(r"\*[ \t]*(\d+)[ \t]*(?:;.*)?$")
-G_WORD = re.compile(r"(?<![^ \t])[Gg][ \t]*\d")
+# A G-code hidden in an M-code's parameters; `g29_before_print_flag` (BambuStudio's M1002) is not.
+G_WORD = re.compile(r"(?<![^ \t])[Gg][ \t]*\d+(?:\.\d+)?(?![^ \t;])")
 FLAG_END = " \t;(*"
 COMMAND = re.compile(r"[A-Za-z][A-Za-z0-9_]*[A-Za-z_][A-Za-z0-9_]*")   # Klipper's GET_POSITION
 UNSUPPORTED_CHARS = {
