@@ -47,12 +47,13 @@ class ErrorLog:
         self.cap = cap
         self.errors: list[GcodeError] = []
         self.total = 0
-        self.context = ""   # where a line runs from, when an RS274NGC program calls or loops
+        self.context = None   # () -> str: where a line runs from, when an RS274NGC program calls or loops
 
     def add(self, line: int, column: int, word: str, message: str) -> None:
         self.total += 1
         if len(self.errors) < self.cap:
-            self.errors.append(GcodeError(self.file, line, max(1, column), word, message + self.context))
+            where = self.context() if self.context is not None else ""
+            self.errors.append(GcodeError(self.file, line, max(1, column), word, message + where))
 
     def put_first(self, error: GcodeError) -> None:
         """An error that explains the others, in front of them."""

@@ -19,6 +19,7 @@ from motion_planner.ingest.ngc_expr import ExpressionParser, NgcSyntaxError, Val
 
 O_KEYWORDS = ("sub", "endsub", "call", "do", "while", "endwhile", "if", "elseif", "else", "endif",
               "repeat", "endrepeat", "break", "continue", "return")
+LONGEST_FIRST = sorted(O_KEYWORDS, key=len, reverse=True)   # endwhile before end..., elseif before else
 O_LABEL = re.compile(r"\d+|<[^>]*>")
 SPEAKING_COMMENT = re.compile(r"\(\s*(print|debug|msg)\s*,(.*)\)$", re.IGNORECASE | re.DOTALL)
 WORD_LETTERS = set("ABCDEFGHIJKLMNPQRSTUVWXYZ@^")
@@ -59,29 +60,28 @@ class NgcLineError(ValueError):
 def condense(text: str) -> tuple[str, list[int], list[tuple[str, str, int]], int | None]:
     """Upper-cased text without blanks or comments, each kept character's 0-based source index,
     the speaking comments (kind, text, column), and the column of an unclosed '(' (or None)."""
-    kept, columns, messages = [], [], []
+    columns, messages = [], []
     pos, n = 0, len(text)
     while pos < n:
-        char = text[pos]
-        if char == ";":
+        stop = min((i for i in (text.find("(", pos), text.find(";", pos)) if i >= 0), default=n)
+        columns += [i for i in range(pos, stop) if text[i] != " " and text[i] != "\t"]
+        if stop == n or text[stop] == ";":
             break
-        if char == "(":
-            close = text.find(")", pos + 1)
-            if close < 0:
-                return "".join(kept), columns, messages, pos + 1
-            nested = text.find("(", pos + 1, close)
-            if nested >= 0:
-                raise NgcLineError(nested + 1, "(", "nested comment '(' inside '( )'")
-            speaking = SPEAKING_COMMENT.match(text, pos, close + 1)
-            if speaking:
-                messages.append((speaking.group(1).lower(), speaking.group(2).strip(), pos + 1))
-            pos = close + 1
-            continue
-        if char not in " \t":
-            kept.append(char.upper())
-            columns.append(pos)
-        pos += 1
-    return "".join(kept), columns, messages, None
+        close = text.find(")", stop + 1)
+        if close < 0:
+            return _kept(text, columns), columns, messages, stop + 1
+        nested = text.find("(", stop + 1, close)
+        if nested >= 0:
+            raise NgcLineError(nested + 1, "(", "nested comment '(' inside '( )'")
+        speaking = SPEAKING_COMMENT.match(text, stop, close + 1)
+        if speaking:
+            messages.append((speaking.group(1).lower(), speaking.group(2).strip(), stop + 1))
+        pos = close + 1
+    return _kept(text, columns), columns, messages, None
+
+
+def _kept(text: str, columns: list[int]) -> str:
+    return "".join([text[i] for i in columns]).upper()
 
 
 def parse_line(text: str) -> NgcLine:
@@ -165,8 +165,7 @@ class _Reader:
         if label[0] != "<":
             label = str(int(label))   # o0100 is o100
         pos = label_match.end()
-        keyword = next((k for k in sorted(O_KEYWORDS, key=len, reverse=True)
-                        if text.startswith(k.upper(), pos)), None)
+        keyword = next((k for k in LONGEST_FIRST if text.startswith(k.upper(), pos)), None)
         if keyword is None:
             raise NgcSyntaxError(pos, f"unknown O-word keyword (known: {', '.join(O_KEYWORDS)})")
         pos += len(keyword)

@@ -83,6 +83,8 @@ class MachineParameters:
 
     def _mirror(self, number: int):
         """(table, index) holding the value of a mirrored xyz parameter, or None."""
+        if number < 5161:
+            return None
         c = self.interpreter.coordinates
         for base, table in ((5161, c.stored[28]), (5181, c.stored[30]), (5211, c.g92)):
             if base <= number <= base + 2:
@@ -94,6 +96,8 @@ class MachineParameters:
         return None
 
     def read(self, number: int) -> float | None:
+        if number < 5161:
+            return None
         it = self.interpreter
         if number == 5220:
             return float(it.coordinates.index + 1)
@@ -167,6 +171,7 @@ class NgcProgram:
     # --- driver ----------------------------------------------------------------------------
     def batches(self, strict: bool) -> Iterator[MoveBatch]:
         interpreter = self.interpreter
+        self.log.context = self._context
         index = 0
         while 0 <= index < len(self.lines) and not interpreter.ended:
             self.executed += 1
@@ -177,7 +182,7 @@ class NgcProgram:
             index = self._step(index)
             if interpreter.buffer.full():
                 yield from interpreter.ready(strict)
-        self.log.context = ""
+        self.log.context = None
         interpreter.line_count = len(self.lines) if not interpreter.ended else interpreter.line_count
         yield from interpreter.finish(strict)
 
@@ -197,10 +202,6 @@ class NgcProgram:
     def _step(self, index: int) -> int:
         text = self.lines[index]
         lineno = index + 1
-        if self.frames or self.loops:
-            self.log.context = self._context()
-        elif self.log.context:
-            self.log.context = ""
         if not SPECIAL.search(text) and not O_LINE.match(text):
             self.interpreter.line(text, lineno)
             self._autosave()
