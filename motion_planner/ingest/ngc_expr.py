@@ -22,8 +22,8 @@ from typing import Callable
 Value = Callable[[object], float]   # compiled expression: params -> value
 TOLERANCE_EQUAL = 0.0001
 NUMBER = re.compile(r"\d+\.?\d*|\.\d+")
+DIGITS = frozenset("0123456789")
 NAME = re.compile(r"<([^>]*)>")
-WORD_OPERATORS = ("MOD", "EQ", "NE", "GT", "GE", "LT", "LE", "AND", "OR", "XOR")
 FUNCTIONS = ("ABS", "ACOS", "ASIN", "ATAN", "COS", "EXISTS", "EXP", "FIX", "FUP", "LN", "ROUND",
              "SIN", "SQRT", "TAN")
 
@@ -78,7 +78,8 @@ BINARY = {
     "OR": (0, lambda a, b: float(a != 0.0 or b != 0.0)),
     "XOR": (0, lambda a, b: float((a != 0.0) != (b != 0.0))),
 }
-LOWEST, HIGHEST = 0, 4
+LOWEST = 0
+OPERATOR = re.compile(r"\*\*|[*/+-]|MOD|EQ|NE|GT|GE|LT|LE|AND|OR|XOR")
 
 
 def _domain(name: str, ok: Callable[[float], bool], function: Callable[[float], float]):
@@ -125,6 +126,10 @@ class ExpressionParser:
         if pos >= len(text):
             raise NgcSyntaxError(pos, "a value is missing at the end of the line")
         char = text[pos]
+        if char in DIGITS:
+            match = NUMBER.match(text, pos)
+            value = float(match.group())
+            return (lambda p: value), match.end()
         if char == "[":
             return self.bracketed(pos)
         if char == "#":
@@ -150,26 +155,18 @@ class ExpressionParser:
         return value, end + 1
 
     def binary(self, pos: int, level: int) -> tuple[Value, int]:
-        if level > HIGHEST:
-            return self.real_value(pos)
-        left, pos = self.binary(pos, level + 1)
+        """Operators of `level` and above from pos (precedence climbing, left-associative)."""
+        left, pos = self.real_value(pos)
+        match = OPERATOR.match
         while True:
-            operator = self._operator(pos)
-            if operator is None or BINARY[operator][0] != level:
+            found = match(self.text, pos)
+            if found is None:
                 return left, pos
-            right, pos = self.binary(pos + len(operator), level + 1)
-            left = _combine(BINARY[operator][1], left, right)
-
-    def _operator(self, pos: int) -> str | None:
-        text = self.text
-        if text.startswith("**", pos):
-            return "**"
-        if pos < len(text) and text[pos] in "*/+-":
-            return text[pos]
-        for name in WORD_OPERATORS:
-            if text.startswith(name, pos):
-                return name
-        return None
+            precedence, operation = BINARY[found.group()]
+            if precedence < level:
+                return left, pos
+            right, pos = self.binary(found.end(), precedence + 1)
+            left = _combine(operation, left, right)
 
     def function(self, pos: int) -> tuple[Value, int]:
         name = next((f for f in FUNCTIONS if self.text.startswith(f, pos)), None)

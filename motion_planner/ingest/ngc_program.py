@@ -142,6 +142,7 @@ class NgcProgram:
         self.params.globals.update({"_value": 0.0, "_value_returned": 0.0})
         self.max_executed = max_executed_lines
         self.parsed: dict[int, NgcLine | None] = {}
+        self.plain = [not SPECIAL.search(text) and not O_LINE.match(text) for text in lines]
         self.labels: dict[str, list[tuple[int, str]]] = {}
         self.subs: dict[str, tuple[int, int]] = {}
         self.frames: list[Frame] = []
@@ -173,17 +174,19 @@ class NgcProgram:
         interpreter = self.interpreter
         self.log.context = self._context
         index = 0
-        while 0 <= index < len(self.lines) and not interpreter.ended:
+        count, buffer, step = len(self.lines), interpreter.buffer, self._step
+        while 0 <= index < count and not interpreter.ended:
             self.executed += 1
-            interpreter.line_count = max(interpreter.line_count, index + 1)
             if self.executed > self.max_executed:
                 self._runaway(index)
                 break
-            index = self._step(index)
-            if interpreter.buffer.full():
+            interpreter.line_count = index + 1
+            index = step(index)
+            if buffer.full():
                 yield from interpreter.ready(strict)
         self.log.context = None
-        interpreter.line_count = len(self.lines) if not interpreter.ended else interpreter.line_count
+        if not interpreter.ended:
+            interpreter.line_count = count
         yield from interpreter.finish(strict)
 
     def _runaway(self, index: int) -> None:
@@ -200,10 +203,9 @@ class NgcProgram:
         return f" ({'; '.join(parts)})" if parts else ""
 
     def _step(self, index: int) -> int:
-        text = self.lines[index]
         lineno = index + 1
-        if not SPECIAL.search(text) and not O_LINE.match(text):
-            self.interpreter.line(text, lineno)
+        if self.plain[index]:
+            self.interpreter.line(self.lines[index], lineno)
             self._autosave()
             return index + 1
         line = self._parse(index)
