@@ -54,15 +54,13 @@ class GcodeSettings:
     counts and reports it and goes on (a printer's, as Klipper); code_policy overrides it per
     code ({"M1002": "warn"}). Firmware retraction (G10/G11 on a printer) moves E by
     retract_length_m at retract_speed_m_s, and back by the same plus unretract_extra_length_m at
-    unretract_speed_m_s; 0 length: G10/G11 are refused. tool_table: a LinuxCNC-format tool
-    table file (docs/gcode.md), "" for none."""
+    unretract_speed_m_s; 0 length: G10/G11 are refused."""
     unknown_codes: str = "error"
     code_policy: Mapping[str, str] = field(default_factory=dict)
     retract_length_m: float = 0.0
     retract_speed_m_s: float = 0.0
     unretract_extra_length_m: float = 0.0
     unretract_speed_m_s: float = 0.0
-    tool_table: str = ""
 
 
 @dataclass(frozen=True)
@@ -309,11 +307,11 @@ def machine_from_parameters(parameters: Mapping[str, Any], source: str = "") -> 
         true_motors=_motors(read, "true_motors", n_act), true_axes=_axes(read, "true_axes", n_axes),
         source=source,
         parameters={k: v for k, v in parameters.items() if k.startswith(PREFIX)},
-        gcode=_gcode_settings(read, source),
+        gcode=_gcode_settings(read),
     )
 
 
-def _gcode_settings(read: "_Reader", source: str) -> GcodeSettings:
+def _gcode_settings(read: "_Reader") -> GcodeSettings:
     def given(key):
         return PREFIX + "gcode." + key in read.parameters
 
@@ -333,21 +331,8 @@ def _gcode_settings(read: "_Reader", source: str) -> GcodeSettings:
         unknown_codes=unknown, code_policy=policy,
         retract_length_m=length("retract_length_m"), retract_speed_m_s=length("retract_speed_m_s"),
         unretract_extra_length_m=length("unretract_extra_length_m"),
-        unretract_speed_m_s=length("unretract_speed_m_s"),
-        tool_table=_tool_table_path(read, source))
+        unretract_speed_m_s=length("unretract_speed_m_s"))
     if settings.retract_length_m > 0 and not (settings.retract_speed_m_s > 0 and settings.unretract_speed_m_s > 0):
         raise ConfigError(f"{PREFIX}gcode.retract_speed_m_s: with retract_length_m > 0, retract_speed_m_s "
                           "and unretract_speed_m_s must be > 0")
     return settings
-
-
-def _tool_table_path(read: "_Reader", source: str) -> str:
-    """machine.gcode.tool_table, relative to the machine file's folder; must exist."""
-    if PREFIX + "gcode.tool_table" not in read.parameters or read.parameters[PREFIX + "gcode.tool_table"] == "":
-        return ""
-    path = read.string("gcode.tool_table")
-    if not os.path.isabs(path) and source and os.path.isfile(source):
-        path = os.path.join(os.path.dirname(os.path.abspath(source)), path)
-    if not os.path.isfile(path):
-        raise ConfigError(f"{PREFIX}gcode.tool_table: no such file {path!r}")
-    return path

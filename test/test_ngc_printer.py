@@ -204,3 +204,19 @@ def test_pauses_are_reported_and_come_to_rest(tmp_path):
     assert result.pauses == [{"line": 2, "code": "M600"}, {"line": 4, "code": "M0"}, {"line": 5, "code": "M1"}]
     batch = moves(tmp_path, "G1 X10 F600\nM600\nG1 X20\n", machine=printer())
     assert batch.stops()[1] and batch.line[1] == 2
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("machine.gcode.unknown_codes", "ignore", "must be one of error, warn"),
+    ("machine.gcode.code_policy.M1002", "maybe", "must be one of error, warn"),
+    ("machine.gcode.code_policy.X12", "warn", "not a G- or M-code name"),
+    ("machine.gcode.retract_length_m", -1.0, "must be >= 0"),
+    ("machine.gcode.retract_speed_m_s", 0.0, "retract_speed_m_s and unretract_speed_m_s must be > 0"),
+])
+def test_gcode_settings_are_validated_where_read(key, value, message):
+    from machine_models.config import ConfigError, machine_from_parameters
+    parameters = dict(printer().parameters)
+    parameters[key] = value
+    with pytest.raises(ConfigError, match=message) as raised:
+        machine_from_parameters(parameters)
+    assert "machine.gcode." in str(raised.value)

@@ -1,7 +1,9 @@
 """The G- and M-codes the ingest knows, keyed by tenths (G90.1 -> 901, M204 -> 2040).
 
-G-codes map to (modal group, value); a code in UNSUPPORTED_G is refused with its reason, any other
-unknown one too. M-codes not listed are skipped (they do not move the machine) and counted.
+G-codes map to (modal group, value); a code in UNSUPPORTED_G (or, in RepRap files,
+UNSUPPORTED_G_REPRAP) is refused with its reason, and any other unknown one goes to the
+machine's unknown-code policy (gcode.py). M-codes not listed are skipped (they do not move the
+machine) and counted.
 """
 from __future__ import annotations
 
