@@ -193,7 +193,7 @@ o2 endrepeat
     error = only_error(tmp_path, text, name="job.ngc")
     assert (error.line, error.column) == (3, 6)
     assert "division by zero" in error.message
-    assert "in o1 called from line 6" in error.message and "pass 1 of o2 repeat at line 5" in error.message
+    assert error.message.endswith("(in o1 called from line 6; pass 1 of o2 repeat at line 5)")
 
 
 def test_a_runaway_loop_is_stopped_where_it_loops(tmp_path):

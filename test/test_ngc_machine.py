@@ -165,3 +165,20 @@ def test_a_program_that_fits_but_is_misplaced_says_how(tmp_path):
     text = "G21 G90 F600\nG1 X140\nG1 X160\n"
     result = check(tmp_path, text, name="job.ngc", machine=machine("cartesian_mill"))
     assert result.error_count == 1 and "extent fits cartesian_mill" in result.errors[0].message
+
+
+@pytest.mark.parametrize("text, where, message", [
+    ("G10 L1 P1 R0.5\n", (1, 5), "tool table edits"),
+    ("G10 L2 P10 X1\n", (1, 8), "P1..P9"),
+    ("G10 L2 P1 R30 X1\n", (1, 11), "rotated coordinate systems"),
+    ("G91 G53 G0 X1\n", (1, 5), "G53 needs G90"),
+    ("G53 G2 X1 I1 F10\n", (1, 1), "G0 or G1 only"),
+    ("M72\n", (1, 1), "without a state saved"),
+    ("G21 F100\nG83 X0 Y0 Z-1 R1\n", (2, 1), "Q (peck depth) > 0"),
+    ("G21 F100\nG81 X0 Y0 Z2 R1\n", (2, 1), "above its R level"),
+    ("G21 F100\nG81 X0 Y0 Z-1 R1 L1.5\n", (2, 18), "whole number"),
+    ("G93 G81 X0 Y0 Z-1 R1 F1\n", (1, 5), "inverse time"),
+])
+def test_machine_state_errors_are_located(tmp_path, text, where, message):
+    error = only_error(tmp_path, text, name="job.ngc")
+    assert (error.line, error.column) == where and message in error.message, str(error)

@@ -382,7 +382,8 @@ class GcodeInterpreter:
             self._error(lineno, block.g["non_modal"][2], "G4 needs P (seconds)")
         if non_modal == "offset" and not block.axis_words():
             self._error(lineno, block.g["non_modal"][2], "G92 needs at least one axis word")
-        if non_modal == "machine" and not self.absolute:
+        distance = block.group_value("distance")
+        if non_modal == "machine" and not (self.absolute if distance is None else distance):
             self._error(lineno, block.g["non_modal"][2], "G53 needs G90 (absolute distance)")
 
     # --- execution, in LinuxCNC's order ----------------------------------------------------

@@ -197,9 +197,15 @@ class NgcProgram:
                      "(IngestOptions.max_executed_lines raises the limit)")
 
     def _context(self) -> str:
-        parts = [f"pass {loop.passes} of o{loop.label} {loop.kind} at line {loop.start + 1}"
-                 for loop in reversed(self.loops)]
-        parts += [f"in o{frame.label} called from line {frame.call_line}" for frame in reversed(self.frames)]
+        """Innermost first: the loops' passes and the calls that led to the current line."""
+        parts, frames = [], list(self.frames)
+        for depth in range(len(self.loops) - 1, -1, -1):
+            while frames and frames[-1].loop_depth > depth:
+                frame = frames.pop()
+                parts.append(f"in o{frame.label} called from line {frame.call_line}")
+            loop = self.loops[depth]
+            parts.append(f"pass {loop.passes} of o{loop.label} {loop.kind} at line {loop.start + 1}")
+        parts += [f"in o{frame.label} called from line {frame.call_line}" for frame in reversed(frames)]
         return f" ({'; '.join(parts)})" if parts else ""
 
     def _step(self, index: int) -> int:
