@@ -223,3 +223,20 @@ def test_a_runaway_loop_is_stopped_where_it_loops(tmp_path):
 def test_language_errors_are_located(tmp_path, text, where, message):
     error = only_error(tmp_path, text, name="job.ngc")
     assert (error.line, error.column) == where and message in error.message, str(error)
+
+
+def test_plain_linuxcnc_files_stream_and_programs_are_interpreted(tmp_path):
+    from motion_planner import ingest
+    from test_ingest_support import write
+    plain = ingest.open_reader(write(tmp_path, "G21 F600\nG1 X1 (a comment)\n", "plain.ngc"))
+    program = ingest.open_reader(write(tmp_path, "G21 F600\n#1 = 1\nG1 X#1\n", "program.ngc"))
+    assert plain.program is None and program.program is not None
+
+
+def test_the_check_command_prints_pauses_and_messages(tmp_path, capsys):
+    from motion_planner.ingest.check import main_check
+    from test_ingest_support import write
+    path = write(tmp_path, "G21 F600\n#1 = 2\n(print, one=#1)\nG1 X#1\nM0\n", "job.ngc")
+    assert main_check([path]) == 0
+    out = capsys.readouterr().out
+    assert "pauses at line 5 (M0)" in out and "print (line 3): one=2.000000" in out
