@@ -182,3 +182,30 @@ def test_a_program_that_fits_but_is_misplaced_says_how(tmp_path):
 def test_machine_state_errors_are_located(tmp_path, text, where, message):
     error = only_error(tmp_path, text, name="job.ngc")
     assert (error.line, error.column) == where and message in error.message, str(error)
+
+
+def test_g5_1_quadratic_spline_matches_its_bezier(tmp_path):
+    # from (0,0), control (10,10), to (20,0): the apex is (10, 5); chords within the tolerance
+    batch = ngc(tmp_path, "G21 G90 F600\nG5.1 X20 Y0 I10 J10\n")
+    assert np.allclose(batch.end[-1, :2], [20 * MM, 0])
+    assert batch.end[:, 1].max() == pytest.approx(5 * MM, abs=2e-6)
+    t = np.linspace(0, 1, 20001)
+    curve = np.stack([2 * (1 - t) * t * 10 + t ** 2 * 20, 2 * (1 - t) * t * 10], axis=1) * MM
+    exact = float(np.sum(np.linalg.norm(np.diff(curve, axis=0), axis=1)))
+    assert np.sum(batch.xyz_length()) == pytest.approx(exact, rel=1e-4)
+
+
+def test_g5_cubic_spline_continues_smoothly(tmp_path):
+    # the second G5 without I J starts along the first one's end tangent: a symmetric S
+    batch = ngc(tmp_path, "G21 G90 F600\nG5 X10 Y10 I0 J5 P0 Q-5\nG5 X20 Y20 P0 Q-5\n")
+    assert np.allclose(batch.end[-1, :2], [20 * MM, 20 * MM])
+    first = batch.line == 2
+    assert np.allclose(batch.end[first][-1, :2], [10 * MM, 10 * MM])
+    start_of_second = batch.end[~first][0, :2] - [10 * MM, 10 * MM]
+    # its first chord heads up, as the first curve ended (a chord of a curving path: nearly)
+    assert start_of_second[1] > 0 and abs(start_of_second[0]) < 0.1 * start_of_second[1]
+
+
+def test_g5_needs_p_and_q(tmp_path):
+    error = only_error(tmp_path, "G21 F600\nG5 X1 Y1 I1 J0\n", name="job.ngc")
+    assert (error.line, error.column) == (2, 1) and "P and Q" in error.message

@@ -13,6 +13,7 @@ MM_M = 0.001
 G_CODES = {
     0: ("motion", 0), 10: ("motion", 1), 20: ("motion", 2), 30: ("motion", 3), 800: ("motion", None),
     **{key * 10: ("motion", key) for key in (73, 81, 82, 83, 85, 89)},   # canned cycles (cycles.py)
+    50: ("motion", 5), 51: ("motion", 51),                                 # splines (splines.py)
     170: ("plane", 17), 180: ("plane", 18), 190: ("plane", 19),
     200: ("units", INCH_M), 210: ("units", MM_M),
     900: ("distance", True), 910: ("distance", False),
@@ -43,7 +44,6 @@ UNSUPPORTED_G = {
     420: "cutter radius compensation (G42) is unsupported",
     411: "dynamic cutter compensation (G41.1) is unsupported",
     421: "dynamic cutter compensation (G42.1) is unsupported",
-    50: "splines (G5) are unsupported", 51: "splines (G5.1) are unsupported",
     52: "NURBS (G5.2) are unsupported",
     70: "lathe diameter mode (G7) is unsupported", 80: "lathe radius mode (G8) is unsupported",
     330: "spindle-synchronised motion (G33) is unsupported",
@@ -72,6 +72,7 @@ UNSUPPORTED_G_REPRAP = {
        for key in (550, 560, 570, 580, 590, 591, 592, 593)},
     **{key * 10: "canned cycles are unsupported in RepRap files" for key in (73, 81, 82, 83, 85, 89)},
     930: "inverse-time feed (G93) is unsupported in RepRap files",
+    50: "splines (G5) are unsupported in RepRap files", 51: "splines (G5.1) are unsupported in RepRap files",
 }
 HOMING_REFUSED = {
     280: "G28 (home) is refused: the home position is not known here; homing='start' "

@@ -4,7 +4,7 @@ Supported: G0 (rapid: feed inf), G1, G2/G3 (I/J/K centre or R radius, R < 0 the 
 circles, with no axis words too, P turns, helices; linearised by arcs.py), G4 dwell, G17/G18/G19,
 G20/G21, G90/G91, G90.1/G91.1, G93/G94, G92 (with E), G92.1/G92.2, G54-G59.3 with G10 L2/L20
 and G53 (offsets.py), G28/G30 with G28.1/G30.1 (LinuxCNC files), canned cycles G73 G81 G82 G83
-G85 G89 with G98/G99 and L repeats (cycles.py), M70-M73 (LinuxCNC files), firmware retraction
+G85 G89 with G98/G99 and L repeats (cycles.py), G5/G5.1 splines (splines.py), M70-M73 (LinuxCNC files), firmware retraction
 G10/G11 (RepRap files, lengths and speeds from the machine), M82/M83, F (modal, program units
 per minute), E (the 4th column, metres of filament), N line numbers and `*` checksums (words.py),
 modal motion (a line of axis words continues the last motion mode). docs/gcode.md has the table.
@@ -29,7 +29,7 @@ Policy:
   axes (all of x, y, z when none) followed by a stop, clearing their G92 offsets (as Klipper);
   G29 is skipped. In LinuxCNC files G28/G30 go to their stored positions (the machine's start
   position until G28.1/G30.1 stores another), through the point the axis words give.
-- Refused with a located error: cutter compensation G41/G42, probing, G95, splines, lathe
+- Refused with a located error: cutter compensation G41/G42, probing, G95, NURBS, lathe
   codes; A/B/C/U/V/W axes; M-codes that move on their own (M125, M701, ...).
 - Any error refuses the whole job; the line holding it does nothing, parsing goes on so that
   every error is found. A move outside the work volume is an error but the program's position
@@ -48,6 +48,7 @@ import re
 from collections import Counter
 from typing import Iterable, Iterator
 
+
 from motion_planner.ingest import codes
 from motion_planner.ingest.arcs import (CENTRE_WORDS, MAX_SEGMENTS, OFF_PLANE_WORD, PLANES, Arc,
                                         ArcError, centre_from_radius, check_radii)
@@ -59,6 +60,7 @@ from motion_planner.ingest.moves import MoveBatch
 from motion_planner.ingest.offsets import Coordinates
 from motion_planner.ingest.options import IngestOptions
 from motion_planner.ingest.source import MAX_LINE, TOO_LONG, too_long_message
+from motion_planner.ingest.splines import cubic_points, quadratic_points
 from motion_planner.ingest.words import CONTROL, Tokenizer, Word
 
 # Possessive quantifiers: no backtracking. A number that is empty or malformed ("", ".", "1.2.")
@@ -73,6 +75,7 @@ CLAIM_AXES = ("offset", "home", "probe", "g10")   # non-modal codes whose axis w
 BAD_LETTERS = {letter: f"axis {letter} is unsupported (x, y, z and e only)" for letter in "ABCUVW"}
 BAD_LETTERS["D"] = "D word (cutter compensation) is unsupported"
 CYCLES = (73, 81, 82, 83, 85, 89)
+SPLINES = (5, 51)
 
 
 class Block:
@@ -112,6 +115,7 @@ class GcodeInterpreter:
         self.line_feed: float | None = None   # G93: this line's F (inverse time, 1/min)
         self.retract_mode = 98
         self.cycle_words: dict[str, float] = {}   # sticky R, Z, Q, P of canned cycles, program units
+        self.last_cubic: tuple[float, float] | None = None   # the last G5's P, Q (m)
         self.retracted = False
         self.saved_modes: tuple | None = None     # M70
         self.autosave: tuple | None = None        # M73: the state a subroutine's return restores
@@ -370,10 +374,12 @@ class GcodeInterpreter:
         explicit = block.group_value("motion")
         arc = motion in (2, 3) or explicit in (2, 3)
         cycle = motion in CYCLES or explicit in CYCLES
+        spline = motion in SPLINES or explicit in SPLINES
+        cubic = motion == 5 or explicit == 5
         g10, g64 = non_modal == "g10", block.has_code(640)
-        users = {"I": arc, "J": arc, "K": arc, "R": arc or cycle or g10,
-                 "P": arc or non_modal == "dwell" or g64 or g10 or cycle,
-                 "Q": g64 or cycle or any(key == 610 for key, _ in block.m),   # M61 Q: tool number
+        users = {"I": arc or spline, "J": arc or spline, "K": arc, "R": arc or cycle or g10,
+                 "P": arc or non_modal == "dwell" or g64 or g10 or cycle or cubic,
+                 "Q": g64 or cycle or cubic or any(key == 610 for key, _ in block.m),   # M61 Q: tool number
                  "H": block.has_code(430), "L": g10 or cycle}
         for letter, used in users.items():
             if letter in block.p and not used:
@@ -612,6 +618,9 @@ class GcodeInterpreter:
         if self.motion in CYCLES:
             self._cycle(block, word, lineno)
             return
+        if self.motion in SPLINES:
+            self._spline(block, word, lineno)
+            return
         target = self._target(block, block.group_value("non_modal") == "machine")
         if self.motion in (0, 1):
             self._linear(target, self.motion == 0, block, word, lineno)
@@ -726,6 +735,43 @@ class GcodeInterpreter:
                 self._to(point, rapid, block, word, lineno)
                 if wait:
                     self._stop(wait, lineno)
+
+    def _spline(self, block: Block, word: Word, lineno: int) -> None:
+        """G5/G5.1 in the XY plane (splines.py); the feed is the modal one."""
+        if self.plane != 17 or self.inverse_time or self.feed is None:
+            reason = ("splines (G5, G5.1) work in the G17 plane only" if self.plane != 17 else
+                      "splines cannot run in inverse time (G93)" if self.inverse_time else
+                      f"{word.text} with no feed rate: set F first")
+            self._error(lineno, word, reason)
+            return
+        target = self._target(block)
+        unit, start, end = self.unit, self.pos[:2], target[:2]
+        i, j = (block.p[l].value * unit if l in block.p else None for l in "IJ")
+        if self.motion == 51:
+            if i is None and j is None:
+                self._error(lineno, word, "G5.1 needs I and/or J (the control point from the start)")
+                return
+            points = quadratic_points(start, (start[0] + (i or 0.0), start[1] + (j or 0.0)), end,
+                                      self.options.chordal_tolerance_m)
+        else:
+            if "P" not in block.p or "Q" not in block.p:
+                self._error(lineno, word, "G5 needs P and Q (the second control point from the end)")
+                return
+            if i is None and j is None:
+                if self.last_cubic is None:
+                    self._error(lineno, word, "the first G5 of a series needs I and J")
+                    return
+                i, j = -self.last_cubic[0], -self.last_cubic[1]
+            p, q = block.p["P"].value * unit, block.p["Q"].value * unit
+            points = cubic_points(start, (start[0] + (i or 0.0), start[1] + (j or 0.0)),
+                                  (end[0] + p, end[1] + q), end, self.options.chordal_tolerance_m)
+            self.last_cubic = (p, q)
+        (z0, e0), count = self.pos[2:], len(points)
+        for k, (x, y) in enumerate(points.tolist(), 1):   # z and e follow the parameter
+            fraction = k / count
+            point = target if k == count else [x, y, z0 + (target[2] - z0) * fraction,
+                                               e0 + (target[3] - e0) * fraction]
+            self._to(point, False, block, word, lineno)
 
     def _with(self, axis: int, value: float) -> list[float]:
         point = list(self.pos)
