@@ -174,6 +174,11 @@ def test_numbered_parameters_mirror_offsets_and_position(tmp_path):
     assert result.end_position_m[0] == pytest.approx(15 * MM)
 
 
+def test_the_tool_in_the_spindle_is_parameter_5400(tmp_path):
+    result = run(tmp_path, "G21 F600\nT3 M6\nG1 X#5400\nT5\nM61 Q7\nG1 Y#5400\n")
+    assert result.end_position_m[:2] == pytest.approx([3 * MM, 7 * MM])
+
+
 def test_an_undefined_named_parameter_is_a_located_error(tmp_path):
     error = only_error(tmp_path, "G21 F600\nG1 X#<nothing>\n", name="job.ngc")
     assert (error.line, error.column, error.word) == (2, 4, "X#<nothing>")

@@ -89,7 +89,7 @@ M_LIMITS = {2010, 2030, 2040, 2050}   # M201/M203/M204/M205: ignored, the machin
 # LinuxCNC-style M-codes that share a line with other words; every other M-code takes the
 # rest of its line as its parameters (RepRap style: M104 S200, M117 text, M862.3 P "MINI").
 M_SHARE_LINE = {0, 10, 20, 300, 600, 30, 40, 50, 60, 70, 80, 90, 480, 490, 820, 830, 4000}
-M_SHARE_LINE_LINUXCNC = M_SHARE_LINE | M_MODAL_STATE
+M_SHARE_LINE_LINUXCNC = M_SHARE_LINE | M_MODAL_STATE | {610}   # M61 Q: the tool number
 UNSUPPORTED_M = {
     600: "pallet change (M60) is unsupported",
     1250: "parking (M125) moves the head: unsupported",

@@ -53,7 +53,7 @@ from motion_planner.ingest import codes
 from motion_planner.ingest.arcs import (CENTRE_WORDS, MAX_SEGMENTS, OFF_PLANE_WORD, PLANES, Arc,
                                         ArcError, centre_from_radius, check_radii)
 from motion_planner.ingest.buffer import INF, MoveBuffer
-from motion_planner.ingest.cycles import CycleError, hole_moves
+from motion_planner.ingest.cycles import CYCLES, CycleError, hole_moves
 from motion_planner.ingest.errors import ErrorLog, GcodeError
 from motion_planner.ingest.machine_view import MachineView
 from motion_planner.ingest.moves import MoveBatch
@@ -74,7 +74,6 @@ AXES = "XYZE"
 CLAIM_AXES = ("offset", "home", "probe", "g10")   # non-modal codes whose axis words are not a move
 BAD_LETTERS = {letter: f"axis {letter} is unsupported (x, y, z and e only)" for letter in "ABCUVW"}
 BAD_LETTERS["D"] = "D word (cutter compensation) is unsupported"
-CYCLES = (73, 81, 82, 83, 85, 89)
 SPLINES = (5, 51)
 
 
@@ -116,6 +115,7 @@ class GcodeInterpreter:
         self.retract_mode = 98
         self.cycle_words: dict[str, float] = {}   # sticky R, Z, Q, P of canned cycles, program units
         self.last_cubic: tuple[float, float] | None = None   # the last G5's P, Q (m)
+        self.selected_tool, self.tool = 0, 0   # T, and what M6 (or M61 Q) put in the spindle: #5400
         self.retracted = False
         self.saved_modes: tuple | None = None     # M70
         self.autosave: tuple | None = None        # M73: the state a subroutine's return restores
@@ -497,7 +497,13 @@ class GcodeInterpreter:
             self.autosave = self.modes()   # ngc_program.py restores it when the subroutine returns
 
     def _count_words(self, block: Block) -> None:
+        if "T" in block.p:
+            self.selected_tool = int(block.p["T"].value)
         for key, word in block.m:
+            if key == 60:
+                self.tool = self.selected_tool
+            elif key == 610 and "Q" in block.p:
+                self.tool = int(block.p["Q"].value)
             if key in codes.M_MODAL_STATE and not self.reprap:
                 continue
             if key not in codes.M_PAUSE and key not in codes.M_STOP and key not in codes.M_END \

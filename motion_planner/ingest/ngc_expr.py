@@ -215,21 +215,3 @@ class ExpressionParser:
 
 def _combine(operation, left: Value, right: Value) -> Value:
     return lambda p: operation(left(p), right(p))
-
-
-def fold(value: Value) -> float | None:
-    """The value of an expression that reads no parameter, else None (the program evaluates it)."""
-    try:
-        return value(_NO_PARAMETERS)
-    except (LookupError, NgcValueError):
-        return None
-
-
-class _NoParameters:
-    def read(self, number):
-        raise LookupError
-
-    named = exists = read
-
-
-_NO_PARAMETERS = _NoParameters()

@@ -48,7 +48,6 @@ class NgcLine:
     settings: list = field(default_factory=list)       # (reference, Value, column, text)
     oword: OWord | None = None
     messages: list = field(default_factory=list)       # (kind, text, column)
-    line_number: NgcWord | None = None                 # N word
 
 
 class NgcLineError(ValueError):
@@ -125,9 +124,7 @@ class _Reader:
     def read(self, line: NgcLine) -> None:
         pos, text = 0, self.text
         if text.startswith("N") and pos + 1 < len(text) and (text[1].isdigit() or text[1] == "."):
-            value, end = self.expressions.real_value(1)
-            line.line_number = NgcWord("N", value, self.column(0), self.span(0, end))
-            pos = end
+            pos = self.expressions.real_value(1)[1]   # a line number: read and dropped
         if text.startswith("O", pos):
             line.oword = self._oword(pos)
             return

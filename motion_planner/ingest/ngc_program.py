@@ -101,6 +101,8 @@ class MachineParameters:
         it = self.interpreter
         if number == 5220:
             return float(it.coordinates.index + 1)
+        if number == 5400:
+            return float(it.tool)
         if 5420 <= number <= 5422:
             axis = number - 5420
             return (it.pos[axis] - it.offset[axis]) / it.unit
@@ -108,7 +110,7 @@ class MachineParameters:
         return None if mirror is None else mirror[0][mirror[1]] / it.unit
 
     def write(self, number: int, value: float) -> bool:
-        if number == 5220 or 5420 <= number <= 5428:
+        if number in (5220, 5400) or 5420 <= number <= 5428:
             raise NgcValueError(f"#{number} is read-only")
         mirror = self._mirror(number)
         if mirror is None:
