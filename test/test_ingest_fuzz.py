@@ -70,7 +70,11 @@ def both_passes(tmp_path, data: bytes, machine_name, name="fuzz.gcode"):
     try:
         moves = concatenate(ingest.iter_moves(str(path), config, options))
     except ingest.JobError as error:
-        assert not result.ok and error.errors == result.errors[:len(error.errors)]
+        # pass 1 may move its first outside-the-volume error to the front, saying whether the
+        # program fits the machine; where pass 2 stopped, pass 1 found the same errors
+        def where(errors):
+            return {(e.line, e.column, e.word) for e in errors}
+        assert not result.ok and where(error.errors) <= where(result.errors)
         return result
     assert result.ok, "pass 2 ran a job pass 1 refused"
     assert len(moves) == result.move_count

@@ -38,13 +38,13 @@ def extend(children):
         level, function = OPERATORS[name]
         left_text = left_text if left_level >= level else f"[{left_text}]"
         right_text = right_text if right_level > level else f"[{right_text}]"   # left-associative
-        try:
-            value = function(left, right)
-        except (ZeroDivisionError, OverflowError, ValueError):
-            value = None
+        value = None
+        if left is not None and right is not None:
+            try:
+                value = function(left, right)
+            except (ZeroDivisionError, OverflowError, ValueError):
+                value = None
         if value is not None and (isinstance(value, complex) or not math.isfinite(value)):
-            value = None
-        if left is None or right is None:
             value = None
         return f"{left_text} {name} {right_text}", value, level
 

@@ -48,8 +48,18 @@ class ErrorLog:
         self.errors: list[GcodeError] = []
         self.total = 0
         self.context = None   # () -> str: where a line runs from, when an RS274NGC program calls or loops
+        self.muted = False    # while set, errors are counted in `seen` only (see gcode.run_words)
+        self.muted_count = 0
+
+    @property
+    def seen(self) -> int:
+        """Errors met, muted ones included: what tells a caller that a step went wrong."""
+        return self.total + self.muted_count
 
     def add(self, line: int, column: int, word: str, message: str) -> None:
+        if self.muted:
+            self.muted_count += 1
+            return
         self.total += 1
         if len(self.errors) < self.cap:
             where = self.context() if self.context is not None else ""

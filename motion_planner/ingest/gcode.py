@@ -79,13 +79,14 @@ SPLINES = (5, 51)
 
 class Block:
     """One line's words, sorted: G-codes by modal group, M-codes, and the other words."""
-    __slots__ = ("g", "m", "p", "warned")
+    __slots__ = ("g", "m", "p", "warned", "refused")
 
     def __init__(self):
         self.g: dict[str, tuple[int, object, Word]] = {}
         self.m: list[tuple[int, Word]] = []
         self.p: dict[str, Word] = {}
         self.warned = False   # holds a code the policy says to skip with a warning
+        self.refused = 0      # codes refused with an error (the rest of the line still runs)
 
     def group_value(self, group: str):
         entry = self.g.get(group)
@@ -257,14 +258,25 @@ class GcodeInterpreter:
     def run_words(self, words: list[Word], lineno: int) -> None:
         """One line's words (values known), through the modal machine."""
         block = self._block(words, lineno)
-        if block is not None and not block.warned and self._check_words(block, lineno):
+        if block is None or block.warned:
+            return
+        if block.refused:
+            # The refused codes are reported; the rest of the line runs, its errors muted, so
+            # that the position goes on as the program meant it (no cascade of bogus errors).
+            self.log.muted = True
+            try:
+                if self._check_words(block, lineno):
+                    self._execute(block, lineno)
+            finally:
+                self.log.muted = False
+        elif self._check_words(block, lineno):
             self._execute(block, lineno)
 
     def _error(self, lineno: int, word: Word, message: str) -> None:
         self.log.add(lineno, word.column, word.text, message)
 
     def _block(self, words: list[Word], lineno: int) -> Block | None:
-        errors_before = self.log.total
+        errors_before = self.log.seen
         block = Block()
         for index, word in enumerate(words):
             letter = word.letter
@@ -279,7 +291,7 @@ class GcodeInterpreter:
                 self._error(lineno, word, f"{letter} word repeated ({block.p[letter].text} and {word.text})")
             else:
                 block.p[letter] = word
-        return block if self.log.total == errors_before else None
+        return block if self.log.seen - errors_before == block.refused else None
 
     def _add_code(self, block: Block, word: Word, lineno: int) -> None:
         if word.value is None:
@@ -321,10 +333,11 @@ class GcodeInterpreter:
             self.warned[name] += 1
         else:
             self._error(lineno, word, reason or f"unknown {'G' if word.letter == 'G' else 'M'}-code {word.text}")
+            block.refused += 1
 
     # --- which words are used by what ------------------------------------------------------
     def _check_words(self, block: Block, lineno: int) -> bool:
-        errors_before = self.log.total
+        errors_before = self.log.seen
         non_modal = block.group_value("non_modal")
         for letter, word in block.p.items():
             if letter in BAD_LETTERS and not self._home_flag(letter, word, non_modal):
@@ -334,11 +347,11 @@ class GcodeInterpreter:
                 self._error(lineno, word, f"{letter} word without a number")
         if "E" in block.p and not self.view.has_e:
             self._error(lineno, block.p["E"], f"E word on a machine without an e axis ({self.view.name})")
-        if self.log.total != errors_before:
+        if self.log.seen != errors_before:
             return False
         motion = self._check_motion(block, non_modal, lineno)
         self._check_parameters(block, non_modal, motion, lineno)
-        return self.log.total == errors_before
+        return self.log.seen == errors_before
 
     def _home_flag(self, letter: str, word: Word, non_modal) -> bool:
         """Prusa's `G28 W` (home without the mesh bed levelling): a flag, not the W axis."""
@@ -394,9 +407,9 @@ class GcodeInterpreter:
 
     # --- execution, in LinuxCNC's order ----------------------------------------------------
     def _execute(self, block: Block, lineno: int) -> None:
-        errors_before = self.log.total
+        errors_before = self.log.seen
         self._set_modes(block, lineno)
-        if self.log.total != errors_before:
+        if self.log.seen != errors_before:
             return
         self._count_words(block)
         non_modal = block.group_value("non_modal")
