@@ -5,8 +5,10 @@
     moves_from_points(positions, feed_m_s, machine=None, options=None) -> list[MoveBatch]
 
 Formats by extension: .gcode .g .gco (RepRap flavour) and .nc .ngc .tap (LinuxCNC flavour) are
-G-code (gcode.py documents what is supported and the policies); .csv and .json are point files
-(points.py). Units end here: mm, inch and per-minute feeds become m and m/s.
+G-code (gcode.py documents what is supported and the policies; an RS274NGC program with
+parameters and O-words runs through ngc_program.py; docs/gcode.md has the table of codes);
+.csv and .json are point files (points.py). Units end here: mm, inch and per-minute feeds
+become m and m/s.
 """
 from motion_planner.ingest.errors import GcodeError, JobError
 from motion_planner.ingest.job import EXTENSIONS, iter_moves, open_reader, validate_job
