@@ -3,8 +3,9 @@ control flow, parameters, expressions, words, comments) and from mutations of a 
 Whatever comes, the ingest ends (the executed-line limit stops runaways), raises nothing but
 located errors, and both passes agree.
 
-The unit test runs about 10,000 generated lines; NGC_FUZZ_LINES=100000 runs the full 100,000
-(`NGC_FUZZ_LINES=100000 .venv/bin/python -m pytest -q test/test_ngc_fuzz.py`).
+The unit test runs about 10,000 generated lines; with MOTION_CONTROL_SLOW_TESTS=1 (the
+project's switch for slow tests) it runs the full 100,000, about four minutes:
+`MOTION_CONTROL_SLOW_TESTS=1 .venv/bin/python -m pytest -q test/test_ngc_fuzz.py`.
 """
 import os
 
@@ -14,7 +15,7 @@ from test_ingest_support import assert_errors_located, concatenate, machine
 
 from motion_planner import ingest
 
-TOTAL_LINES = int(os.environ.get("NGC_FUZZ_LINES", "10000"))
+TOTAL_LINES = 100_000 if os.environ.get("MOTION_CONTROL_SLOW_TESTS") else 10_000
 LINES_PER_PROGRAM = 50
 OPTIONS = ingest.IngestOptions(max_executed_lines=2000, max_errors=200)
 
