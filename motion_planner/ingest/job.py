@@ -49,7 +49,7 @@ class GcodeReader:
         return {"warned": dict(it.warned), "warnings": list(it.warnings),
                 "pauses": [{"line": line, "code": code} for line, code in it.pauses],
                 "messages": [{"line": line, "kind": kind, "text": text}
-                             for line, kind, text in (self.program.messages.lines if self.program else [])]}
+                             for line, kind, text in (self.program.messages if self.program else [])]}
 
     def explain_outside(self, low, high) -> None:
         """Say in the first error whether the program fits the machine at all (no placement

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Iterator
 
 from motion_planner.ingest.errors import ErrorLog
@@ -34,7 +34,7 @@ from motion_planner.ingest.ngc_params import Parameters
 from motion_planner.ingest.words import MAX_NUMBER, Word
 
 O_LINE = re.compile(r"^[ \t]*(?:[nN][ \t]*[\d.]+[ \t]*)?[oO][ \t]*(\d+|<[^>]*>)[ \t]*([a-zA-Z]+)")
-SPECIAL = re.compile(r"[#\[@^]|\([ \t]*(?:print|debug)[ \t]*,", re.IGNORECASE)
+SPECIAL = re.compile(r"[#\[@^]|\([ \t]*(?:print|debug|msg)[ \t]*,", re.IGNORECASE)
 MAX_CALL_DEPTH = 100
 MAX_MESSAGES = 1000
 
@@ -68,11 +68,6 @@ class Loop:
     start: int         # index of its opening line
     passes: int = 1
     remaining: int = 0  # repeat
-
-
-@dataclass
-class Messages:
-    lines: list = field(default_factory=list)   # (line, kind, text) of (print,) (debug,) (msg,)
 
 
 class MachineParameters:
@@ -149,7 +144,7 @@ class NgcProgram:
         self.subs: dict[str, tuple[int, int]] = {}
         self.frames: list[Frame] = []
         self.loops: list[Loop] = []
-        self.messages = Messages()
+        self.messages: list[tuple[int, str, str]] = []   # (line, kind, text): (print,) (debug,) (msg,)
         self.executed = 0
         self._index_owords()
 
@@ -262,8 +257,8 @@ class NgcProgram:
                 return
             settings.append((resolved, number, column, text))
         for kind, message, column in line.messages:
-            if len(self.messages.lines) < MAX_MESSAGES:
-                self.messages.lines.append((lineno, kind, self._substitute(message)))
+            if len(self.messages) < MAX_MESSAGES:
+                self.messages.append((lineno, kind, self._substitute(message)))
         words = self._polar(words, lineno)
         if words is None:
             return
