@@ -5,7 +5,7 @@ the return restores them, as LinuxCNC. Named parameters without a leading unders
 the subroutine (or the main program) that set them; reading one never set is an error, as is
 setting a read-only one. Parameters that mirror the machine state (G28/G30 positions, G92 and
 work offsets, the current WCS, tool, position) are read from and written to the interpreter
-through `linked` (ngc_program.MachineParameters), so they always agree with what moves.
+through `linked` (MachineParameters below), so they always agree with what moves.
 """
 from __future__ import annotations
 
@@ -78,3 +78,65 @@ class Parameters:
         self.scopes.pop()
         for n, value in enumerate(saved, 1):
             self.numbered[n] = value
+
+
+class MachineParameters:
+    """Numbered and predefined named parameters that mirror the interpreter, in program units."""
+
+    def __init__(self, interpreter):
+        self.interpreter = interpreter
+
+    def _mirror(self, number: int):
+        """(table, index) holding the value of a mirrored xyz parameter, or None."""
+        if number < 5161:
+            return None
+        c = self.interpreter.coordinates
+        for base, table in ((5161, c.stored[28]), (5181, c.stored[30]), (5211, c.g92)):
+            if base <= number <= base + 2:
+                return table, number - base
+        if 5221 <= number < 5221 + 20 * 9:
+            system, axis = divmod(number - 5221, 20)
+            if axis < 3:
+                return c.wcs[system], axis
+        return None
+
+    def read(self, number: int) -> float | None:
+        if number < 5161:
+            return None
+        it = self.interpreter
+        if number == 5220:
+            return float(it.coordinates.index + 1)
+        if number == 5400:
+            return float(it.tool)
+        if 5420 <= number <= 5422:
+            axis = number - 5420
+            return (it.pos[axis] - it.offset[axis]) / it.unit
+        mirror = self._mirror(number)
+        return None if mirror is None else mirror[0][mirror[1]] / it.unit
+
+    def write(self, number: int, value: float) -> bool:
+        if number in (5220, 5400) or 5420 <= number <= 5428:
+            raise NgcValueError(f"#{number} is read-only")
+        mirror = self._mirror(number)
+        if mirror is None:
+            return False
+        mirror[0][mirror[1]] = value * self.interpreter.unit
+        self.interpreter.coordinates.update()
+        self.interpreter.offset = self.interpreter.coordinates.offset
+        return True
+
+    def named(self, name: str) -> float | None:
+        it = self.interpreter
+        if name in ("_x", "_y", "_z"):
+            axis = "xyz".index(name[1])
+            return (it.pos[axis] - it.offset[axis]) / it.unit
+        flags = {"_metric": it.unit == 0.001, "_imperial": it.unit != 0.001,
+                 "_absolute": it.absolute, "_incremental": not it.absolute,
+                 "_inverse_time": it.inverse_time, "_units_per_minute": not it.inverse_time}
+        if name in flags:
+            return float(flags[name])
+        if name == "_feed":
+            return float(it.feed or 0.0)
+        if name == "_coord_system":
+            return float((540, 550, 560, 570, 580, 590, 591, 592, 593)[it.coordinates.index])
+        return None

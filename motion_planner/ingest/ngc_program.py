@@ -30,7 +30,7 @@ from motion_planner.ingest.errors import ErrorLog
 from motion_planner.ingest.moves import MoveBatch
 from motion_planner.ingest.ngc_expr import NgcValueError
 from motion_planner.ingest.ngc_line import NgcLine, NgcLineError, OWord, parse_line
-from motion_planner.ingest.ngc_params import Parameters
+from motion_planner.ingest.ngc_params import MachineParameters, Parameters
 from motion_planner.ingest.words import MAX_NUMBER, Word
 
 O_LINE = re.compile(r"^[ \t]*(?:[nN][ \t]*[\d.]+[ \t]*)?[oO][ \t]*(\d+|<[^>]*>)[ \t]*([a-zA-Z]+)")
@@ -68,68 +68,6 @@ class Loop:
     start: int         # index of its opening line
     passes: int = 1
     remaining: int = 0  # repeat
-
-
-class MachineParameters:
-    """Numbered and predefined named parameters that mirror the interpreter, in program units."""
-
-    def __init__(self, interpreter):
-        self.interpreter = interpreter
-
-    def _mirror(self, number: int):
-        """(table, index) holding the value of a mirrored xyz parameter, or None."""
-        if number < 5161:
-            return None
-        c = self.interpreter.coordinates
-        for base, table in ((5161, c.stored[28]), (5181, c.stored[30]), (5211, c.g92)):
-            if base <= number <= base + 2:
-                return table, number - base
-        if 5221 <= number < 5221 + 20 * 9:
-            system, axis = divmod(number - 5221, 20)
-            if axis < 3:
-                return c.wcs[system], axis
-        return None
-
-    def read(self, number: int) -> float | None:
-        if number < 5161:
-            return None
-        it = self.interpreter
-        if number == 5220:
-            return float(it.coordinates.index + 1)
-        if number == 5400:
-            return float(it.tool)
-        if 5420 <= number <= 5422:
-            axis = number - 5420
-            return (it.pos[axis] - it.offset[axis]) / it.unit
-        mirror = self._mirror(number)
-        return None if mirror is None else mirror[0][mirror[1]] / it.unit
-
-    def write(self, number: int, value: float) -> bool:
-        if number in (5220, 5400) or 5420 <= number <= 5428:
-            raise NgcValueError(f"#{number} is read-only")
-        mirror = self._mirror(number)
-        if mirror is None:
-            return False
-        mirror[0][mirror[1]] = value * self.interpreter.unit
-        self.interpreter.coordinates.update()
-        self.interpreter.offset = self.interpreter.coordinates.offset
-        return True
-
-    def named(self, name: str) -> float | None:
-        it = self.interpreter
-        if name in ("_x", "_y", "_z"):
-            axis = "xyz".index(name[1])
-            return (it.pos[axis] - it.offset[axis]) / it.unit
-        flags = {"_metric": it.unit == 0.001, "_imperial": it.unit != 0.001,
-                 "_absolute": it.absolute, "_incremental": not it.absolute,
-                 "_inverse_time": it.inverse_time, "_units_per_minute": not it.inverse_time}
-        if name in flags:
-            return float(flags[name])
-        if name == "_feed":
-            return float(it.feed or 0.0)
-        if name == "_coord_system":
-            return float((540, 550, 560, 570, 580, 590, 591, 592, 593)[it.coordinates.index])
-        return None
 
 
 class NgcProgram:
