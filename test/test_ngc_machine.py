@@ -113,6 +113,22 @@ def test_polar_words_drill_a_bolt_circle(tmp_path):
     assert np.allclose(angles, [0, 120, 240]) and np.allclose(np.hypot(*bottoms.T), 10)
 
 
+def test_incremental_polar_words_add_to_the_angle(tmp_path):
+    # LinuxCNC's docs ("Polar Square"): G1 @.5 ^90, then G91 ^90 four times -> a square of
+    # corners on the circle of radius .5; path .5 + 4 * .5 * sqrt(2)
+    text = "G20 F100 G1 @.5 ^90\nG91 ^90\n^90\n^90\n^90\nG90 G0 X0 Y0 M2\n"
+    batch = ngc(tmp_path, text)
+    inch = 25.4 * MM
+    corners = batch.end[:5, :2] / inch
+    assert np.allclose(corners, [[0, .5], [-.5, 0], [0, -.5], [.5, 0], [0, .5]], atol=1e-12)
+    assert feed_length(batch) == pytest.approx((.5 + 4 * .5 * math.sqrt(2)) * inch)
+
+
+def test_an_incremental_polar_move_from_the_origin_is_refused(tmp_path):
+    error = only_error(tmp_path, "G21 F100 G91\nG1 ^90\n", name="job.ngc")
+    assert (error.line, error.column) == (2, 4) and "origin" in error.message
+
+
 def test_full_circle_without_axis_words(tmp_path):
     # LinuxCNC: G2 I.5 J.5 with no end point is a full circle of radius sqrt(0.5)
     batch = ngc(tmp_path, "G21 G90 F100\nG2 I.5 J.5\n")

@@ -240,16 +240,24 @@ class NgcProgram:
         it = self.interpreter
         x, y = ((it.pos[axis] - it.offset[axis]) / it.unit for axis in (0, 1))
         radius, angle = math.hypot(x, y), math.degrees(math.atan2(y, x))
+        absolute = it.absolute   # as this line's own G90/G91 leaves it
+        for word in words:
+            if word.letter == "G" and word.value in (90.0, 91.0):
+                absolute = word.value == 90.0
+        if not absolute and radius == 0.0:
+            self.log.add(lineno, first.column, first.text, "an incremental polar move cannot start at the "
+                                                           "XY origin (its angle is undefined)")
+            return None
         given_radius = polar["@"].value if "@" in polar else None
         given_angle = polar["^"].value if "^" in polar else None
-        if it.absolute:
+        if absolute:
             radius = radius if given_radius is None else given_radius
             angle = angle if given_angle is None else given_angle
         else:
             radius += given_radius or 0.0
             angle += given_angle or 0.0
         new_x, new_y = radius * math.cos(math.radians(angle)), radius * math.sin(math.radians(angle))
-        if not it.absolute:
+        if not absolute:
             new_x, new_y = new_x - x, new_y - y
         rest = [w for w in words if w.letter not in "@^"]
         return rest + [Word("X", new_x, first.column, first.text), Word("Y", new_y, first.column, first.text)]
