@@ -105,6 +105,14 @@ def test_g28_and_g30_go_to_stored_positions(tmp_path):
     assert np.allclose(batch.end[-3:, :3] / MM, [[0, 0, 15], [0, 0, 10], [20, 0, 0]])
 
 
+def test_g28_position_parameters_are_in_mm_whatever_the_program_units(tmp_path):
+    # LinuxCNC: 5161-5166 are absolute machine coordinates in the machine's native units
+    text = "G20 G90\n#5161 = 25.4\n#5162 = 50.8\nG28\nG0 X[#5161]\n"
+    batch = ngc(tmp_path, text)
+    assert np.allclose(batch.end[0, :2], [25.4 * MM, 50.8 * MM])
+    assert batch.end[1, 0] == pytest.approx(25.4 * 25.4 * MM)   # X25.4 in inches
+
+
 def test_polar_words_drill_a_bolt_circle(tmp_path):
     # LinuxCNC's docs: G81 at @1 ^0, then ^120 and ^240 keep the radius
     batch = ngc(tmp_path, "G21 G90 F100\nG0 Z5\nG81 @10 ^0 Z-1 R1\n^120\n^240\nG80\n")

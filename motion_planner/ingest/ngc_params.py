@@ -9,6 +9,7 @@ through `linked` (MachineParameters below), so they always agree with what moves
 """
 from __future__ import annotations
 
+from motion_planner.ingest.codes import MM_M
 from motion_planner.ingest.ngc_expr import NgcValueError
 
 MAX_NUMBERED = 5602
@@ -81,23 +82,25 @@ class Parameters:
 
 
 class MachineParameters:
-    """Numbered and predefined named parameters that mirror the interpreter, in program units."""
+    """Numbered and predefined named parameters that mirror the interpreter. Offsets and the
+    position are in program units; the G28/G30 positions in mm, as LinuxCNC keeps them in the
+    machine's native units (a metric machine's, here)."""
 
     def __init__(self, interpreter):
         self.interpreter = interpreter
 
     def _mirror(self, number: int):
-        """(table, index) holding the value of a mirrored xyz parameter, or None."""
+        """(table, index, metres per parameter unit) of a mirrored xyz parameter, or None."""
         if number < 5161:
             return None
-        c = self.interpreter.coordinates
-        for base, table in ((5161, c.stored[28]), (5181, c.stored[30]), (5211, c.g92)):
+        c, unit = self.interpreter.coordinates, self.interpreter.unit
+        for base, table, scale in ((5161, c.stored[28], MM_M), (5181, c.stored[30], MM_M), (5211, c.g92, unit)):
             if base <= number <= base + 2:
-                return table, number - base
+                return table, number - base, scale
         if 5221 <= number < 5221 + 20 * 9:
             system, axis = divmod(number - 5221, 20)
             if axis < 3:
-                return c.wcs[system], axis
+                return c.wcs[system], axis, unit
         return None
 
     def read(self, number: int) -> float | None:
@@ -112,7 +115,10 @@ class MachineParameters:
             axis = number - 5420
             return (it.pos[axis] - it.offset[axis]) / it.unit
         mirror = self._mirror(number)
-        return None if mirror is None else mirror[0][mirror[1]] / it.unit
+        if mirror is None:
+            return None
+        table, index, scale = mirror
+        return table[index] / scale
 
     def write(self, number: int, value: float) -> bool:
         if number in (5220, 5400) or 5420 <= number <= 5428:
@@ -120,7 +126,8 @@ class MachineParameters:
         mirror = self._mirror(number)
         if mirror is None:
             return False
-        mirror[0][mirror[1]] = value * self.interpreter.unit
+        table, index, scale = mirror
+        table[index] = value * scale
         self.interpreter.coordinates.update()
         self.interpreter.offset = self.interpreter.coordinates.offset
         return True
