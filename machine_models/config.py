@@ -45,6 +45,26 @@ class Limits:
     optimizer_horizon_m: float    # optimizing planner: path per receding horizon (seed 5.6.2)
 
 
+CODE_POLICIES = ("error", "warn")
+
+
+@dataclass(frozen=True)
+class GcodeSettings:
+    """How the G-code ingest treats this machine's dialect (machine.gcode.*, all optional).
+
+    unknown_codes: "error" refuses a G/M-code the ingest does not know (a mill's default), "warn"
+    counts and reports it and goes on (a printer's, as Klipper); code_policy overrides it per
+    code ({"M1002": "warn"}). Firmware retraction (G10/G11 on a printer) moves E by
+    retract_length_m at retract_speed_m_s, and back by the same plus unretract_extra_length_m at
+    unretract_speed_m_s; 0 length: G10/G11 are refused."""
+    unknown_codes: str = "error"
+    code_policy: Mapping[str, str] = field(default_factory=dict)
+    retract_length_m: float = 0.0
+    retract_speed_m_s: float = 0.0
+    unretract_extra_length_m: float = 0.0
+    unretract_speed_m_s: float = 0.0
+
+
 @dataclass(frozen=True)
 class MachineConfig:
     name: str
@@ -66,6 +86,7 @@ class MachineConfig:
     parameters: Mapping[str, Any] = field(default_factory=dict, repr=False)
     # actuators gravity would move unpowered: their drivers hold on a fault until released
     gravity_loaded: tuple[str, ...] = ()
+    gcode: GcodeSettings = field(default_factory=GcodeSettings)
 
     @property
     def n_axes(self) -> int:
@@ -326,4 +347,32 @@ def machine_from_parameters(parameters: Mapping[str, Any], source: str = "") -> 
         demo_job=_demo_job(parameters),
         source=source,
         parameters={k: v for k, v in parameters.items() if k.startswith(PREFIX)},
+        gcode=_gcode_settings(read),
     )
+
+
+def _gcode_settings(read: "_Reader") -> GcodeSettings:
+    def given(key):
+        return PREFIX + "gcode." + key in read.parameters
+
+    unknown = read.string("gcode.unknown_codes", CODE_POLICIES) if given("unknown_codes") else "error"
+    policy_prefix = PREFIX + "gcode.code_policy."
+    policy = {}
+    for name in sorted(k for k in read.parameters if k.startswith(policy_prefix)):
+        code = name[len(policy_prefix):].upper()
+        if not (len(code) > 1 and code[0] in "GM" and code[1:].replace(".", "", 1).isdigit()):
+            raise ConfigError(f"{name}: not a G- or M-code name like M1002 or G29.2")
+        policy[code] = read.string(name[len(PREFIX):], CODE_POLICIES)
+
+    def length(key):
+        return read.number("gcode." + key, minimum=0.0) if given(key) else 0.0
+
+    settings = GcodeSettings(
+        unknown_codes=unknown, code_policy=policy,
+        retract_length_m=length("retract_length_m"), retract_speed_m_s=length("retract_speed_m_s"),
+        unretract_extra_length_m=length("unretract_extra_length_m"),
+        unretract_speed_m_s=length("unretract_speed_m_s"))
+    if settings.retract_length_m > 0 and not (settings.retract_speed_m_s > 0 and settings.unretract_speed_m_s > 0):
+        raise ConfigError(f"{PREFIX}gcode.retract_speed_m_s: with retract_length_m > 0, retract_speed_m_s "
+                          "and unretract_speed_m_s must be > 0")
+    return settings
