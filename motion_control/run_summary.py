@@ -30,8 +30,9 @@ def _seconds(stamp) -> float:
 
 
 def series_from_chunks(messages) -> SetpointSeries:
-    """The setpoints of the chunks, in sequence order; a chunk recorded twice (in two bags of
-    a restarted recorder) counts once."""
+    """The setpoints the drivers executed: the chunks in sequence order, where a chunk that
+    replaces (a stop on the path, a resume) drops every earlier sample due at or after its
+    start; a chunk recorded twice (in two bags of a restarted recorder) counts once."""
     messages = list({m.sequence: m for m in messages}.values())
     messages.sort(key=lambda m: m.sequence)
     if not messages:
@@ -44,6 +45,8 @@ def series_from_chunks(messages) -> SetpointSeries:
     for message in messages:
         samples = len(message.positions) // k
         start = _seconds(message.start_time) - t0
+        if getattr(message, "replace_from_start", False):
+            _drop_from(start - 0.5 * message.sample_interval_s, times, positions, velocities, accelerations)
         times.append(start + message.sample_interval_s * np.arange(samples))
         positions.append(np.asarray(message.positions, float).reshape(samples, k))
         velocities.append(np.asarray(message.velocities, float).reshape(samples, k))
@@ -52,6 +55,16 @@ def series_from_chunks(messages) -> SetpointSeries:
     gaps = int(sequences[-1] - sequences[0] + 1 - len(set(sequences)))
     return SetpointSeries(np.concatenate(times), names, np.vstack(positions), np.vstack(velocities),
                           np.vstack(accelerations), len(messages), gaps, start_ns)
+
+
+def _drop_from(time_s: float, times: list, *columns: list) -> None:
+    """Cut the series collected so far (lists of per-chunk arrays) before time_s."""
+    for index, chunk_times in enumerate(times):
+        keep = chunk_times < time_s
+        if not keep.all():
+            times[index] = chunk_times[keep]
+            for column in columns:
+                column[index] = column[index][keep]
 
 
 def before(series: SetpointSeries, end_ns: int) -> SetpointSeries:
