@@ -43,7 +43,8 @@ def parse_args(argv):
     parser = argparse.ArgumentParser(prog="motion-control run", description=__doc__.split("\n\n")[0])
     parser.add_argument("--job", help="job file (default: the machine's built-in job, machine.demo_job)")
     parser.add_argument("--machine", default=DEFAULT_MACHINE, help="machine name or YAML path")
-    parser.add_argument("--planner", default="trapezoid", choices=tuple(PLANNER_EXECUTABLES))
+    parser.add_argument("--planner", default="optimizer", choices=tuple(PLANNER_EXECUTABLES),
+                        help="optimizer (default: the model-based planner) or trapezoid (the baseline)")
     parser.add_argument("--graph", help="graph YAML (default: config/graphs/motion_control.yaml)")
     parser.add_argument("--out", help="run folder (default: runs/<date-time>)")
     parser.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))

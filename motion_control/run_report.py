@@ -63,6 +63,18 @@ def recordings_of(outcome, description: str) -> list[str]:
     return readable
 
 
+def trapezoid_job_time(job: str, machine, homing: str) -> float | None:
+    """What the trapezoid baseline plans for the same job (offline, a second or two): the
+    yardstick the optimizer's executed job time is read against."""
+    from motion_planner import ingest
+    from motion_planner.trapezoid import plan_moves
+    try:
+        blocks = plan_moves(machine, ingest.iter_moves(job, machine, ingest.IngestOptions(homing=homing)))
+    except (ingest.JobError, OSError, ValueError):
+        return None
+    return round(float(blocks.duration.sum()), 3)
+
+
 def write_report(run_dir: str, bags: list[str], machine, args, outcome, started_ns: int) -> dict | None:
     setpoints = recorded(bags, SETPOINTS)
     if not setpoints:
@@ -80,6 +92,8 @@ def write_report(run_dir: str, bags: list[str], machine, args, outcome, started_
                    interrupted=outcome.interrupted, wall_time_s=round(outcome.wall_time_s, 3),
                    startup_s=round((series.start_ns - started_ns) * 1e-9, 3),
                    stale_setpoint_samples=samples - len(series.time_s))
+    if args.planner != "trapezoid":
+        summary["trapezoid_job_time_s"] = trapezoid_job_time(args.job, machine, args.homing)
     summary["plots"] = write_plots(series, machine, run_dir)
     with open(os.path.join(run_dir, "summary.json"), "w", encoding="utf-8") as stream:
         json.dump(summary, stream, indent=2)

@@ -119,8 +119,11 @@ def summarize(series: SetpointSeries, machine: MachineConfig, trajectory_message
 
 
 def format_summary(summary: dict) -> str:
+    baseline = summary.get("trapezoid_job_time_s")
+    versus = (f" (the trapezoid plans {baseline:.3f} s for this job: "
+              f"{summary['job_time_s'] / baseline:.2f} x)") if baseline else ""
     lines = [
-        f"job time        {summary['job_time_s']:.3f} s",
+        f"job time        {summary['job_time_s']:.3f} s{versus}",
         f"path length     {summary['path_length_m'] * 1e3:.1f} mm",
         f"peak speed      {summary['peak_speed_m_s'] * 1e3:.1f} mm/s",
         "peak per axis   " + "  ".join(
