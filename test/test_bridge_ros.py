@@ -5,6 +5,8 @@ a hang into a failure; nothing here measures speed.
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -12,6 +14,7 @@ from motion_control_msgs.msg import JobStatus, MotorState, SetpointChunk, Target
 from motion_control_msgs.srv import CommandCurrent, MeasureMotor
 from rclpy.duration import Duration
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from machine_models.config import load_machine
 from motion_control.ros import qos
@@ -175,8 +178,14 @@ def test_a_job_that_would_start_with_a_step_is_a_fault_reported_with_the_job(mac
             values = {item.key: item.value for item in report.values}
             assert values["job_id"] == "step-job" and values["kind"] == "fault"
             assert "starts at" in report.message and "step" in report.message
+        later = time.monotonic() + 1.0
+        ros.spin_until(lambda: time.monotonic() > later, "a second after the faults")
+        assert not any(r.level == DiagnosticStatus.OK for r in reports)        # no re-enable without a reset
+        for motor in ("a", "b"):
+            answer = call(ros, Trigger, f"/motors/{motor}/reset", Trigger.Request())
+            assert answer.success, answer.message
         ros.spin_until(lambda: {r.name for r in reports if r.level == DiagnosticStatus.OK} == {"a", "b"},
-                       "both ready again")
+                       "both ready again after the reset")
 
 
 def test_a_bridge_refuses_a_motor_the_machine_does_not_have():
