@@ -217,3 +217,17 @@ def test_encoding_out_of_range_values_raises_value_error():
         valid_configure(resistance_ohm=1e40).body()
     with pytest.raises(ValueError):
         SetpointBlock(-1, 0, 1000, [0.0], [0.0], [0.0]).body()
+
+
+def test_worked_examples_of_protocol_1_2():
+    replacement = SetpointBlock(300, 5_300_000, 1000, [2.5, 2.5], [0.0, 0.0], [0.0, 0.0], end_of_stream=True,
+                                replace=True)
+    assert to_wire(replacement, 0x0105).hex(" ") == (
+        "02 05 03 05 01 01 03 2c 01 01 04 20 df 50 01 01 01 01 03 e8 03 01 03 02 03 01 01 01 01 01 01 01 03 "
+        "04 40 01 01 01 01 01 01 01 01 01 01 01 01 01 03 04 40 01 01 01 01 01 01 01 03 e9 91 00")
+    decoded = unpack(pack(replacement, 0x0105)).message
+    assert decoded.replace and decoded.end_of_stream
+    refused = Ack(protocol.Result.TOO_LATE_TO_REPLACE, protocol.State.STREAMING, 0, 1000, 700, 0, 5_300_500)
+    assert to_wire(refused, 9, 0x0105).hex(" ") == (
+        "02 81 02 09 05 05 01 1b 02 01 03 e8 03 01 03 bc 02 01 04 14 e1 50 01 01 01 01 03 55 a5 00")
+    assert to_wire(protocol.EmergencyStop(), 0x0106).hex(" ") == "02 0c 03 06 01 01 03 5a 15 00"
