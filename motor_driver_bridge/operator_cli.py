@@ -14,25 +14,32 @@ import argparse
 import sys
 import time
 
-DISCOVERY_S = 3.0          # the graph's services become visible within this
+DISCOVERY_S = 10.0         # the graph's services become visible within this
+STABLE_S = 1.5             # no new bridge this long: all are found
 CALL_TIMEOUT_S = 5.0
 LATCH_CLEAR_RETRIES = 10   # a bridge may get the reset before the false on /emergency_stop
 RETRY_S = 0.2
 
 
-def bridge_motors(node, wanted: str | None, service: str, wait_s: float) -> list[str]:
-    """Motors whose bridge offers /motors/<m>/<service> (std_srvs/srv/Trigger)."""
-    deadline = time.monotonic() + wait_s
+def bridge_motors(node, wanted: str | None, service: str) -> list[str]:
+    """Motors whose bridge offers /motors/<m>/<service> (std_srvs/srv/Trigger): the named one
+    as soon as it shows, else every one found once the set stayed the same for STABLE_S
+    (discovery brings the bridges in one by one), within DISCOVERY_S."""
     import rclpy
+    start = changed = time.monotonic()
+    found: list[str] = []
     while True:
-        found = sorted(name.split("/")[2] for name, types in node.get_service_names_and_types()
-                       if name.startswith("/motors/") and name.endswith(f"/{service}")
-                       and "std_srvs/srv/Trigger" in types and name.count("/") == 3)
+        now_found = sorted(name.split("/")[2] for name, types in node.get_service_names_and_types()
+                           if name.startswith("/motors/") and name.endswith(f"/{service}")
+                           and "std_srvs/srv/Trigger" in types and name.count("/") == 3)
         if wanted is not None:
-            found = [m for m in found if m == wanted]
-        if found and (wanted is not None or time.monotonic() > deadline - wait_s / 2):
-            return found
-        if time.monotonic() > deadline:
+            now_found = [m for m in now_found if m == wanted]
+            if now_found:
+                return now_found
+        now = time.monotonic()
+        if now_found != found:
+            found, changed = now_found, now
+        if (found and now - changed >= STABLE_S) or now - start >= DISCOVERY_S:
             return found
         rclpy.spin_once(node, timeout_sec=0.1)
 
@@ -67,7 +74,7 @@ def run(args, what: str) -> int:
         service = {"estop": "estop", "reset": "reset", "release": "release_hold"}[what]
         if what != "release":      # a release leaves the emergency stop as it is
             publish_estop(node, what == "estop")
-        motors = bridge_motors(node, args.motor, service, DISCOVERY_S)
+        motors = bridge_motors(node, args.motor, service)
         if not motors:
             target = f"motor {args.motor}" if args.motor else "any motor"
             print(f"motion-control {args.command}: no driver bridge offers /motors/<m>/{service} for {target}",

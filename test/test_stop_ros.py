@@ -7,12 +7,13 @@ from __future__ import annotations
 import signal
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
-from motion_control_msgs.msg import MotorState
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from motion_control_msgs.msg import MotorState, PlannerStatus, SetpointChunk
 
 from machine_models.config import load_machine
 from motion_control.ros import qos
 from ros_helpers import RosNode, fresh_domain_id, run_module, start_node, stop_process
+from test_bridge_ros import move_chunks
 
 SIM = "motor_driver_bridge.sim_machine_node"
 BRIDGE = "motor_driver_bridge.driver_bridge_node"
@@ -62,6 +63,30 @@ class Watcher:
         return all(predicate(self.states.get(m, "")) for m in MOTORS)
 
 
+def planner_falls_silent(ros: RosNode) -> None:
+    """A job streams while PlannerStatus comes at 10 Hz, then the planner falls silent before
+    its last chunk: every bridge faults the job after planner_deadline_s (0.3 s) and halts."""
+    faults = []
+    ros.node.create_subscription(DiagnosticStatus, "/motors/faults", faults.append, qos.STATUS)
+    setpoints = ros.node.create_publisher(SetpointChunk, "/planner/setpoints", qos.SETPOINTS)
+    status = ros.node.create_publisher(PlannerStatus, "/planner/status", qos.STATUS)
+    ros.spin_until(lambda: setpoints.get_subscription_count() >= 3 and status.get_subscription_count() >= 3,
+                   "the bridges subscribed")
+    messages, _ = move_chunks(ros, "watched", seconds=3.0, lead_s=0.8)
+    for message in messages[:-1]:           # the job's end is still to come: the planner matters
+        setpoints.publish(message)
+    for _ in range(5):
+        status.publish(PlannerStatus(planner="test", job_id="watched"))
+        later = time.monotonic() + 0.1
+        ros.spin_until(lambda: time.monotonic() > later, "the status period")
+    silent_since = time.monotonic()
+    ros.spin_until(lambda: {f.name for f in faults if "planner silent" in f.message} == set(MOTORS),
+                   "every bridge's planner fault")
+    noticed = time.monotonic() - silent_since
+    print(f"planner silence noticed {noticed * 1e3:.0f} ms after its last status (deadline 300 ms)")
+    assert all(f.level == DiagnosticStatus.ERROR for f in faults if "planner silent" in f.message)
+
+
 def test_estop_and_reset_from_the_command_line_and_a_killed_bridge_leaves_z_held(tmp_path):
     domain = fresh_domain_id()
     graph = Graph(tmp_path, domain)
@@ -71,12 +96,14 @@ def test_estop_and_reset_from_the_command_line_and_a_killed_bridge_leaves_z_held
             ros.spin_until(lambda: watch.all(lambda s: s == "ready"), "every bridge ready", timeout_s=180)
             estop = run_module(CLI, ["estop"], domain, timeout_s=60)
             assert estop.returncode == 0, estop.stdout + estop.stderr
+            assert sorted(line.split(":")[0] for line in estop.stdout.splitlines()) == list(MOTORS), estop.stdout
             ros.spin_until(lambda: watch.all(lambda s: "emergency stop" in s and "waiting" in s), "all stopped")
             later = time.monotonic() + 1.0
             ros.spin_until(lambda: time.monotonic() > later, "a second")
             assert watch.all(lambda s: s != "ready")                             # nobody re-enables alone
             reset = run_module(CLI, ["reset"], domain, timeout_s=60)
             assert reset.returncode == 0, reset.stdout + reset.stderr
+            assert sorted(line.split(":")[0] for line in reset.stdout.splitlines()) == list(MOTORS), reset.stdout
             ros.spin_until(lambda: watch.all(lambda s: s == "ready"), "every bridge ready after the reset")
 
             ros.spin_until(lambda: watch.z_rad is not None, "Z telemetry")
@@ -94,6 +121,7 @@ def test_estop_and_reset_from_the_command_line_and_a_killed_bridge_leaves_z_held
             reset = run_module(CLI, ["reset", "--motor", "z"], domain, timeout_s=60)
             assert reset.returncode == 0, reset.stdout + reset.stderr
             ros.spin_until(lambda: watch.states.get("z") == "ready", "Z ready after the reset")
+            planner_falls_silent(ros)
     finally:
         codes = graph.stop()
     assert all(code == 0 for code in codes)
