@@ -75,10 +75,11 @@ def planner_falls_silent(ros: RosNode) -> None:
     messages, _ = move_chunks(ros, "watched", seconds=3.0, lead_s=0.8)
     for message in messages[:-1]:           # the job's end is still to come: the planner matters
         setpoints.publish(message)
-    for _ in range(5):
+    for k in range(5):
+        if k:
+            later = time.monotonic() + 0.1
+            ros.spin_until(lambda: time.monotonic() > later, "the status period")
         status.publish(PlannerStatus(planner="test", job_id="watched"))
-        later = time.monotonic() + 0.1
-        ros.spin_until(lambda: time.monotonic() > later, "the status period")
     silent_since = time.monotonic()
     ros.spin_until(lambda: {f.name for f in faults if "planner silent" in f.message} == set(MOTORS),
                    "every bridge's planner fault")
