@@ -140,6 +140,7 @@ class DriverBridge:
         self.statuses: deque[Status] = deque(maxlen=STATUS_HISTORY)
         self.acknowledged = False               # reset() asked for: clear what the set-up finds
         self.estopped = False                   # an emergency stop since the last reset
+        self._known_faults = 0                  # driver fault bits reported already (until ready)
         self.refused_chunks = 0                 # chunks of stopped or aborted jobs not streamed
         self.min_lead_s = math.inf
         self.position: float | None = None      # the rotor's latest observed position, rad
@@ -216,6 +217,7 @@ class DriverBridge:
         found = self.link.stats().driver_faults & ~Fault.NOT_CONFIGURED
         if found and not self.acknowledged:
             self._cleared = 0
+            self._known_faults |= found
             self._fault(f"driver found faulted ({fault_names(found)}) on {self.port_name}", now, found,
                         halted=True)
             return False
@@ -271,6 +273,7 @@ class DriverBridge:
         cleared = f" (cleared {fault_names(self._cleared)})" if self._cleared else ""
         self._cleared = 0
         self.acknowledged = False
+        self._known_faults = 0
         if self._recovering:
             self._recovering = False
             self._report(FaultReport(self.settings.motor, "", f"ready again after a reset on {self.port_name}{cleared}",
@@ -297,8 +300,7 @@ class DriverBridge:
         """Until CLEAR_FAULTS is answered, latched faults are what the set-up clears (a
         reconnect finds the watchdog's, already reported as the lost link); later, a fault is a
         fault."""
-        if self.estopped:
-            bits &= ~Fault.EMERGENCY_STOP     # reported as the emergency stop already
+        bits &= ~self._known_faults           # the emergency stop, or found at set-up: reported
         if not bits:
             return
         if self.state == CONNECTING and self._clearing:
@@ -571,6 +573,7 @@ class DriverBridge:
                 pass
         already = self.estopped
         self.estopped = True
+        self._known_faults |= Fault.EMERGENCY_STOP
         if not already:
             self._fault(reason if sent else f"{reason} (not sent: no link to the driver)", now, halted=True)
 
