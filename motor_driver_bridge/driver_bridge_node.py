@@ -77,7 +77,8 @@ SPECS = [
               "(CONFIGURE control_flags: needs a protocol 1.1 driver when off)", None, True),
     ParamSpec("watchdog_timeout_s", 0.25, "driver watchdog: no host frame this long is a fault, s",
               within(0.001, 65.0), True),
-    ParamSpec("hold_time_s", 0.5, "after a communication fault the driver holds this long, then disables, s",
+    ParamSpec("hold_time_s", 0.5, "after a communication fault the driver holds this long, then disables "
+              "(a gravity-loaded motor holds until released), s",
               within(0.0, 65.0), True),
     ParamSpec("heartbeat_interval_s", 0.05, "heartbeat period, s (at most a quarter of the watchdog)",
               above(0.0), True),
