@@ -2,7 +2,7 @@
 
 estop publishes true on /emergency_stop (latched: a bridge that starts while this publisher
 lives stops too) and calls every bridge's /motors/<m>/estop, so the stop does not depend on
-the publisher outliving the command. reset publishes false on /emergency_stop, then calls
+the publisher outliving the command; estop --motor M calls only that bridge's service. reset publishes false on /emergency_stop, then calls
 /motors/<m>/reset of every bridge (or of --motor M): each sets its driver up again; a holding
 gravity-loaded driver keeps its position. --release-hold calls /motors/<m>/release_hold
 instead: the held driver lets go (a Z bed without a brake falls). Exit 0 when every bridge
@@ -69,10 +69,12 @@ def publish_estop(node, value: bool) -> None:
 def run(args, what: str) -> int:
     import rclpy
     rclpy.init()
-    node = rclpy.create_node(f"motion_control_{what.replace('-', '_')}")
+    node = rclpy.create_node(f"motion_control_{what}")
     try:
         service = {"estop": "estop", "reset": "reset", "release": "release_hold"}[what]
-        if what != "release":      # a release leaves the emergency stop as it is
+        # the topic is the fast path (every bridge that hears it stops, no discovery of services
+        # needed); estop --motor stops that motor only; a release leaves the latch as it is
+        if what == "reset" or (what == "estop" and args.motor is None):
             publish_estop(node, what == "estop")
         motors = bridge_motors(node, args.motor, service)
         if not motors:
@@ -102,7 +104,8 @@ def run(args, what: str) -> int:
 
 def main_estop(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="motion-control estop", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--motor", help="only this motor's bridge (default: every bridge found)")
+    parser.add_argument("--motor", help="only this motor's bridge, through its service (default: every "
+                                        "bridge, through /emergency_stop and the services)")
     args = parser.parse_args(argv)
     args.command = "estop"
     return run(args, "estop")
