@@ -63,6 +63,7 @@ class MachineConfig:
     parameters: Mapping[str, Any] = field(default_factory=dict, repr=False)
     # actuators gravity would move unpowered: their drivers hold on a fault until released
     gravity_loaded: tuple[str, ...] = ()
+    brakes: tuple[str, ...] = ()          # actuators with a power-off brake
 
     @property
     def n_axes(self) -> int:
@@ -203,9 +204,14 @@ def gravity_loaded_actuators(actuator_names, matrix, axes: AxisParams) -> tuple[
 def _gravity_loaded(read: _Reader, actuator_names, matrix, axes: AxisParams) -> tuple[str, ...]:
     """machine.gravity_loaded_actuators if given (names, [] for none), else derived from the
     nominal axes' gravity through the kinematics."""
-    key = "gravity_loaded_actuators"
+    return _optional_actuators(read, "gravity_loaded_actuators", actuator_names,
+                               gravity_loaded_actuators(actuator_names, matrix, axes))
+
+
+def _optional_actuators(read: _Reader, key: str, actuator_names, default: tuple[str, ...]) -> tuple[str, ...]:
+    """machine.<key>: a list of actuator names ([] for none), default when absent."""
     if PREFIX + key not in read.parameters:
-        return gravity_loaded_actuators(actuator_names, matrix, axes)
+        return default
     value = read.raw(key)
     if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
         raise ConfigError(f"{PREFIX}{key}: must be a list of actuator names, got {value!r}")
@@ -303,6 +309,7 @@ def machine_from_parameters(parameters: Mapping[str, Any], source: str = "") -> 
     )
     return MachineConfig(
         gravity_loaded=_gravity_loaded(read, actuator_names, matrix, axes),
+        brakes=_optional_actuators(read, "brakes", actuator_names, ()),
         name=read.string("name"), kinematics=kind, axis_names=axis_names,
         actuator_names=actuator_names, rads_per_m=rads_per_m,
         kinematic_params=KinematicParams(matrix=matrix),

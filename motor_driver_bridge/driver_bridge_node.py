@@ -96,6 +96,11 @@ SPECS = [
 ]
 
 
+def holds_on_fault(machine, motor: str) -> bool:
+    """Gravity would move it and no brake holds it: never disabled but by an operator."""
+    return motor in machine.gravity_loaded and motor not in machine.brakes
+
+
 def job_is_stopped(state: int) -> bool:
     """FAILED and every later state but DONE (CANCELLED is being added after FAILED): the job
     will not go on, so its setpoints are stale."""
@@ -166,7 +171,7 @@ class DriverBridgeNode(Node):
                             poll_s=LINK_POLL_S)
         return BridgeSettings(self.motor, baud=values["baud"], min_lead_s=values["lead_s"],
                               start_tolerance_rad=values["start_tolerance_rad"], reconnect_period_s=values["reconnect_period_s"],
-                              holds_on_fault=self.motor in self.machine.gravity_loaded, link=link)
+                              holds_on_fault=holds_on_fault(self.machine, self.motor), link=link)
 
     def _port(self) -> str | None:
         if self.values["mode"] == "serial":

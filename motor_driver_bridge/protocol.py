@@ -262,6 +262,7 @@ class ControlFlag(IntFlag):
     the 1.0 behaviour."""
     NO_DECOUPLING = 0x01   # current PI without the d-q decoupling and back-EMF feedforward
     HOLD_ON_FAULT = 0x02   # 1.2: a holding fault holds until CLEAR_FAULTS or DISABLE (gravity axes)
+    BRAKE = 0x04           # 1.2: the motor has a power-off brake: it holds the rotor while DISABLED
 
 
 @fixed(MsgType.CONFIGURE, pad=1)
@@ -293,6 +294,11 @@ class Configure(FixedMessage):
     def hold_on_fault(self) -> bool:
         """A holding fault never disables the driver by itself (protocol 1.2)."""
         return bool(self.control_flags & ControlFlag.HOLD_ON_FAULT)
+
+    @property
+    def has_brake(self) -> bool:
+        """The driver engages its brake whenever it is DISABLED (protocol 1.2)."""
+        return bool(self.control_flags & ControlFlag.BRAKE)
 
     @property
     def decoupling(self) -> bool:
@@ -331,8 +337,8 @@ def configure_unsupported(config: Configure, protocol_minor: int) -> str | None:
     if config.control_flags and protocol_minor < 1:
         return (f"CONFIGURE control_flags {config.control_flags:#04x} need protocol 1.1; "
                 f"the driver speaks 1.{protocol_minor} and would ignore them")
-    if config.control_flags & ControlFlag.HOLD_ON_FAULT and protocol_minor < 2:
-        return (f"CONFIGURE control_flags HOLD_ON_FAULT needs protocol 1.2; the driver speaks "
+    if config.control_flags & (ControlFlag.HOLD_ON_FAULT | ControlFlag.BRAKE) and protocol_minor < 2:
+        return (f"CONFIGURE control_flags HOLD_ON_FAULT and BRAKE need protocol 1.2; the driver speaks "
                 f"1.{protocol_minor} and would disable a gravity-loaded axis after its hold time")
     return None
 

@@ -123,7 +123,8 @@ def test_a_saturated_loop_cannot_wind_up_and_lets_go_at_once():
     config = driver_config()
     one = np.ones(1)
     plan = fw.TickPlan(target_d=0 * one, target_q=2.5 * one, held_q=2.5 * one, bridges_on=one, open_loop=0 * one, open_d=0 * one,
-                       open_q=0 * one, feed_d=-5.0 * one, feed_q=30.0 * one)
+                       open_q=0 * one, feed_d=-5.0 * one, feed_q=30.0 * one, brake_on=0 * one,
+                       brake_angle=0 * one)
     integral_d = integral_q = 0 * one
     for _ in range(500):
         v_d, v_q, integral_d, integral_q = fw.current_loop(config, plan, 0 * one, 0 * one, integral_d, integral_q,

@@ -133,3 +133,31 @@ def test_the_z_driver_holds_after_a_watchdog_fault_until_it_is_released(rig):
 def test_without_hold_on_fault_the_z_bed_falls_after_the_hold_time(rig):
     drift, state = watchdog_hold_drift(rig, 0)
     assert state == State.DISABLED and drift > 1e-3
+
+
+def test_a_braked_z_may_let_go_after_its_hold_time_the_brake_holds_it_and_enable_frees_it(rig):
+    drift, state = watchdog_hold_drift(rig, int(ControlFlag.BRAKE))
+    assert state == State.DISABLED and drift < Z_DRIFT_M          # disabled, on its brake
+    host = Host.__new__(Host)
+    host.rig, host.name, host.seq, host.frames = rig, "z", 2000, []
+    from motor_driver_bridge.protocol import DRIVER_TO_HOST, MessageDecoder
+    host.decoder = MessageDecoder(DRIVER_TO_HOST)
+    assert host.send(ClearFaults())[0].result == Result.OK
+    assert host.send(Enable())[0].state == State.IDLE               # the brake lets go, the loop holds
+    before = z_position(rig)
+    host.step(500)
+    assert abs(z_position(rig) - before) < Z_DRIFT_M
+
+
+def test_brakes_come_from_the_machine_config_and_a_braked_gravity_axis_needs_no_hold_on_fault():
+    from machine_models.config import machine_from_parameters
+    from motor_driver_bridge.driver_config import configure_for
+    braked = machine_from_parameters({**MACHINE.parameters, "machine.brakes": ["z"]})
+    assert braked.brakes == ("z",) and braked.gravity_loaded == ("z",)
+    flags = configure_for(braked, "z").control_flags
+    assert flags & ControlFlag.BRAKE and not flags & ControlFlag.HOLD_ON_FAULT
+    assert configure_for(MACHINE, "z").control_flags & ControlFlag.HOLD_ON_FAULT
+    none = machine_from_parameters({**MACHINE.parameters, "machine.gravity_loaded_actuators": []})
+    assert none.gravity_loaded == ()
+    with pytest.raises(ValueError, match="machine.brakes: q not in actuator_names"):
+        machine_from_parameters({**MACHINE.parameters, "machine.brakes": ["q"]})

@@ -66,6 +66,7 @@ class DriverSettings:
     watchdog_timeout_ms: int = 0       # no host contact for this long while enabled; 0: off
     hold_time_ms: int = 500            # fault reaction: hold this long, then disable
     hold_on_fault: bool = False        # protocol 1.2 HOLD_ON_FAULT: hold until cleared (gravity axes)
+    brake: bool = False                # protocol 1.2 BRAKE: a power-off brake holds the rotor while DISABLED
     loop_mode: int = LoopMode.POSITION
     observer_bandwidth_hz: float = 250.0   # the Kalman filter's natural frequency (observer.py)
     decoupling: bool = True            # feed forward -w_e L i_q*, w_e L i_d* + ke w (section on current_loop)
@@ -174,6 +175,7 @@ class FirmwareConfig(NamedTuple):
     watchdog_ticks: jnp.ndarray    # 0: off
     hold_ticks: jnp.ndarray
     hold_forever: jnp.ndarray      # bool: HOLD_ON_FAULT, HOLDING ends only when the faults are cleared
+    brake: jnp.ndarray             # bool: the motor has a power-off brake
     velocity_loop: jnp.ndarray     # bool
     decoupling: jnp.ndarray        # 1.0 or 0.0
     observer_gain: jnp.ndarray     # (n_drivers, 3)
@@ -202,6 +204,7 @@ def firmware_config(settings: list[DriverSettings], position_period_s: float) ->
         watchdog_ticks=jnp.asarray([math.ceil(s.watchdog_timeout_ms / period_ms) for s in settings]),
         hold_ticks=jnp.asarray([math.ceil(s.hold_time_ms / period_ms) for s in settings]),
         hold_forever=jnp.asarray([bool(s.hold_on_fault) for s in settings]),
+        brake=jnp.asarray([bool(s.brake) for s in settings]),
         velocity_loop=jnp.asarray([s.loop_mode == LoopMode.VELOCITY for s in settings]),
         decoupling=jnp.asarray([1.0 if s.decoupling else 0.0 for s in settings]),
         observer_gain=jnp.asarray(np.array([steady_state_gain(position_period_s, s.observer_bandwidth_hz)
@@ -224,6 +227,7 @@ class FirmwareState(NamedTuple):
     integral_q: jnp.ndarray
     voltage_d: jnp.ndarray         # the last PWM voltage written, firmware frame, V
     voltage_q: jnp.ndarray
+    brake_angle: jnp.ndarray       # rad: where a brake engaged (observed position when DISABLED began)
 
 
 def initial_state(position) -> FirmwareState:
@@ -235,7 +239,7 @@ def initial_state(position) -> FirmwareState:
                          reference=Reference(position, zeros, zeros, zeros), hold_position=position,
                          loop_integral=zeros, since_contact=count, hold_elapsed=count, command_ticks=count,
                          command_d=zeros, command_q=zeros, integral_d=zeros, integral_q=zeros,
-                         voltage_d=zeros, voltage_q=zeros)
+                         voltage_d=zeros, voltage_q=zeros, brake_angle=position)
 
 
 class StreamWindow(NamedTuple):
@@ -294,6 +298,8 @@ class TickPlan(NamedTuple):
     open_q: jnp.ndarray        # V
     feed_d: jnp.ndarray        # V: the d-q decoupling and back-EMF feedforward, from the targets
     feed_q: jnp.ndarray        #    and the observer's speed (0 with decoupling off)
+    brake_on: jnp.ndarray      # 1.0: the brake holds the rotor (a braked driver while DISABLED)
+    brake_angle: jnp.ndarray   # rad: where it holds it
 
 
 def new_faults(state: FirmwareState, config: FirmwareConfig, supply_v, since_contact):
@@ -350,6 +356,8 @@ def position_tick(state: FirmwareState, config: FirmwareConfig, window: StreamWi
     mode = jnp.where((mode == State.MEASURING) & ~commanding, State.DISABLED, mode)
 
     disabled = mode == State.DISABLED
+    # a power-off brake engages where the rotor is when the bridges go off, and lets go on ENABLE
+    brake_angle = jnp.where(disabled & (state.mode != State.DISABLED), observer.position, state.brake_angle)
     hold_position = jnp.where(disabled, observer.position, hold_position)
     reference = choose(mode == State.STREAMING, streamed,
                        choose(mode == State.STOPPING, ramp, holding(hold_position)))
@@ -364,13 +372,14 @@ def position_tick(state: FirmwareState, config: FirmwareConfig, window: StreamWi
     plan = TickPlan(target_d=target_d, target_q=wanted_q, held_q=held_q,
                     bridges_on=jnp.where(disabled, 0.0, 1.0), open_loop=jnp.where(open_loop, 1.0, 0.0),
                     open_d=jnp.where(open_loop, state.command_d, 0.0),
-                    open_q=jnp.where(open_loop, state.command_q, 0.0), feed_d=feed_d, feed_q=feed_q)
+                    open_q=jnp.where(open_loop, state.command_q, 0.0), feed_d=feed_d, feed_q=feed_q,
+                    brake_on=jnp.where(config.brake & disabled, 1.0, 0.0), brake_angle=brake_angle)
     new_state = state._replace(
         mode=mode, faults=faults, observer=observer, reference=reference, hold_position=hold_position,
         loop_integral=jnp.where(position_mode, loop_integral, 0.0), since_contact=since_contact,
         hold_elapsed=hold_elapsed, command_ticks=jnp.maximum(state.command_ticks - 1, 0),
         command_d=jnp.where(commanding, state.command_d, 0.0),
-        command_q=jnp.where(commanding, state.command_q, 0.0))
+        command_q=jnp.where(commanding, state.command_q, 0.0), brake_angle=brake_angle)
     return new_state, plan
 
 

@@ -118,7 +118,8 @@ def current_tick(constants: LoopConstants, config: fw.FirmwareConfig, plan: fw.T
                                  turn_cos, turn_sin, bridges_on)
     kept = len(winding) if statics.energy_ledger else 3     # the energies are dead without the ledger
     winding = pl.WindingStep(*materialised(constants.identity, *winding[:kept]), *winding[kept:])
-    torque = plant_c.motors.kt_nm_per_a * winding.mean_q
+    torque = (plant_c.motors.kt_nm_per_a * winding.mean_q
+              + pl.brake_torque(state.angle, state.speed, plan.brake_on, plan.brake_angle))
     position, velocity, angle, speed, rotor_loss, axis_loss = pl.mechanical_step(plant_c, state, torque,
                                                                                  statics.with_detent)
     energy = carry.energy

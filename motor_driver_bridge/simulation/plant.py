@@ -218,6 +218,22 @@ def electrical_step(constants: PlantConstants, current_d, current_q, voltage_d, 
                        bridges_on * supplied - (1.0 - bridges_on) * stored, bridges_on * copper)
 
 
+# The simulated power-off brake (protocol 1.2 BRAKE): a stiff, damped spring to the angle where
+# it engaged, up to its holding torque (a NEMA17 brake holds some 0.4 N*m; more than the motor's
+# own 0.42 N*m is not needed). 20 N*m/rad leaves a gravity-loaded Z (0.02 N*m) 1 mrad (1.3 um)
+# off; with 9e-6 kg m^2 on the printer's Z its natural frequency times the 0.1 ms tick is 0.15,
+# well inside the explicit step's stability.
+BRAKE_HOLDING_NM = 0.4
+BRAKE_STIFFNESS_NM_PER_RAD = 20.0
+BRAKE_DAMPING_NM_S_PER_RAD = 0.02
+
+
+def brake_torque(angle, speed, brake_on, brake_angle):
+    """Torque (n_motors,) of the engaged brakes on the rotors, 0 where none is engaged."""
+    held = -(BRAKE_STIFFNESS_NM_PER_RAD * (angle - brake_angle) + BRAKE_DAMPING_NM_S_PER_RAD * speed)
+    return brake_on * jnp.clip(held, -BRAKE_HOLDING_NM, BRAKE_HOLDING_NM)
+
+
 def mechanical_step(constants: PlantConstants, state: PlantState, motor_torque, with_detent: bool):
     """Semi-implicit Euler over one tick under motor torques (n_motors,) held over the tick.
 
