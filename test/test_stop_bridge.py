@@ -291,3 +291,28 @@ def test_a_replacement_stops_a_move_within_250_ms_with_a_second_buffered(machine
         held = np.concatenate([held[:start], block_positions])
     assert np.array_equal(held, np.concatenate([columns[0][:first], positions]))
     assert abs(watch.z[-1] * Z_RAD_PER_M - positions[-1]) < 0.01      # it stopped where the replacement ends
+
+
+def test_a_braked_z_is_disabled_when_the_bridge_closes_and_its_brake_holds_it(machine, tmp_path):
+    from machine_models.config import machine_from_parameters
+    machine.reboot()
+    braked = machine_from_parameters({**MACHINE.parameters, "machine.brakes": ["z"]})
+    proxy = PtyProxy(machine.ports["z"].path, str(tmp_path / "ttyMC_z"))
+    configure = configure_for(braked, "z")
+    assert configure.control_flags & ControlFlag.BRAKE
+    bridge = DriverBridge(BridgeSettings("z", holds_on_fault=False), configure, lambda: proxy.link)
+    driver = Driver(bridge)
+    try:
+        driver.poll_until(lambda: bridge.state == READY, "the bridge ready")
+        watch = Watch(machine, driver)
+        stream(watch, z_move(), during=lambda k: k == 30 and (bridge.close() or watch.mark()))
+        watch.poll_for(0.3, polling=False)
+        assert watch.states[-1] == State.DISABLED                    # halted, then disabled: on its brake
+        disabled = next(k for k in range(watch.fault_index, len(watch.states)) if watch.states[k] == State.DISABLED)
+        watch.poll_for(WATCH_S, polling=False)
+        drift = watch.drift_after(disabled)
+        print(f"\nbraked Z, bridge closed: drift {drift * 1e3:.4f} mm while disabled")
+        assert drift < Z_DRIFT_M
+    finally:
+        bridge.close()
+        proxy.close()

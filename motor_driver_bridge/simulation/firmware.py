@@ -228,6 +228,7 @@ class FirmwareState(NamedTuple):
     voltage_d: jnp.ndarray         # the last PWM voltage written, firmware frame, V
     voltage_q: jnp.ndarray
     brake_angle: jnp.ndarray       # rad: where a brake engaged (observed position when DISABLED began)
+    braking: jnp.ndarray           # int32 1: the brake held the rotor in the last tick
 
 
 def initial_state(position) -> FirmwareState:
@@ -239,7 +240,7 @@ def initial_state(position) -> FirmwareState:
                          reference=Reference(position, zeros, zeros, zeros), hold_position=position,
                          loop_integral=zeros, since_contact=count, hold_elapsed=count, command_ticks=count,
                          command_d=zeros, command_q=zeros, integral_d=zeros, integral_q=zeros,
-                         voltage_d=zeros, voltage_q=zeros, brake_angle=position)
+                         voltage_d=zeros, voltage_q=zeros, brake_angle=position, braking=count)
 
 
 class StreamWindow(NamedTuple):
@@ -356,8 +357,10 @@ def position_tick(state: FirmwareState, config: FirmwareConfig, window: StreamWi
     mode = jnp.where((mode == State.MEASURING) & ~commanding, State.DISABLED, mode)
 
     disabled = mode == State.DISABLED
-    # a power-off brake engages where the rotor is when the bridges go off, and lets go on ENABLE
-    brake_angle = jnp.where(disabled & (state.mode != State.DISABLED), observer.position, state.brake_angle)
+    # a power-off brake engages where the rotor is when the bridges go off (by the firmware or a
+    # DISABLE), and lets go on ENABLE
+    braking = config.brake & disabled
+    brake_angle = jnp.where(braking & (state.braking == 0), observer.position, state.brake_angle)
     hold_position = jnp.where(disabled, observer.position, hold_position)
     reference = choose(mode == State.STREAMING, streamed,
                        choose(mode == State.STOPPING, ramp, holding(hold_position)))
@@ -373,13 +376,14 @@ def position_tick(state: FirmwareState, config: FirmwareConfig, window: StreamWi
                     bridges_on=jnp.where(disabled, 0.0, 1.0), open_loop=jnp.where(open_loop, 1.0, 0.0),
                     open_d=jnp.where(open_loop, state.command_d, 0.0),
                     open_q=jnp.where(open_loop, state.command_q, 0.0), feed_d=feed_d, feed_q=feed_q,
-                    brake_on=jnp.where(config.brake & disabled, 1.0, 0.0), brake_angle=brake_angle)
+                    brake_on=jnp.where(braking, 1.0, 0.0), brake_angle=brake_angle)
     new_state = state._replace(
         mode=mode, faults=faults, observer=observer, reference=reference, hold_position=hold_position,
         loop_integral=jnp.where(position_mode, loop_integral, 0.0), since_contact=since_contact,
         hold_elapsed=hold_elapsed, command_ticks=jnp.maximum(state.command_ticks - 1, 0),
         command_d=jnp.where(commanding, state.command_d, 0.0),
-        command_q=jnp.where(commanding, state.command_q, 0.0), brake_angle=brake_angle)
+        command_q=jnp.where(commanding, state.command_q, 0.0), brake_angle=brake_angle,
+        braking=braking.astype(state.braking.dtype))
     return new_state, plan
 
 
