@@ -77,7 +77,8 @@ SPECS = [
               "(CONFIGURE control_flags: needs a protocol 1.1 driver when off)", None, True),
     ParamSpec("watchdog_timeout_s", 0.25, "driver watchdog: no host frame this long is a fault, s",
               within(0.001, 65.0), True),
-    ParamSpec("hold_time_s", 0.5, "after a communication fault the driver holds this long, then disables, s",
+    ParamSpec("hold_time_s", 0.5, "after a communication fault the driver holds this long, then disables "
+              "(a gravity-loaded motor holds until released), s",
               within(0.0, 65.0), True),
     ParamSpec("heartbeat_interval_s", 0.05, "heartbeat period, s (at most a quarter of the watchdog)",
               above(0.0), True),
@@ -93,6 +94,11 @@ SPECS = [
     ParamSpec("planner_deadline_s", 0.3, "while a job streams, /planner/status silent this long is a fault "
               "(the planner publishes it every 0.1 s), s", above(0.0), True),
 ]
+
+
+def holds_on_fault(machine, motor: str) -> bool:
+    """Gravity would move it and no brake holds it: never disabled but by an operator."""
+    return motor in machine.gravity_loaded and motor not in machine.brakes
 
 
 def job_is_stopped(state: int) -> bool:
@@ -165,7 +171,7 @@ class DriverBridgeNode(Node):
                             poll_s=LINK_POLL_S)
         return BridgeSettings(self.motor, baud=values["baud"], min_lead_s=values["lead_s"],
                               start_tolerance_rad=values["start_tolerance_rad"], reconnect_period_s=values["reconnect_period_s"],
-                              holds_on_fault=self.motor in self.machine.gravity_loaded, link=link)
+                              holds_on_fault=holds_on_fault(self.machine, self.motor), link=link)
 
     def _port(self) -> str | None:
         if self.values["mode"] == "serial":
