@@ -13,6 +13,8 @@ import json
 
 import numpy as np
 
+from motion_control.setpoint_messages import chunk_arrays
+from motion_control.telemetry_messages import state_columns
 from recording.writer import LATCHED_QOS, STRING_TYPE, BagWriter
 
 ROUTINE_TOPIC = "/characterisation/routine"
@@ -21,8 +23,6 @@ MOTOR_STATE_TYPE = "motion_control_msgs/msg/MotorState"
 SETPOINT_TYPE = "motion_control_msgs/msg/SetpointChunk"
 CHUNK_SAMPLES = 50                      # setpoint samples per SetpointChunk (the planner's 50 ms)
 BATCH_SAMPLES = 10                      # what the bridges send per MotorState at 1 kHz
-STATE_DTYPES = {"timestamp_us": np.uint64, "encoder_raw": np.uint16, "maxl_position": np.float64,
-                "obsv_position": np.float64}   # the rest are float32, as in MotorState.msg
 
 
 def state_topic(motor: str) -> str:
@@ -46,14 +46,15 @@ def read_routine(reader) -> dict:
     return record
 
 
-def motor_state_message(store, motor: str, sequence: int, stamp_ns: int, records: np.ndarray):
+def motor_state_message(store, motor: str, sequence: int, stamp_ns: int, records: np.ndarray,
+                        clock_offset_ns: int | None = None):
     """A rosbags MotorState of telemetry records (protocol.TELEMETRY_DTYPE fields)."""
     types = store.types
     stamp = types["builtin_interfaces/msg/Time"](sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
     header = types["std_msgs/msg/Header"](stamp=stamp, frame_id="")
-    columns = {name: np.ascontiguousarray(records[name], dtype=STATE_DTYPES.get(name, np.float32))
-               for name in records.dtype.names}
-    return types[MOTOR_STATE_TYPE](header=header, actuator_name=motor, sequence=sequence, **columns)
+    return types[MOTOR_STATE_TYPE](header=header, actuator_name=motor, sequence=sequence,
+                                   clock_offset_known=clock_offset_ns is not None,
+                                   clock_offset_ns=clock_offset_ns or 0, **state_columns(records))
 
 
 def write_motor_states(writer: BagWriter, motor: str, records: np.ndarray, host_offset_ns: int = 0) -> None:
@@ -64,7 +65,8 @@ def write_motor_states(writer: BagWriter, motor: str, records: np.ndarray, host_
     for sequence, start in enumerate(range(0, len(records), BATCH_SAMPLES)):
         batch = records[start:start + BATCH_SAMPLES]
         stamp = int(batch["timestamp_us"][-1]) * 1000 + host_offset_ns
-        writer.write_message(topic, motor_state_message(writer.typestore, motor, sequence, stamp, batch), stamp)
+        message = motor_state_message(writer.typestore, motor, sequence, stamp, batch, host_offset_ns)
+        writer.write_message(topic, message, stamp)
 
 
 def _time(store, stamp_ns: int):
@@ -97,10 +99,8 @@ def read_setpoint_stream(reader):
     last job streamed in an open recording.BagReader, or None when it streamed none."""
     if SETPOINTS_TOPIC not in reader.topics():
         return None
-    chunks = [message.message for message in reader.messages([SETPOINTS_TOPIC])]
+    chunks = [chunk_arrays(message.message) for message in reader.messages([SETPOINTS_TOPIC])]
     job = chunks[-1].job_id
     chunks = sorted((c for c in chunks if c.job_id == job), key=lambda c: c.sequence)
-    names = list(chunks[0].actuator_names)
-    positions = np.concatenate([np.asarray(c.positions, dtype=float).reshape(-1, len(names)) for c in chunks])
-    start = chunks[0].start_time.sec + chunks[0].start_time.nanosec * 1e-9
-    return start, float(chunks[0].sample_interval_s), names, positions
+    positions = np.concatenate([c.positions for c in chunks])
+    return chunks[0].start_s, chunks[0].interval_s, list(chunks[0].actuator_names), positions

@@ -18,10 +18,10 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 from scipy.signal import savgol_filter
 
+from motion_control.telemetry_messages import FIELDS, clock_offset_ns, telemetry_records
 from motor_driver_bridge.protocol import TELEMETRY_DTYPE
 
 STATE_TOPIC = re.compile(r"^/motors/([^/]+)/state$")
-FIELDS = TELEMETRY_DTYPE.names   # MotorState's per-sample arrays are the telemetry record's fields
 MOTION_SOURCES = ("observer", "position")
 SMOOTHING_SAMPLES = 21     # Savitzky-Golay window for derivatives of position (21 ms at 1 kHz)
 SMOOTHING_ORDER = 3
@@ -30,7 +30,7 @@ ALIGN_SEARCH_S = 0.05      # how far the stream alignment looks around the host-
 
 @dataclass
 class MotorSeries:
-    """One motor's samples, oldest first: every MotorState field plus a host time per sample."""
+    """One motor's samples, oldest first: every MotorState array plus a host time per sample."""
     name: str
     host_time_s: np.ndarray
     timestamp_us: np.ndarray
@@ -48,6 +48,7 @@ class MotorSeries:
     cur_cmd: np.ndarray
     cur_d: np.ndarray
     cur_q: np.ndarray
+    clock_scheduled: bool = False    # host_time_s is the bridge's stream mapping (ROS time of the setpoints)
 
     @property
     def time_s(self) -> np.ndarray:
@@ -62,22 +63,26 @@ def series_from_batches(name: str, batches: list[tuple[int, object]]) -> MotorSe
     """One motor's series from (host stamp ns, MotorState) batches, in any order.
 
     Samples are sorted by driver time and repeated ones dropped. Each sample's host time is
-    its driver time plus the driver clock's offset, taken as the least over batches of (host
-    stamp - driver time of the batch's last sample): a batch can only arrive late (a bridge
-    publishes every state_period_s, so the median would be off by half that, differently for
-    each bridge), and the least is the transport latency, alike for every bridge."""
-    columns = {field: np.concatenate([np.asarray(getattr(m, field)) for _, m in batches]) if batches
-               else np.zeros(0) for field in FIELDS}
-    stamps = [stamp * 1e-9 - float(m.timestamp_us[-1]) * 1e-6 for stamp, m in batches if len(m.timestamp_us)]
-    offset = float(np.min(stamps)) if stamps else 0.0
-    order = np.argsort(columns["timestamp_us"], kind="stable")
-    times = columns["timestamp_us"][order]
+    its driver time plus the driver clock's offset: the one the bridge scheduled its stream
+    with (MotorState.clock_offset_ns, the last batch that carries it), which puts every motor
+    on the setpoints' ROS time exactly. Without it (a recording from before the field, or no
+    stream yet) the offset is the least over batches of (host stamp - driver time of the
+    batch's last sample): a batch can only arrive late (a bridge publishes every
+    state_period_s, so the median would be off by half that, differently for each bridge),
+    and the least is the transport latency, alike for every bridge."""
+    records = [telemetry_records(m) for _, m in batches]
+    table = np.concatenate(records) if records else np.zeros(0, dtype=TELEMETRY_DTYPE)
+    scheduled = [offset for offset in (clock_offset_ns(m) for _, m in sorted(batches, key=lambda b: b[0]))
+                 if offset is not None]
+    stamps = [stamp * 1e-9 - float(r["timestamp_us"][-1]) * 1e-6 for (stamp, _), r in zip(batches, records) if len(r)]
+    offset = scheduled[-1] * 1e-9 if scheduled else (float(np.min(stamps)) if stamps else 0.0)
+    order = np.argsort(table["timestamp_us"], kind="stable")
+    times = table["timestamp_us"][order]
     unique = np.concatenate([[True], np.diff(times) > 0]) if len(times) else np.zeros(0, dtype=bool)
-    picked = order[unique]
-    values = {field: columns[field][picked] for field in FIELDS}
-    values["timestamp_us"] = values["timestamp_us"].astype(np.uint64)
+    picked = table[order[unique]]
+    values = {field: picked[field] for field in FIELDS}
     host = values["timestamp_us"].astype(np.float64) * 1e-6 + offset
-    return MotorSeries(name=name, host_time_s=host, **values)
+    return MotorSeries(name=name, host_time_s=host, clock_scheduled=bool(scheduled), **values)
 
 
 def read_motor_states(reader, motors=None) -> dict[str, MotorSeries]:

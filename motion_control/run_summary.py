@@ -11,6 +11,7 @@ import numpy as np
 
 from machine_models import kinematics
 from machine_models.config import MachineConfig
+from motion_control.setpoint_messages import chunk_arrays
 
 
 @dataclass
@@ -25,30 +26,17 @@ class SetpointSeries:
     start_ns: int = 0           # ROS time of time_s 0, ns
 
 
-def _seconds(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
 def series_from_chunks(messages) -> SetpointSeries:
-    messages = sorted(messages, key=lambda m: m.sequence)
-    if not messages:
+    chunks = sorted((chunk_arrays(m) for m in messages), key=lambda c: c.sequence)
+    if not chunks:
         raise ValueError("no setpoints were recorded")
-    names = tuple(messages[0].actuator_names)
-    k = len(names)
-    t0 = _seconds(messages[0].start_time)
-    start_ns = messages[0].start_time.sec * 1_000_000_000 + messages[0].start_time.nanosec
-    times, positions, velocities, accelerations = [], [], [], []
-    for message in messages:
-        samples = len(message.positions) // k
-        start = _seconds(message.start_time) - t0
-        times.append(start + message.sample_interval_s * np.arange(samples))
-        positions.append(np.asarray(message.positions, float).reshape(samples, k))
-        velocities.append(np.asarray(message.velocities, float).reshape(samples, k))
-        accelerations.append(np.asarray(message.accelerations, float).reshape(samples, k))
-    sequences = [m.sequence for m in messages]
+    start_ns = chunks[0].start_ns
+    times = [(c.start_ns - start_ns) * 1e-9 + c.interval_s * np.arange(len(c.positions)) for c in chunks]
+    sequences = [c.sequence for c in chunks]
     gaps = int(sequences[-1] - sequences[0] + 1 - len(set(sequences)))
-    return SetpointSeries(np.concatenate(times), names, np.vstack(positions), np.vstack(velocities),
-                          np.vstack(accelerations), len(messages), gaps, start_ns)
+    return SetpointSeries(np.concatenate(times), chunks[0].actuator_names, np.vstack([c.positions for c in chunks]),
+                          np.vstack([c.velocities for c in chunks]), np.vstack([c.accelerations for c in chunks]),
+                          len(chunks), gaps, start_ns)
 
 
 def path_length(trajectory_messages) -> float:

@@ -16,7 +16,6 @@ Services, for characterisation while no job streams: /motors/<motor>/command_cur
 """
 from __future__ import annotations
 
-import array
 import time
 
 import numpy as np
@@ -28,6 +27,8 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from machine_models.config import load_machine, machine_problem
+from motion_control.setpoint_messages import chunk_arrays
+from motion_control.telemetry_messages import state_columns
 from motion_control.ros import qos
 from motion_control.ros.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from motion_control.ros.parameters import ParamSpec, above, at_least, declare, non_empty, one_of, within
@@ -153,17 +154,14 @@ class DriverBridgeNode(Node):
     # ---- setpoints in ----------------------------------------------------------------------
 
     def _on_setpoints(self, message: SetpointChunk) -> None:
-        names = list(message.actuator_names)
-        if self.motor not in names:
-            self.bridge.fail_job(message.job_id, f"chunk {message.sequence} has no column for motor {self.motor}")
+        try:
+            chunk = chunk_arrays(message)
+            positions, velocities, accelerations = chunk.column(self.motor)
+        except (KeyError, ValueError) as error:
+            self.bridge.fail_job(message.job_id, str(error.args[0]))
             return
-        column, count = names.index(self.motor), len(names)
-        def part(values):
-            return np.asarray(values, dtype=np.float64).reshape(-1, count)[:, column]
-        start = message.start_time.sec + message.start_time.nanosec * 1e-9
-        chunk = Chunk(message.job_id, message.sequence, start, message.sample_interval_s, part(message.positions),
-                      part(message.velocities), part(message.accelerations), message.end_of_job)
-        self.bridge.stream_chunk(chunk, self._clock_offset_s())
+        self.bridge.stream_chunk(Chunk(chunk.job_id, chunk.sequence, chunk.start_s, chunk.interval_s, positions,
+                                       velocities, accelerations, chunk.end_of_job), self._clock_offset_s())
 
     def _on_job_status(self, message: JobStatus) -> None:
         if message.state == JobStatus.FAILED and message.job_id:
@@ -219,15 +217,11 @@ class DriverBridgeNode(Node):
             self._publish_diagnostics(now)
 
     def _publish_state(self, samples: np.ndarray) -> None:
-        state = MotorState(actuator_name=self.motor, sequence=self.sequence)
+        state = MotorState(actuator_name=self.motor, sequence=self.sequence, **state_columns(samples, python_arrays=True))
         state.header.stamp = self.get_clock().now().to_msg()
-        state.timestamp_us = array.array("Q", samples["timestamp_us"].astype(np.uint64).tobytes())
-        state.encoder_raw = array.array("H", samples["encoder_raw"].astype(np.uint16).tobytes())
-        for name in ("maxl_position", "obsv_position"):
-            setattr(state, name, array.array("d", samples[name].astype(np.float64).tobytes()))
-        for name in ("maxl_velocity", "maxl_accel", "maxl_jerk", "obsv_velocity", "obsv_accel", "vcc_rails",
-                     "vcc_d", "vcc_q", "cur_cmd", "cur_d", "cur_q"):
-            setattr(state, name, array.array("f", samples[name].astype(np.float32).tobytes()))
+        offset = self.bridge.clock_offset_ns()
+        state.clock_offset_known = offset is not None
+        state.clock_offset_ns = offset or 0
         self.state_publisher.publish(state)
         self.sequence += 1
 

@@ -19,18 +19,16 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from motor_driver_bridge.protocol import Fault, State
+from motor_driver_bridge.protocol import TELEMETRY_DTYPE, Fault, State
 from motor_driver_bridge.simulation import encoder as enc
 from motor_driver_bridge.simulation import firmware as fw
 from motor_driver_bridge.simulation import packing
 from motor_driver_bridge.simulation import plant as pl
 from motor_driver_bridge.simulation.phasor import rotate, small_angle_cos_sin
 
-# Columns of the telemetry rows, in the order of protocol.TELEMETRY_DTYPE (timestamp_us apart:
-# the host side knows the tick clock exactly).
-TELEMETRY_FIELDS = ("encoder_raw", "maxl_position", "maxl_velocity", "maxl_accel", "maxl_jerk",
-                    "obsv_position", "obsv_velocity", "obsv_accel", "vcc_rails", "vcc_d", "vcc_q",
-                    "cur_cmd", "cur_d", "cur_q")
+# Columns of the telemetry rows: protocol.TELEMETRY_DTYPE's fields, timestamp_us apart (the
+# host side knows the tick clock exactly).
+TELEMETRY_FIELDS = TELEMETRY_DTYPE.names[1:]
 # Per-motor truth columns at the same instants (axis columns follow: position, velocity);
 # current_q_mean is the q current averaged over the tick that starts there: the one that made torque.
 TRUTH_FIELDS = ("actuator_angle", "actuator_speed", "current_d", "current_q", "current_q_mean")

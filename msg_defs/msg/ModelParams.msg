@@ -11,4 +11,11 @@ string[] actuator_names
 float64[] kinematics_matrix  # actuators x axes, row-major: actuator rad = M @ axis m
 MotorParams[] motors
 AxisParams[] axes
-float64 fit_error_a          # RMS current residual of the fit, A (NaN for nominal models)
+float64 fit_error_a          # RMS error of predicted against measured motor current on held-out
+                             # samples of the recording fitted, A (NaN for nominal models)
+float64 fit_error_mae_a      # mean absolute error on the same held-out samples, A (NaN for nominal)
+float64 prior_error_a        # RMS error of the model the fit started from, same samples, A (NaN for nominal)
+float64 prior_error_mae_a    # its mean absolute error, A (NaN for nominal)
+uint32 samples_used          # motor current samples fitted (held-out ones not counted)
+string[] fitted_parameters   # what the recording identified, e.g. "motors.a.kt_nm_per_a", "axes.x.coulomb_friction_n"
+string[] degenerate          # combinations it could not separate, kept from the prior (e.g. "axes.z.viscous ~ motors.z.kd")

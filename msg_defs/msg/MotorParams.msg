@@ -11,3 +11,7 @@ float64 coulomb_friction_nm  # actuator-side Coulomb friction
 float64 rotor_inertia_kg_m2  # rotor plus anything rigidly on the shaft (couplers, screws)
 float64 supply_voltage_v
 float64 current_limit_a      # driver (H-bridge) current limit
+# Standard deviations of the fitted values (NaN: not fitted, e.g. nominal or from characterisation)
+float64 kt_nm_per_a_std
+float64 kd_nm_s_per_rad_std
+float64 coulomb_friction_nm_std

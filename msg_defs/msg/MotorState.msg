@@ -4,6 +4,9 @@
 std_msgs/Header header       # stamp: host time the batch was received
 string actuator_name
 uint32 sequence              # batch number from this driver, counting from 0
+bool clock_offset_known      # false until the bridge has scheduled a setpoint stream
+int64 clock_offset_ns        # ROS time of a sample = timestamp_us * 1000 + clock_offset_ns: the
+                             # mapping the bridge scheduled its last stream with (exact for its samples)
 uint64[] timestamp_us        # driver time of each sample, microseconds
 uint16[] encoder_raw         # raw encoder reading, 14 bit
 float64[] maxl_position      # interpolated setpoint position, rad

@@ -1,0 +1,131 @@
+"""What an ordinary job's recording offers the refit: every motor's measured current beside the
+motion that current drove, on the setpoint stream's time grid.
+
+The current is the driver's measured q current (cur_q: i_q in the encoder's frame plus sensor
+noise, sampled at the start of each control period; telemetry.aligned_current pairs it with
+the motion it drove). cur_cmd would be the position loop's request, not what flowed.
+
+The motion (speed and acceleration of each actuator) comes from one of three sources, because
+which one fits better is a measured question (docs/refitting.md gives the figures):
+- setpoint: the stream the planner sent (SetpointChunk velocities and accelerations), exactly
+  what the planner's own model is evaluated on, but blind to tracking error;
+- encoder: zero-phase Savitzky-Golay derivatives of the driver's obsv_position (the motion that
+  happened, smoothed over 21 ms);
+- observer: the driver's Kalman estimates (obsv_velocity, obsv_accel; they lag a little).
+
+Time: a motor's samples are placed on ROS time by the clock mapping its bridge scheduled the
+stream with (MotorState.clock_offset_ns); a recording made before that field falls back to
+laying each driver's maxl_position over the commanded stream (fit_recording.aligned_times).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from motion_control.setpoint_messages import ChunkArrays
+from model_fitting.telemetry import MotorSeries, aligned_current, motion_states, stream_due_time
+
+MOTION_SOURCES = ("setpoint", "encoder", "observer")
+
+
+@dataclass(frozen=True)
+class SetpointStream:
+    """Every setpoint sample of a job, in order: the grid the refit works on."""
+    job_id: str
+    start_s: float                  # ROS time sample 0 was due
+    interval_s: float
+    actuator_names: tuple[str, ...]
+    positions: np.ndarray           # (n, k) rad
+    velocities: np.ndarray          # rad/s
+    accelerations: np.ndarray       # rad/s^2
+
+    @property
+    def times_s(self) -> np.ndarray:
+        return self.start_s + self.interval_s * np.arange(len(self.positions))
+
+
+def stream_of(chunks: list[ChunkArrays], job_id: str | None = None) -> SetpointStream:
+    """One job's stream (the last job's when job_id is None) from its chunks, in any order.
+    A missing chunk leaves a gap the samples keep (their times come from each chunk's start)."""
+    if not chunks:
+        raise ValueError("no setpoints: a refit needs the setpoint stream the motors followed")
+    job = chunks[-1].job_id if job_id is None else job_id
+    mine = sorted((c for c in chunks if c.job_id == job), key=lambda c: c.sequence)
+    if not mine:
+        raise ValueError(f"no setpoints of job {job!r}")
+    first = mine[0]
+    for chunk in mine:
+        if chunk.actuator_names != first.actuator_names or chunk.interval_s != first.interval_s:
+            raise ValueError(f"job {job}: chunk {chunk.sequence} changes the actuators or the sample interval")
+    indices = np.concatenate([np.rint((c.start_ns - first.start_ns) * 1e-9 / first.interval_s).astype(int)
+                              + np.arange(len(c.positions)) for c in mine])
+    count = int(indices.max()) + 1
+    tables = []
+    for name in ("positions", "velocities", "accelerations"):
+        table = np.full((count, len(first.actuator_names)), np.nan)
+        table[indices] = np.concatenate([getattr(c, name) for c in mine])
+        tables.append(table)
+    return SetpointStream(job, first.start_s, first.interval_s, first.actuator_names, *tables)
+
+
+@dataclass(frozen=True)
+class JobSamples:
+    """Samples on the stream grid (n, k) in the machine's actuator order; NaN where unknown."""
+    actuator_names: tuple[str, ...]
+    time_s: np.ndarray              # (n,) s from the stream's sample 0
+    speed: np.ndarray               # (n, k) rad/s
+    acceleration: np.ndarray        # (n, k) rad/s^2
+    current: np.ndarray             # (n, k) A, measured (aligned cur_q)
+    source: str
+    clock: str                      # "scheduled" (MotorState.clock_offset_ns) or "stream alignment"
+
+    def __len__(self) -> int:
+        return len(self.time_s)
+
+
+def motor_stream_times(series: MotorSeries, stream: SetpointStream) -> tuple[np.ndarray, str]:
+    """The motor's sample times in s from the stream's sample 0."""
+    if series.clock_scheduled:
+        return series.host_time_s - stream.start_s, "scheduled"
+    column = stream.positions[:, stream.actuator_names.index(series.name)]
+    known = np.isfinite(column)
+    guess = stream.start_s - float(series.host_time_s[0] - series.time_s[0])
+    if np.ptp(column[known]) == 0.0:
+        return series.time_s - guess, "stream alignment"
+    due = stream_due_time(series, stream.interval_s, np.interp(np.arange(len(column)), np.nonzero(known)[0],
+                                                             column[known]), guess)
+    return series.time_s - due, "stream alignment"
+
+
+def job_samples(actuator_names, series: dict[str, MotorSeries], stream: SetpointStream,
+                source: str = "encoder") -> JobSamples:
+    """The refit's samples of every actuator, on the stream's grid where every motor recorded."""
+    if source not in MOTION_SOURCES:
+        raise ValueError(f"motion source must be one of {', '.join(MOTION_SOURCES)}, got {source!r}")
+    missing = [name for name in actuator_names if name not in series or len(series[name]) < 2]
+    if missing:
+        raise ValueError(f"no telemetry of motor(s) {', '.join(missing)}")
+    absent = [name for name in actuator_names if name not in stream.actuator_names]
+    if absent:
+        raise ValueError(f"the setpoint stream has no column for motor(s) {', '.join(absent)}")
+    grid = stream.times_s - stream.start_s
+    columns = {"speed": [], "acceleration": [], "current": []}
+    clocks = set()
+    for name in actuator_names:
+        data = series[name]
+        times, clock = motor_stream_times(data, stream)
+        clocks.add(clock)
+        inside = (grid >= times[0]) & (grid <= times[-1])
+        current = np.where(inside, np.interp(grid, times, aligned_current(data.cur_q, data.timestamp_us)), np.nan)
+        if source == "setpoint":
+            k = stream.actuator_names.index(name)
+            speed, acceleration = stream.velocities[:, k], stream.accelerations[:, k]
+        else:
+            measured = motion_states(data, "observer" if source == "observer" else "position")
+            speed, acceleration = (np.where(inside, np.interp(grid, times, values), np.nan) for values in measured)
+        for key, value in (("speed", speed), ("acceleration", acceleration), ("current", current)):
+            columns[key].append(np.asarray(value, dtype=float))
+    stacked = {key: np.stack(values, axis=1) for key, values in columns.items()}
+    return JobSamples(tuple(actuator_names), grid, stacked["speed"], stacked["acceleration"], stacked["current"],
+                      source, " and ".join(sorted(clocks)))

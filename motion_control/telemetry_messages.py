@@ -1,0 +1,48 @@
+"""MotorState <-> telemetry records: the one converter of the telemetry data contract.
+
+The driver protocol's TELEMETRY_DTYPE owns the field list; MotorState.msg has one array per
+field, of the same element type. Everything that builds or reads a MotorState (the driver
+bridge, the simulated recordings, the fitting) goes through here, with rclpy messages and
+rosbags ones alike (same field names). No rclpy import.
+"""
+from __future__ import annotations
+
+import array
+
+import numpy as np
+
+from motor_driver_bridge.protocol import TELEMETRY_DTYPE
+
+FIELDS = TELEMETRY_DTYPE.names          # MotorState's per-sample arrays, in protocol order
+# array.array type codes of the element types (rclpy's sequence fields are array.array)
+_TYPECODES = {np.dtype("<u8"): "Q", np.dtype("<u2"): "H", np.dtype("<f8"): "d", np.dtype("<f4"): "f"}
+
+
+def state_columns(records: np.ndarray, python_arrays: bool = False) -> dict:
+    """Every MotorState array of TELEMETRY_DTYPE records: numpy arrays (rosbags messages) or,
+    with python_arrays, array.array (what an rclpy message takes without a per-element copy)."""
+    columns = {}
+    for name in FIELDS:
+        kind = TELEMETRY_DTYPE.fields[name][0]
+        column = np.ascontiguousarray(records[name], dtype=kind)
+        columns[name] = array.array(_TYPECODES[kind], column.tobytes()) if python_arrays else column
+    return columns
+
+
+def telemetry_records(message) -> np.ndarray:
+    """The TELEMETRY_DTYPE records of one MotorState (rclpy or rosbags)."""
+    lengths = {name: len(getattr(message, name)) for name in FIELDS}
+    if len(set(lengths.values())) > 1:
+        raise ValueError(f"MotorState of {message.actuator_name!r}: arrays differ in length: {lengths}")
+    records = np.zeros(lengths[FIELDS[0]], dtype=TELEMETRY_DTYPE)
+    for name in FIELDS:
+        records[name] = np.asarray(getattr(message, name))
+    return records
+
+
+def clock_offset_ns(message) -> int | None:
+    """ROS time minus driver time of the message's samples (ns), None while the bridge had no
+    stream mapping; None too for a recording made before MotorState carried it."""
+    if not getattr(message, "clock_offset_known", False):
+        return None
+    return int(message.clock_offset_ns)
