@@ -15,6 +15,8 @@ COMMANDS = {
     "bag-recover": ("recording.recover", "main", "rescue the data of a recording cut short (SIGKILL)"),
     "characterise": ("model_fitting.characterise", "main",
                      "run, record and fit a characterisation routine (motor, chirp, rl)"),
+    "fit": ("model_fitting.fit_command", "main",
+            "refit the planner's model from recordings of ordinary jobs"),
     "models": ("machine_models.cli", "main_models",
                "plot the machine models; print model-derived trapezoid limits"),
 }

@@ -1,0 +1,181 @@
+"""model_fitter: refits the planner's model from the machine's ordinary work (docs/refitting.md).
+
+Subscribes /motors/<m>/state for every actuator of the machine (MotorState, best effort) and
+/planner/setpoints (SetpointChunk), keeps a sliding window of them (window_s of host time),
+and refits (model_fitting.refit, the same code `motion-control fit` runs on a bag) every
+refit_period_s once the window holds min_moving_samples of moving motor samples, and on
+request: service /model_fitter/refit (std_srvs/Trigger; it answers when the refit is done).
+An accepted refit (model_fitting.refit_guard) is published on /model/params (ModelParams,
+reliable, transient local) with a version above every one seen there, and, with output_dir
+set, written as machine YAML plus report to <output_dir>/model-v<version>/. The next refit
+starts from it (its prior). A rejected one is logged with the reasons and dropped.
+
+Works the same fed live, by bag_replay or by `ros2 bag play`: it reads only the topics, in
+their recorded types, and keys its window on the messages' header stamps, not its own clock.
+"""
+from __future__ import annotations
+
+import threading
+
+from motion_control_msgs.msg import ModelParams, MotorState, SetpointChunk
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+
+from machine_models.config import load_machine, machine_path, machine_problem
+from machine_models.inverse_model import plant_from_machine
+from motion_control.ros import qos
+from motion_control.ros.model_messages import fitted_model_message
+from motion_control.ros.parameters import ParamSpec, above, at_least, declare, non_empty, one_of, within
+from motion_control.ros.spin import run
+from model_fitting.job_fit import FitSettings, NotIdentifiable, usable
+from model_fitting.job_samples import MOTION_SOURCES
+from model_fitting.refit import Messages, refit, samples_of
+from model_fitting.refit_guard import judge
+from model_fitting.refit_output import write_refit
+
+SPECS = [
+    ParamSpec("machine", "corexy_printer", "machine name or YAML path", non_empty, True),
+    ParamSpec("window_s", 60.0, "sliding window of operation fitted, s of host time", above(0.0)),
+    ParamSpec("min_moving_samples", 3000, "minimum excitation: moving motor samples the window must hold",
+              at_least(10)),
+    ParamSpec("refit_period_s", 10.0, "cadence of automatic refits, s (0: only on request)", at_least(0.0)),
+    ParamSpec("motion_source", "encoder", "motion the current is paired with: " + ", ".join(MOTION_SOURCES),
+              one_of(*MOTION_SOURCES)),
+    ParamSpec("min_speed_rad_s", FitSettings.min_speed_rad_s, "motor samples slower than this are not fitted, rad/s",
+              above(0.0)),
+    ParamSpec("prior_relative_std", 0.0, "> 0: the current model enters the fit as a prior, +- this fraction",
+              within(0.0, 10.0)),
+    ParamSpec("min_improvement", 0.0, "fraction by which the held-out RMS error must drop to publish",
+              within(0.0, 0.99)),
+    ParamSpec("max_relative_std", 0.5, "largest standard deviation of a fitted value, as a fraction of it",
+              above(0.0)),
+    ParamSpec("output_dir", "", "where accepted models are written (model-v<version>/); empty: not written"),
+]
+TELEMETRY_DEPTH = 200     # MotorState batches queued per motor (best effort): 4 s at 50 Hz
+
+
+def _check(values: dict) -> str | None:
+    return machine_problem(values["machine"])
+
+
+class ModelFitterNode(Node):
+    def __init__(self):
+        super().__init__("model_fitter")
+        self.values = declare(self, SPECS, extra_check=_check)
+        self.machine = load_machine(self.values["machine"])
+        with open(machine_path(self.values["machine"]), encoding="utf-8") as handle:
+            self.machine_yaml = handle.read()
+        self.nominal = plant_from_machine(self.machine)
+        self.prior, self.prior_std = self.nominal, None
+        self.latest_version = 0
+        self.lock = threading.Lock()
+        self.busy = threading.Lock()
+        self.messages = Messages({}, [])
+        self.newest_ns = 0
+        telemetry = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=TELEMETRY_DEPTH,
+                               reliability=ReliabilityPolicy.BEST_EFFORT)
+        for motor in self.machine.actuator_names:
+            self.create_subscription(MotorState, f"/motors/{motor}/state",
+                                     lambda message, m=motor: self._on_state(m, message), telemetry)
+        self.create_subscription(SetpointChunk, "/planner/setpoints", self._on_setpoints, qos.SETPOINTS)
+        self.create_subscription(ModelParams, "/model/params", self._on_model, qos.LATCHED)
+        self.publisher = self.create_publisher(ModelParams, "/model/params", qos.LATCHED)
+        self.create_service(Trigger, "/model_fitter/refit", self._on_refit)
+        if self.values["refit_period_s"] > 0.0:
+            self.create_timer(self.values["refit_period_s"], self._on_timer)
+
+    # ---- the window -------------------------------------------------------------------------
+
+    def _on_state(self, motor: str, message: MotorState) -> None:
+        stamp = message.header.stamp.sec * 10**9 + message.header.stamp.nanosec
+        with self.lock:
+            self.messages.add_state(motor, stamp, message)
+            self.newest_ns = max(self.newest_ns, stamp)
+            self._trim()
+
+    def _on_setpoints(self, message: SetpointChunk) -> None:
+        try:
+            with self.lock:
+                self.messages.add_chunk(message)
+        except ValueError as error:
+            self.get_logger().warning(f"setpoint chunk ignored: {error}")
+
+    def _on_model(self, message: ModelParams) -> None:
+        self.latest_version = max(self.latest_version, int(message.version))
+
+    def _trim(self) -> None:
+        oldest = self.newest_ns - int(self.values["window_s"] * 1e9)
+        for motor, batches in self.messages.states.items():
+            if batches and batches[0][0] < oldest:
+                self.messages.states[motor] = [b for b in batches if b[0] >= oldest]
+        if self.messages.chunks and self.messages.chunks[0].start_ns < oldest:
+            self.messages.chunks = [c for c in self.messages.chunks if c.start_ns >= oldest]
+
+    def _snapshot(self) -> Messages:
+        with self.lock:
+            return Messages({m: list(b) for m, b in self.messages.states.items()}, list(self.messages.chunks))
+
+    # ---- refits -----------------------------------------------------------------------------
+
+    def _on_timer(self) -> None:
+        if self.busy.locked():
+            return
+        threading.Thread(target=self.refit_now, daemon=True).start()
+
+    def _on_refit(self, request, response):
+        response.success, response.message = self.refit_now()
+        return response
+
+    def refit_now(self) -> tuple[bool, str]:
+        """One refit of the window: (published, what happened)."""
+        if not self.busy.acquire(blocking=False):
+            return False, "a refit is running already"
+        try:
+            outcome = self._refit(self._snapshot())
+        finally:
+            self.busy.release()
+        self.get_logger().info(outcome[1])
+        return outcome
+
+    def _refit(self, messages: Messages) -> tuple[bool, str]:
+        values = self.values
+        settings = FitSettings(min_speed_rad_s=values["min_speed_rad_s"], prior_relative_std=values["prior_relative_std"])
+        try:
+            samples = samples_of(self.machine, messages, values["motion_source"])
+        except ValueError as error:
+            return False, f"no refit: {error}"
+        moving = int(usable(samples, settings.min_speed_rad_s).sum())
+        if moving < values["min_moving_samples"]:
+            return False, f"no refit: {moving} moving samples in the window, below min_moving_samples {values['min_moving_samples']}"
+        try:
+            fit, samples = refit(self.machine, self.prior, messages, values["motion_source"], settings, self.prior_std)
+        except (NotIdentifiable, ValueError) as error:
+            return False, f"no refit: {error}"
+        verdict = judge(fit, self.nominal, self.machine.actuator_names, self.machine.axis_names,
+                        values["min_improvement"], values["max_relative_std"])
+        errors = (f"held-out RMS {fit.before.rms_a:.4f} -> {fit.after.rms_a:.4f} A, "
+                  f"MAE {fit.before.mae_a:.4f} -> {fit.after.mae_a:.4f} A")
+        if not verdict.accepted:
+            return False, f"refit rejected ({errors}): " + "; ".join(verdict.reasons)
+        version = self.latest_version + 1
+        origin = f"model_fitter window of {samples.time_s[-1] - samples.time_s[0]:.1f} s ({fit.source} motion)"
+        message = fitted_model_message(self.machine, fit, version, origin)
+        message.header.stamp = self.get_clock().now().to_msg()
+        self.publisher.publish(message)
+        self.latest_version = version
+        self.prior = fit.plant
+        self.prior_std = {name: std for name, (_, std) in fit.fitted.items()}
+        if values["output_dir"]:
+            write_refit(f"{values['output_dir']}/model-v{version}", fit, samples, self.machine_yaml, origin,
+                        self.machine.actuator_names, settings.block_s, settings.holdout_every,
+                        settings.min_speed_rad_s)
+        return True, f"published model version {version} ({errors}; fitted {', '.join(fit.fitted)})"
+
+
+def main(args=None) -> int:
+    return run(ModelFitterNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
