@@ -56,7 +56,7 @@ class FitSettings:
     block_s: float = 0.5                # held-out time blocks
     holdout_every: int = 5              # every 5th block held out (20%)
     cov_block_s: float = 0.1            # blocks of the robust covariance
-    min_effect_a: float = 0.003         # a parameter moving the current less than this is not excited
+    min_effect_a: float = 0.001         # a parameter moving the current less than this is not excited
     collinearity_limit: float = 0.02    # smallest / largest singular value of the unit-column Jacobian
     prior_relative_std: float = 0.0     # > 0: the prior model enters as values +- this fraction
     weighting: str = "flat_velocity"    # flat_velocity | none

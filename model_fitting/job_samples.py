@@ -3,15 +3,24 @@ motion that current drove, on the setpoint stream's time grid.
 
 The current is the driver's measured q current (cur_q: i_q in the encoder's frame plus sensor
 noise, sampled at the start of each control period; telemetry.aligned_current pairs it with
-the motion it drove). cur_cmd would be the position loop's request, not what flowed.
+the motion it drove). cur_cmd would be the position loop's request, not what flowed. cur_q
+also holds the position loop's ringing (around 150 Hz after every acceleration step) and
+sensor noise, which no smoothed derivative of position can follow. So the current is seen
+through exactly the kernel the acceleration estimate applies: the second difference of
+position over ACCEL_SPAN samples is the true acceleration filtered by a triangle kernel
+(motor_fit.position_acceleration), and the model is linear in the acceleration, so filtering
+the measured current by that triangle keeps the two paired (a Savitzky-Golay smoothing of the
+current beside a Savitzky-Golay second derivative does not: their passbands differ, and the
+fit read the difference as a kt 14% low).
 
 The motion (speed and acceleration of each actuator) comes from one of three sources, because
 which one fits better is a measured question (docs/refitting.md gives the figures):
-- setpoint: the stream the planner sent (SetpointChunk velocities and accelerations), exactly
-  what the planner's own model is evaluated on, but blind to tracking error;
-- encoder: zero-phase Savitzky-Golay derivatives of the driver's obsv_position (the motion that
-  happened, smoothed over 21 ms);
-- observer: the driver's Kalman estimates (obsv_velocity, obsv_accel; they lag a little).
+- setpoint: the stream the planner sent (SetpointChunk velocities and accelerations, smoothed
+  alike), exactly what the planner's own model is evaluated on, but blind to tracking error;
+- encoder: the driver's obsv_position differentiated (the motion that happened): speed by
+  Savitzky-Golay, acceleration by the second difference over ACCEL_SPAN samples;
+- observer: the driver's Kalman estimates (obsv_velocity, obsv_accel, smoothed alike; they lag
+  a little).
 
 Time: a motor's samples are placed on ROS time by the clock mapping its bridge scheduled the
 stream with (MotorState.clock_offset_ns); a recording made before that field falls back to
@@ -24,9 +33,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from motion_control.setpoint_messages import ChunkArrays
-from model_fitting.telemetry import MotorSeries, aligned_current, motion_states, stream_due_time
+from model_fitting.motor_fit import position_acceleration
+from model_fitting.telemetry import MotorSeries, aligned_current, segments, smoothed_derivatives, stream_due_time
 
 MOTION_SOURCES = ("setpoint", "encoder", "observer")
+ACCEL_SPAN = 10         # samples: the second difference's half span (a 19-tap triangle, 10 ms each side)
 
 
 @dataclass(frozen=True)
@@ -98,6 +109,29 @@ def motor_stream_times(series: MotorSeries, stream: SetpointStream) -> tuple[np.
     return series.time_s - due, "stream alignment"
 
 
+def kernel_smoothed(timestamp_us, values, kernel: np.ndarray) -> np.ndarray:
+    """values filtered by kernel (centred), run by run; NaN where the kernel runs off a run."""
+    values = np.asarray(values, dtype=float)
+    out = np.full(len(values), np.nan)
+    half = len(kernel) // 2
+    for run in segments(timestamp_us):
+        if run.stop - run.start > len(kernel):
+            filtered = np.convolve(values[run], kernel, mode="same")
+            filtered[:half], filtered[len(filtered) - half:] = np.nan, np.nan
+            out[run] = filtered
+    return out
+
+
+def grid_smoothed(values: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    """kernel_smoothed over the finite runs of a grid column (a lost chunk leaves NaN)."""
+    values = np.asarray(values, dtype=float)
+    out = np.full(len(values), np.nan)
+    index = np.nonzero(np.isfinite(values))[0]
+    if len(index):
+        out[index] = kernel_smoothed(index, values[index], kernel)   # sample numbers: a missing one is a gap
+    return out
+
+
 def job_samples(actuator_names, series: dict[str, MotorSeries], stream: SetpointStream,
                 source: str = "encoder") -> JobSamples:
     """The refit's samples of every actuator, on the stream's grid where every motor recorded."""
@@ -117,12 +151,19 @@ def job_samples(actuator_names, series: dict[str, MotorSeries], stream: Setpoint
         times, clock = motor_stream_times(data, stream)
         clocks.add(clock)
         inside = (grid >= times[0]) & (grid <= times[-1])
-        current = np.where(inside, np.interp(grid, times, aligned_current(data.cur_q, data.timestamp_us)), np.nan)
+        encoder_accel, kernel = position_acceleration(data.obsv_position, data.timestamp_us, ACCEL_SPAN)
+        current = kernel_smoothed(data.timestamp_us, aligned_current(data.cur_q, data.timestamp_us), kernel)
+        current = np.where(inside, np.interp(grid, times, current), np.nan)
         if source == "setpoint":
             k = stream.actuator_names.index(name)
-            speed, acceleration = stream.velocities[:, k], stream.accelerations[:, k]
+            speed, acceleration = (grid_smoothed(values[:, k], kernel) for values in (stream.velocities,
+                                                                                       stream.accelerations))
         else:
-            measured = motion_states(data, "observer" if source == "observer" else "position")
+            if source == "encoder":
+                measured = (smoothed_derivatives(data.timestamp_us, data.obsv_position)[0], encoder_accel)
+            else:
+                measured = tuple(kernel_smoothed(data.timestamp_us, values, kernel)
+                                 for values in (data.obsv_velocity, data.obsv_accel))
             speed, acceleration = (np.where(inside, np.interp(grid, times, values), np.nan) for values in measured)
         for key, value in (("speed", speed), ("acceleration", acceleration), ("current", current)):
             columns[key].append(np.asarray(value, dtype=float))
