@@ -49,6 +49,8 @@ setup(
             "bag_recorder = recording.bag_recorder_node:main",
             "sim_machine = motor_driver_bridge.sim_machine_node:main",
             "driver_bridge = motor_driver_bridge.driver_bridge_node:main",
+            "model_fitter = model_fitting.model_fitter_node:main",
+            "bag_replay = recording.bag_replay_node:main",
         ],
     },
 )

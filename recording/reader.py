@@ -134,6 +134,16 @@ class BagReader:
                                      any(_latched(c) for c in connections))
         return topics
 
+    def offered_qos(self) -> dict[str, list]:
+        """Every topic's recorded publishers' offered QoS profiles (rosbags Qos; may be empty)."""
+        return {name: [qos for c in info.connections for qos in c.ext.offered_qos_profiles]
+                for name, info in sorted(self._reader.topics.items())}
+
+    @property
+    def start_ns(self) -> int | None:
+        """Receive time of the first message; None for a bag without messages."""
+        return self._reader.start_time if self._reader.message_count else None
+
     def info(self) -> BagInfo:
         files = tuple(str(name) for name in self.metadata.get("relative_file_paths", []))
         count = self._reader.message_count

@@ -1,0 +1,178 @@
+"""The refit from ordinary jobs (model_fitting.job_fit), on synthetic data made with the shared
+models: recovery of known parameters, the velocity weighting, identifiability, the guard, the
+margin rule, the fitted machine YAML and the data-contract converters."""
+import math
+
+import numpy as np
+import pytest
+from motion_control_msgs.msg import MotorState, SetpointChunk
+
+from machine_models.config import machine_from_yaml
+from machine_models.inverse_model import plant_from_machine
+from motion_control.setpoint_messages import chunk_arrays
+from motion_control.telemetry_messages import clock_offset_ns, state_columns, telemetry_records
+from model_fitting.job_fit import (FitSettings, NotIdentifiable, current_error, fit_job, flat_velocity_weights)
+from model_fitting.job_samples import JobSamples
+from model_fitting.margin import MAX_MARGIN, MIN_MARGIN, current_margin
+from model_fitting.refit_guard import judge
+from model_fitting.refit_output import fitted_machine_yaml
+from motor_driver_bridge.protocol import TELEMETRY_DTYPE
+from refit_fixtures import synthetic_samples
+
+
+@pytest.fixture(scope="module")
+def corexy_fit():
+    samples, machine = synthetic_samples(duration_s=8.0)
+    fit = fit_job(plant_from_machine(machine), machine.actuator_names, machine.axis_names, samples)
+    return fit, machine
+
+
+def test_fit_recovers_the_true_machine_from_nominal(corexy_fit):
+    fit, machine = corexy_fit
+    truth = plant_from_machine(machine, truth=True)
+    for k, motor in enumerate(machine.actuator_names):
+        value, std = fit.fitted[f"motors.{motor}.kt_nm_per_a"]
+        true = float(truth.motors.kt_nm_per_a[k])
+        assert abs(value / true - 1.0) < 0.01, (motor, value, true)
+        assert abs(value - true) < 4.0 * std + 1e-4 * true
+    for i, axis in enumerate(("x", "y")):
+        for term in ("coulomb_friction_n", "viscous_friction_n_s_per_m"):
+            value, std = fit.fitted[f"axes.{axis}.{term}"]
+            true = float(getattr(truth.axes, term)[i])
+            assert abs(value / true - 1.0) < 0.05, (axis, term, value, true)
+    # noise 0.01 A: the fitted model predicts the held-out current to about the noise
+    assert fit.after.rms_a < 0.013 < fit.before.rms_a
+
+
+def test_held_parameters_are_reported_not_fitted(corexy_fit):
+    fit, _ = corexy_fit
+    # z is 1:1 (cartesian): rotor and axis damping act alike, and so do the Coulomb terms
+    assert "motors.z.kd_nm_s_per_rad ~ axes.z.viscous_friction_n_s_per_m" in fit.degenerate
+    assert "motors.z.kd_nm_s_per_rad" in fit.held and "motors.z.kd_nm_s_per_rad" not in fit.fitted
+    assert set(fit.held).isdisjoint(fit.fitted)
+    # the extruder axis has no mass and no friction in the model: its viscous term moves nothing
+    assert "axes.e.viscous_friction_n_s_per_m" in fit.not_excited
+
+
+def test_flat_velocity_weights_flatten_a_skewed_distribution():
+    rng = np.random.default_rng(3)
+    speed = np.concatenate([rng.uniform(10, 12, 9000), rng.uniform(12, 30, 1000)])[:, None]
+    mask = np.ones_like(speed, dtype=bool)
+    weights = flat_velocity_weights(speed, mask, bins=10)
+    counts, edges = np.histogram(speed[:, 0], bins=10)
+    weighted, _ = np.histogram(speed[:, 0], bins=edges, weights=weights[:, 0])
+    occupied = counts > 0
+    assert np.allclose(weighted[occupied], weighted[occupied][0])
+    assert math.isclose(weights[mask].mean(), 1.0)
+
+
+def test_weighting_removes_the_bias_of_a_skewed_speed_distribution():
+    """Most samples cruise near one speed, where a small unmodelled drag lives: unweighted, the
+    cruise outvotes the rest and bends the friction line; flat weighting lets every speed count."""
+    samples, machine = synthetic_samples(duration_s=6.0, seed=4)
+    speed = samples.speed.copy()
+    cruise = np.abs(speed) > 20.0
+    current = samples.current + np.where(cruise, 0.01 * np.sign(speed), 0.0)
+    skewed = JobSamples(samples.actuator_names, samples.time_s, speed, samples.acceleration, current, "setpoint", "s")
+    prior = plant_from_machine(machine)
+    flat = fit_job(prior, machine.actuator_names, machine.axis_names, skewed)
+    plain = fit_job(prior, machine.actuator_names, machine.axis_names, skewed, FitSettings(weighting="none"))
+    truth = plant_from_machine(machine, truth=True)
+    true_x = float(truth.axes.viscous_friction_n_s_per_m[0])
+    assert flat.fitted["axes.x.viscous_friction_n_s_per_m"][0] != plain.fitted["axes.x.viscous_friction_n_s_per_m"][0]
+    weights = flat_velocity_weights(speed, np.abs(speed) > 1.0, 20)
+    assert weights[cruise].mean() < weights[~cruise & (np.abs(speed) > 1.0)].mean()
+    assert abs(flat.fitted["axes.x.coulomb_friction_n"][0] / float(truth.axes.coulomb_friction_n[0]) - 1) < 0.25
+    assert true_x > 0
+
+
+def test_degenerate_data_is_reported_not_fitted():
+    # only x moves: y's friction is not excited; a and b turn as one, so their rotor friction
+    # cannot be told from x's
+    samples, machine = synthetic_samples(duration_s=4.0, amplitudes=(0.04, 0.0, 0.0, 0.0))
+    fit = fit_job(plant_from_machine(machine), machine.actuator_names, machine.axis_names, samples)
+    for name in ("axes.y.coulomb_friction_n", "axes.y.viscous_friction_n_s_per_m", "motors.z.kt_nm_per_a"):
+        assert name in fit.not_excited and name not in fit.fitted
+    assert any("axes.x.viscous_friction_n_s_per_m" in combination for combination in fit.degenerate)
+    assert "axes.x.coulomb_friction_n" in fit.fitted
+
+
+def test_a_recording_at_rest_identifies_nothing():
+    samples, machine = synthetic_samples(duration_s=2.0, amplitudes=(0.0, 0.0, 0.0, 0.0))
+    with pytest.raises(NotIdentifiable, match="too few moving samples"):
+        fit_job(plant_from_machine(machine), machine.actuator_names, machine.axis_names, samples)
+
+
+def test_prior_pulls_toward_the_previous_model():
+    samples, machine = synthetic_samples(duration_s=4.0, noise_a=0.05)
+    prior = plant_from_machine(machine)
+    free = fit_job(prior, machine.actuator_names, machine.axis_names, samples)
+    tight = fit_job(prior, machine.actuator_names, machine.axis_names, samples, FitSettings(prior_relative_std=0.001))
+    name, nominal = "motors.a.kt_nm_per_a", float(prior.motors.kt_nm_per_a[0])
+    assert abs(tight.fitted[name][0] - nominal) < abs(free.fitted[name][0] - nominal)
+    assert abs(tight.fitted[name][0] / nominal - 1.0) < 0.01
+
+
+def test_guard_accepts_a_good_fit_and_rejects_worse_or_implausible(corexy_fit):
+    fit, machine = corexy_fit
+    nominal = plant_from_machine(machine)
+    names = (machine.actuator_names, machine.axis_names)
+    assert judge(fit, nominal, *names).accepted
+    worse = type(fit)(**{**fit.__dict__, "after": current_error(np.ones(4), np.zeros(4), np.ones(4, bool))})
+    verdict = judge(worse, nominal, *names)
+    assert not verdict.accepted and "is not below" in verdict.reasons[0]
+    absurd = dict(fit.fitted, **{"motors.a.kt_nm_per_a": (0.5, 0.001)})
+    verdict = judge(type(fit)(**{**fit.__dict__, "fitted": absurd}), nominal, *names)
+    assert not verdict.accepted and "motors.a.kt_nm_per_a: 0.5 outside the plausible" in verdict.reasons[0]
+    vague = dict(fit.fitted, **{"axes.x.coulomb_friction_n": (2.6, 3.0)})
+    assert "std" in judge(type(fit)(**{**fit.__dict__, "fitted": vague}), nominal, *names).reasons[0]
+
+
+def test_fitted_machine_yaml_loads_with_the_fitted_values(corexy_fit):
+    fit, machine = corexy_fit
+    with open(machine.source, encoding="utf-8") as handle:
+        text = fitted_machine_yaml(handle.read(), fit, "synthetic")
+    loaded = machine_from_yaml(text)
+    assert np.allclose(loaded.motors.kt_nm_per_a, fit.plant.motors.kt_nm_per_a)
+    assert np.allclose(loaded.axes.viscous_friction_n_s_per_m, fit.plant.axes.viscous_friction_n_s_per_m)
+    assert text.startswith("# Refitted by motion-control fit from synthetic")
+
+
+def test_margin_rules():
+    assert current_margin("fixed", 0.8, 2.5, 0.01).value == 0.8
+    three = current_margin("three_sigma", 0.8, 2.5, 0.02)
+    assert math.isclose(three.value, 1.0 - 3 * 0.02 / 2.5) and three.rule == "three_sigma"
+    assert current_margin("three_sigma", 0.8, 2.5, 0.0001).value == MAX_MARGIN
+    assert current_margin("three_sigma", 0.8, 2.5, 1.0).value == MIN_MARGIN
+    fallback = current_margin("three_sigma", 0.8, 2.5, math.nan)
+    assert fallback.value == 0.8 and fallback.rule == "fixed"
+    with pytest.raises(ValueError, match="margin rule must be one of fixed, three_sigma"):
+        current_margin("hope", 0.8, 2.5)
+
+
+def test_telemetry_converter_round_trips_a_motor_state():
+    records = np.zeros(5, dtype=TELEMETRY_DTYPE)
+    for name in TELEMETRY_DTYPE.names:
+        records[name] = np.arange(5) + 1
+    state = MotorState(actuator_name="a", **state_columns(records, python_arrays=True))
+    assert np.array_equal(telemetry_records(state), records)
+    assert clock_offset_ns(state) is None
+    state.clock_offset_known, state.clock_offset_ns = True, -42
+    assert clock_offset_ns(state) == -42
+    state.cur_q = state.cur_q[:3]
+    with pytest.raises(ValueError, match="arrays differ in length"):
+        telemetry_records(state)
+
+
+def test_setpoint_converter_decodes_rows_and_refuses_ragged_chunks():
+    chunk = SetpointChunk(job_id="j", sequence=3, sample_interval_s=0.001, actuator_names=["a", "b"],
+                          positions=[1.0, 2.0, 3.0, 4.0], velocities=[0.0] * 4, accelerations=[0.0] * 4)
+    chunk.start_time.sec, chunk.start_time.nanosec = 7, 500
+    arrays = chunk_arrays(chunk)
+    assert arrays.start_ns == 7 * 10**9 + 500 and arrays.positions.shape == (2, 2)
+    assert list(arrays.column("b")[0]) == [2.0, 4.0]
+    with pytest.raises(KeyError, match="no column for motor z"):
+        arrays.column("z")
+    chunk.positions = [1.0, 2.0, 3.0]
+    with pytest.raises(ValueError, match="do not fill rows of 2 actuators"):
+        chunk_arrays(chunk)
