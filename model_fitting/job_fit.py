@@ -189,7 +189,7 @@ def predict(plant: Plant, samples: JobSamples) -> np.ndarray:
     velocity, acceleration = _axis_motion(plant, samples)
     with jax.enable_x64(True):
         wide = jax.tree.map(lambda a: jnp.asarray(np.asarray(a), dtype=jnp.float64), plant)
-        return np.asarray(_currents(wide, velocity, acceleration))
+        return np.array(_currents(wide, velocity, acceleration))
 
 
 _currents = jax.jit(required_currents)

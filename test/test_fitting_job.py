@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 from motion_control_msgs.msg import MotorState, SetpointChunk
 
+from machine_models import kinematics
 from machine_models.config import machine_from_yaml
 from machine_models.inverse_model import plant_from_machine
 from motion_control.setpoint_messages import chunk_arrays
 from motion_control.telemetry_messages import clock_offset_ns, state_columns, telemetry_records
-from model_fitting.job_fit import (FitSettings, NotIdentifiable, current_error, fit_job, flat_velocity_weights)
+from model_fitting.job_fit import FitSettings, NotIdentifiable, current_error, fit_job, flat_velocity_weights, predict
 from model_fitting.job_samples import JobSamples
 from model_fitting.margin import MAX_MARGIN, MIN_MARGIN, current_margin
 from model_fitting.refit_guard import judge
@@ -33,7 +34,8 @@ def test_fit_recovers_the_true_machine_from_nominal(corexy_fit):
     for k, motor in enumerate(machine.actuator_names):
         value, std = fit.fitted[f"motors.{motor}.kt_nm_per_a"]
         true = float(truth.motors.kt_nm_per_a[k])
-        assert abs(value / true - 1.0) < 0.01, (motor, value, true)
+        # the extruder moves only its rotor (no axis mass): its kt is the least determined
+        assert abs(value / true - 1.0) < (0.03 if motor == "e" else 0.01), (motor, value, true)
         assert abs(value - true) < 4.0 * std + 1e-4 * true
     for i, axis in enumerate(("x", "y")):
         for term in ("coulomb_friction_n", "viscous_friction_n_s_per_m"):
@@ -66,24 +68,32 @@ def test_flat_velocity_weights_flatten_a_skewed_distribution():
     assert math.isclose(weights[mask].mean(), 1.0)
 
 
-def test_weighting_removes_the_bias_of_a_skewed_speed_distribution():
-    """Most samples cruise near one speed, where a small unmodelled drag lives: unweighted, the
-    cruise outvotes the rest and bends the friction line; flat weighting lets every speed count."""
-    samples, machine = synthetic_samples(duration_s=6.0, seed=4)
-    speed = samples.speed.copy()
-    cruise = np.abs(speed) > 20.0
-    current = samples.current + np.where(cruise, 0.01 * np.sign(speed), 0.0)
-    skewed = JobSamples(samples.actuator_names, samples.time_s, speed, samples.acceleration, current, "setpoint", "s")
-    prior = plant_from_machine(machine)
-    flat = fit_job(prior, machine.actuator_names, machine.axis_names, skewed)
-    plain = fit_job(prior, machine.actuator_names, machine.axis_names, skewed, FitSettings(weighting="none"))
+def test_flat_weighting_keeps_a_skewed_job_from_outvoting_the_rest():
+    """A skewed job: x crawls at about 30 mm/s 95% of the time and runs at up to 250 mm/s in
+    short bursts; while crawling, the current carries a bias the model lacks (a position-loop
+    offset, say). Unweighted, the crawl outvotes the bursts and the Coulomb term takes the
+    bias in; flat weighting lets every speed count as much, so the bias moves it far less."""
+    _, machine = synthetic_samples(duration_s=1.0)
+    t = np.arange(8000) * 0.001
+    burst = (t % 2.0) > 1.9
+    vx = np.where(burst, 0.25 * np.sin(np.pi * ((t % 2.0) - 1.9) / 0.1), 0.03 * np.sin(2 * np.pi * 0.8 * t))
+    velocity = np.zeros((len(t), 4))
+    velocity[:, 0], velocity[:, 1] = vx, 0.5 * vx
+    acceleration = np.gradient(velocity, 0.001, axis=0)
+    params = machine.kinematic_params
+    speed, accel = (np.asarray(kinematics.inverse_kinematics(params, v)) for v in (velocity, acceleration))
+    names = tuple(machine.actuator_names)
     truth = plant_from_machine(machine, truth=True)
-    true_x = float(truth.axes.viscous_friction_n_s_per_m[0])
-    assert flat.fitted["axes.x.viscous_friction_n_s_per_m"][0] != plain.fitted["axes.x.viscous_friction_n_s_per_m"][0]
-    weights = flat_velocity_weights(speed, np.abs(speed) > 1.0, 20)
-    assert weights[cruise].mean() < weights[~cruise & (np.abs(speed) > 1.0)].mean()
-    assert abs(flat.fitted["axes.x.coulomb_friction_n"][0] / float(truth.axes.coulomb_friction_n[0]) - 1) < 0.25
-    assert true_x > 0
+    motion = JobSamples(names, t, speed, accel, np.zeros_like(speed), "setpoint", "synthetic")
+    current = predict(truth, motion) + np.where(burst[:, None], 0.0, 0.03 * np.sign(speed))
+    skewed = JobSamples(names, t, speed, accel, current, "setpoint", "synthetic")
+    prior = plant_from_machine(machine)
+    true_x = float(truth.axes.coulomb_friction_n[0])
+    error = {}
+    for weighting in ("flat_velocity", "none"):
+        fit = fit_job(prior, machine.actuator_names, machine.axis_names, skewed, FitSettings(weighting=weighting))
+        error[weighting] = abs(fit.fitted["axes.x.coulomb_friction_n"][0] - true_x)
+    assert error["flat_velocity"] < 0.5 * error["none"]
 
 
 def test_degenerate_data_is_reported_not_fitted():
@@ -140,8 +150,8 @@ def test_fitted_machine_yaml_loads_with_the_fitted_values(corexy_fit):
 
 def test_margin_rules():
     assert current_margin("fixed", 0.8, 2.5, 0.01).value == 0.8
-    three = current_margin("three_sigma", 0.8, 2.5, 0.02)
-    assert math.isclose(three.value, 1.0 - 3 * 0.02 / 2.5) and three.rule == "three_sigma"
+    three = current_margin("three_sigma", 0.8, 2.5, 0.1)
+    assert math.isclose(three.value, 1.0 - 3 * 0.1 / 2.5) and three.rule == "three_sigma"
     assert current_margin("three_sigma", 0.8, 2.5, 0.0001).value == MAX_MARGIN
     assert current_margin("three_sigma", 0.8, 2.5, 1.0).value == MIN_MARGIN
     fallback = current_margin("three_sigma", 0.8, 2.5, math.nan)
