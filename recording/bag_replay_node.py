@@ -18,6 +18,7 @@ import threading
 import time
 
 import rclpy
+from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
@@ -33,7 +34,7 @@ SPECS = [
     ParamSpec("bag", "", "the recording to play (a rosbag2 directory)", non_empty, True),
     ParamSpec("rate", 1.0, "playback speed factor (2.0: twice as fast)", above(0.0), True),
     ParamSpec("publish_clock", False, "publish /clock with the recorded times", None, True),
-    ParamSpec("topics", ["**"], "topics to play: names, globs (* = one name segment, ** = any) or re:<regex>",
+    ParamSpec("topics", ["/**"], "topics to play: names, globs (* = one name segment, ** = any) or re:<regex>",
               None, True),
     ParamSpec("start_delay_s", 1.0, "wait before the first message, s: lets subscribers match", at_least(0.0), True),
 ]
@@ -59,7 +60,7 @@ def qos_profile(recorded) -> QoSProfile:
                       else DurabilityPolicy.VOLATILE)
 
 
-class BagReplayNode(rclpy.node.Node):
+class BagReplayNode(Node):
     def __init__(self):
         super().__init__("bag_replay")
         self.values = declare(self, SPECS, extra_check=_check)
