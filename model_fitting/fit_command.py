@@ -131,6 +131,8 @@ def summary_lines(results: dict, outcomes: dict) -> list[str]:
         lines.append(f"degenerate: {combination}")
     if results["not_excited"]:
         lines.append("not excited: " + ", ".join(results["not_excited"]))
+    if results["weak"]:
+        lines.append("too uncertain to publish (held): " + ", ".join(results["weak"]))
     error = results["current_error_a"]
     lines.append(f"held-out current error  before: {error['before']['mae']:.4f} A MAE, {error['before']['rms']:.4f} A RMS"
                  f"   after: {error['after']['mae']:.4f} A MAE, {error['after']['rms']:.4f} A RMS "

@@ -18,7 +18,9 @@ the planner uses (machine_models.inverse_model.required_currents, CoreXY mixing 
   value is below collinearity_limit times the largest, the parameters of that singular
   vector form a degenerate combination: it is reported, and its member the job says least
   about by nature (rotor friction before axis friction, viscous before Coulomb, kt last) is
-  held at the prior. What is held is reported, never returned as fitted.
+  held at the prior. Last, while the least certain fitted parameter has a standard deviation
+  above max_relative_std of max(|value|, its scale), it is held too ("weak") and the rest
+  refitted. What is held is reported, never returned as fitted.
 - Uncertainty: the larger of the classic covariance s^2 (J^T W J)^-1 and the time-block
   robust (sandwich) covariance, whose blocks (cov_block_s) absorb the correlation of
   neighbouring 1 kHz samples that the classic one ignores.
@@ -58,12 +60,14 @@ class FitSettings:
     cov_block_s: float = 0.1            # blocks of the robust covariance
     min_effect_a: float = 0.001         # a parameter moving the current less than this is not excited
     collinearity_limit: float = 0.02    # smallest / largest singular value of the unit-column Jacobian
+    max_relative_std: float = 0.5       # a parameter less certain than this (std / max(|value|, scale)) is held
     prior_relative_std: float = 0.0     # > 0: the prior model enters as values +- this fraction
     weighting: str = "flat_velocity"    # flat_velocity | none
 
     def problems(self) -> list[str]:
         found = []
-        for name in ("min_speed_rad_s", "block_s", "cov_block_s", "min_effect_a", "collinearity_limit"):
+        for name in ("min_speed_rad_s", "block_s", "cov_block_s", "min_effect_a", "collinearity_limit",
+                     "max_relative_std"):
             if not getattr(self, name) > 0.0:
                 found.append(f"{name}: must be > 0, got {getattr(self, name)}")
         if self.speed_bins < 1:
@@ -87,13 +91,14 @@ class CurrentError:
 @dataclass
 class JobFit:
     """A refit's outcome. fitted: name -> (value, std) for what the data identified; held: name
-    -> value kept from the prior; degenerate and not_excited say why."""
+    -> value kept from the prior; degenerate, not_excited and weak say why."""
     plant: Plant                                     # the prior with the fitted values in
     prior: Plant
     fitted: dict[str, tuple[float, float]]
     held: dict[str, float]
     degenerate: list[str]
     not_excited: list[str]
+    weak: list[str]                                  # fitted with a std above max_relative_std: held
     before: CurrentError                             # held-out, the prior model
     after: CurrentError                              # held-out, the fitted model
     training_rms_a: float
@@ -262,41 +267,52 @@ def fit_job(prior: Plant, actuator_names, axis_names, samples: JobSamples, setti
             raise NotIdentifiable("the recording identifies no parameter: "
                                   + "; ".join(filter(None, ["not excited: " + ", ".join(not_excited) if not_excited else "",
                                                             "degenerate: " + "; ".join(degenerate) if degenerate else ""])))
-        active_index = jnp.asarray(active)
-        x0 = start[active] / scale[active]
-        sigma_prior = None
-        if prior_std or settings.prior_relative_std > 0.0:
-            sigma_prior = np.array([(prior_std or {}).get(entries[j][0], settings.prior_relative_std * scale[j]) / scale[j]
-                                    for j in active])
+        def solve(active):
+            """(scaled values, data residual, covariance) of the active parameters."""
+            active_index = jnp.asarray(active)
+            x0 = start[active] / scale[active]
+            sigma_prior = None
+            if prior_std or settings.prior_relative_std > 0.0:
+                sigma_prior = np.array([(prior_std or {}).get(entries[j][0], settings.prior_relative_std * scale[j])
+                                        / scale[j] for j in active])
 
-        def residual(x, noise_std=None):
-            r = (np.asarray(model(jnp.asarray(x), active_index)) - measured) * root_w
-            if noise_std is not None:
-                r = np.concatenate([r, noise_std * (x - x0) / sigma_prior])
-            return r
+            def residual(x, noise_std=None):
+                r = (np.asarray(model(jnp.asarray(x), active_index)) - measured) * root_w
+                if noise_std is not None:
+                    r = np.concatenate([r, noise_std * (x - x0) / sigma_prior])
+                return r
 
-        def residual_jac(x, noise_std=None):
-            jac = np.asarray(model_jacobian(jnp.asarray(x), active_index)) * root_w[:, None]
-            if noise_std is not None:
-                jac = np.vstack([jac, np.diag(noise_std / sigma_prior)])
-            return jac
+            def residual_jac(x, noise_std=None):
+                jac = np.asarray(model_jacobian(jnp.asarray(x), active_index)) * root_w[:, None]
+                if noise_std is not None:
+                    jac = np.vstack([jac, np.diag(noise_std / sigma_prior)])
+                return jac
 
-        lower = np.zeros(len(active))
-        lower[[i for i, j in enumerate(active) if entries[j][1] == "kt_nm_per_a"]] = 1e-3   # I = Q / kt
-        result = least_squares(residual, x0, jac=residual_jac, bounds=(lower, np.inf), x_scale="jac")
-        if sigma_prior is not None:
-            noise = float(np.sqrt(np.mean(result.fun ** 2)))
-            result = least_squares(lambda x: residual(x, noise), result.x, jac=lambda x: residual_jac(x, noise),
-                                   bounds=(lower, np.inf), x_scale="jac")
-        x = result.x
-        data_residual = residual(x)
-        jac = residual_jac(x)
-        hessian = jac.T @ jac
-        if sigma_prior is not None:
-            noise = float(np.sqrt(np.mean(data_residual ** 2)))
-            hessian = hessian + np.diag((1.0 / sigma_prior) ** 2) * noise ** 2
-        covariance = _covariance(hessian, jac, data_residual, block_index(samples.time_s[rows[0]], settings.cov_block_s),
-                                 len(active))
+            lower = np.zeros(len(active))
+            lower[[i for i, j in enumerate(active) if entries[j][1] == "kt_nm_per_a"]] = 1e-3   # I = Q / kt
+            result = least_squares(residual, x0, jac=residual_jac, bounds=(lower, np.inf), x_scale="jac")
+            if sigma_prior is not None:
+                noise = float(np.sqrt(np.mean(result.fun ** 2)))
+                result = least_squares(lambda x: residual(x, noise), result.x, jac=lambda x: residual_jac(x, noise),
+                                       bounds=(lower, np.inf), x_scale="jac")
+            data_residual = residual(result.x)
+            jac = residual_jac(result.x)
+            hessian = jac.T @ jac
+            if sigma_prior is not None:
+                noise = float(np.sqrt(np.mean(data_residual ** 2)))
+                hessian = hessian + np.diag((1.0 / sigma_prior) ** 2) * noise ** 2
+            clusters = block_index(samples.time_s[rows[0]], settings.cov_block_s)
+            return result.x, data_residual, _covariance(hessian, jac, data_residual, clusters, len(active))
+
+        weak = []
+        while True:
+            x, data_residual, covariance = solve(active)
+            relative = np.sqrt(np.diag(covariance)) / np.maximum(np.abs(x), 1.0)   # scaled units: 1 = the scale
+            worst = int(np.argmax(relative))
+            if relative[worst] <= settings.max_relative_std or len(active) == 1:
+                break
+            weak.append(entries[active[worst]][0])
+            active.pop(worst)
     values = start.copy()
     values[active] = x * scale[active]
     std = np.sqrt(np.diag(covariance)) * scale[active]
@@ -305,7 +321,7 @@ def fit_job(prior: Plant, actuator_names, axis_names, samples: JobSamples, setti
     after = current_error(predict(fitted_plant, samples), samples.current, test)
     fitted = {entries[j][0]: (float(values[j]), float(s)) for j, s in zip(active, std)}
     held = {entries[j][0]: float(start[j]) for j in every if j not in active}
-    return JobFit(fitted_plant, prior, fitted, held, degenerate, not_excited, before, after,
+    return JobFit(fitted_plant, prior, fitted, held, degenerate, not_excited, weak, before, after,
                   float(np.sqrt(np.mean((data_residual / root_w) ** 2))),
                   int(train.sum()), samples.source, samples.clock, [float(s) for s in singular],
                   float(singular[0] / singular[-1]) if len(singular) else float("nan"))

@@ -140,7 +140,8 @@ class ModelFitterNode(Node):
 
     def _refit(self, messages: Messages) -> tuple[bool, str]:
         values = self.values
-        settings = FitSettings(min_speed_rad_s=values["min_speed_rad_s"], prior_relative_std=values["prior_relative_std"])
+        settings = FitSettings(min_speed_rad_s=values["min_speed_rad_s"], prior_relative_std=values["prior_relative_std"],
+                               max_relative_std=values["max_relative_std"])
         try:
             samples = samples_of(self.machine, messages, values["motion_source"])
         except ValueError as error:

@@ -46,7 +46,7 @@ def fit_results(fit: JobFit, origin: str) -> dict:
             "params": {**{name: value for name, (value, _) in fit.fitted.items()}, **fit.held},
             "uncertainty": {name: std for name, (_, std) in fit.fitted.items()},
             "fitted": list(fit.fitted), "held": sorted(fit.held), "degenerate": fit.degenerate,
-            "not_excited": fit.not_excited,
+            "not_excited": fit.not_excited, "weak": fit.weak,
             "current_error_a": {"before": error(fit.before), "after": error(fit.after)},
             "training_rms_a": fit.training_rms_a, "samples_fitted": fit.samples_fitted,
             "condition": fit.condition}
