@@ -14,7 +14,9 @@ the planner uses (machine_models.inverse_model.required_currents, CoreXY mixing 
   for the model the fit started from (before) and for the fitted one (after).
 - Identifiability, from the Jacobian of the weighted residuals with unit-norm columns: a
   parameter whose effect on the current is below min_effect_a (RMS over the fitted samples of
-  the change a 100% change in it makes) is "not excited"; then while the smallest singular
+  the change a 100% change in it makes), or that acts on fewer than min_samples_per_parameter
+  fitted samples (a motor that moved for a second: too few time blocks for its uncertainty to
+  mean anything), is "not excited"; then while the smallest singular
   value is below collinearity_limit times the largest, the parameters of that singular
   vector form a degenerate combination: it is reported, and its member the job says least
   about by nature (rotor friction before axis friction, viscous before Coulomb, kt last) is
@@ -59,6 +61,7 @@ class FitSettings:
     holdout_every: int = 5              # every 5th block held out (20%)
     cov_block_s: float = 0.1            # blocks of the robust covariance
     min_effect_a: float = 0.001         # a parameter moving the current less than this is not excited
+    min_samples_per_parameter: int = 2000   # nor one that acts on fewer fitted samples (2 s of one motor)
     collinearity_limit: float = 0.02    # smallest / largest singular value of the unit-column Jacobian
     max_relative_std: float = 0.5       # a parameter less certain than this (std / max(|value|, scale)) is held
     prior_relative_std: float = 0.0     # > 0: the prior model enters as values +- this fraction
@@ -70,6 +73,8 @@ class FitSettings:
                      "max_relative_std"):
             if not getattr(self, name) > 0.0:
                 found.append(f"{name}: must be > 0, got {getattr(self, name)}")
+        if self.min_samples_per_parameter < 1:
+            found.append(f"min_samples_per_parameter: must be >= 1, got {self.min_samples_per_parameter}")
         if self.speed_bins < 1:
             found.append(f"speed_bins: must be >= 1, got {self.speed_bins}")
         if self.holdout_every < 2:
@@ -247,8 +252,10 @@ def fit_job(prior: Plant, actuator_names, axis_names, samples: JobSamples, setti
         every = np.arange(len(entries))
         full_jac = np.asarray(model_jacobian(jnp.asarray(start / scale), jnp.asarray(every))) * root_w[:, None]
         effect = np.sqrt(np.mean(full_jac ** 2, axis=0))          # A per 100% change, weighted RMS
-        not_excited = [entries[j][0] for j in every if effect[j] < settings.min_effect_a]
-        active = [j for j in every if effect[j] >= settings.min_effect_a]
+        touched = np.sum(np.abs(full_jac) > 1e-9 * np.abs(full_jac).max(axis=0), axis=0)   # samples it moves
+        excited = (effect >= settings.min_effect_a) & (touched >= settings.min_samples_per_parameter)
+        not_excited = [entries[j][0] for j in every if not excited[j]]
+        active = [j for j in every if excited[j]]
         degenerate, held_degenerate = [], []
         singular = []
         while active:

@@ -37,7 +37,7 @@ from model_fitting.motor_fit import position_acceleration
 from model_fitting.telemetry import MotorSeries, aligned_current, segments, smoothed_derivatives, stream_due_time
 
 MOTION_SOURCES = ("setpoint", "encoder", "observer")
-ACCEL_SPAN = 10         # samples: the second difference's half span (a 19-tap triangle, 10 ms each side)
+ACCEL_SPAN = 2          # samples: the second difference's half span (a 3-tap triangle; docs/refitting.md: why 2)
 
 
 @dataclass(frozen=True)
