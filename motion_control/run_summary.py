@@ -11,6 +11,7 @@ import numpy as np
 
 from machine_models import kinematics
 from machine_models.config import MachineConfig
+from motion_control.setpoint_messages import chunk_arrays
 
 
 @dataclass
@@ -25,36 +26,27 @@ class SetpointSeries:
     start_ns: int = 0           # ROS time of time_s 0, ns
 
 
-def _seconds(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
 def series_from_chunks(messages) -> SetpointSeries:
     """The setpoints the drivers executed: the chunks in sequence order, where a chunk that
     replaces (a stop on the path, a resume) drops every earlier sample due at or after its
     start; a chunk recorded twice (in two bags of a restarted recorder) counts once."""
-    messages = list({m.sequence: m for m in messages}.values())
-    messages.sort(key=lambda m: m.sequence)
-    if not messages:
+    chunks = sorted({c.sequence: c for c in map(chunk_arrays, messages)}.values(), key=lambda c: c.sequence)
+    if not chunks:
         raise ValueError("no setpoints were recorded")
-    names = tuple(messages[0].actuator_names)
-    k = len(names)
-    t0 = _seconds(messages[0].start_time)
-    start_ns = messages[0].start_time.sec * 1_000_000_000 + messages[0].start_time.nanosec
+    start_ns = chunks[0].start_ns
     times, positions, velocities, accelerations = [], [], [], []
-    for message in messages:
-        samples = len(message.positions) // k
-        start = _seconds(message.start_time) - t0
-        if getattr(message, "replace_from_start", False):
-            _drop_from(start - 0.5 * message.sample_interval_s, times, positions, velocities, accelerations)
-        times.append(start + message.sample_interval_s * np.arange(samples))
-        positions.append(np.asarray(message.positions, float).reshape(samples, k))
-        velocities.append(np.asarray(message.velocities, float).reshape(samples, k))
-        accelerations.append(np.asarray(message.accelerations, float).reshape(samples, k))
-    sequences = [m.sequence for m in messages]
+    for chunk in chunks:
+        start = (chunk.start_ns - start_ns) * 1e-9
+        if chunk.replace_from_start:
+            _drop_from(start - 0.5 * chunk.interval_s, times, positions, velocities, accelerations)
+        times.append(start + chunk.interval_s * np.arange(len(chunk.positions)))
+        positions.append(chunk.positions)
+        velocities.append(chunk.velocities)
+        accelerations.append(chunk.accelerations)
+    sequences = [c.sequence for c in chunks]
     gaps = int(sequences[-1] - sequences[0] + 1 - len(set(sequences)))
-    return SetpointSeries(np.concatenate(times), names, np.vstack(positions), np.vstack(velocities),
-                          np.vstack(accelerations), len(messages), gaps, start_ns)
+    return SetpointSeries(np.concatenate(times), chunks[0].actuator_names, np.vstack(positions),
+                          np.vstack(velocities), np.vstack(accelerations), len(chunks), gaps, start_ns)
 
 
 def _drop_from(time_s: float, times: list, *columns: list) -> None:
