@@ -126,20 +126,21 @@ class RunSession:
               file=sys.stderr, flush=True)
         self.graph.start(spec, log_name=f"{RECORDER}.{len(self.bags) - 1}")
 
-    def _connected(self, expected_nodes: set[str], bridges: set[str]) -> bool:
+    def _connected(self, expected_nodes: set[str], bridges: set[str], planners: set[str]) -> bool:
         names = set(self.node.get_node_names())
         if not expected_nodes <= names:
             return False
         # The recorder, the planner and every bridge must be listening before the first chunk
-        # goes out, and every bridge's driver must be ready to take it.
+        # goes out, every bridge's driver must be ready to take it, and the planner warmed up
+        # (the optimizer compiles its solver first), so the job's clock starts with the motion.
         return (self.node.count_subscribers("/job/trajectory") >= 2
                 and self.node.count_subscribers("/planner/setpoints") >= 1 + len(bridges)
-                and all(self.bridge_states.get(name) == "ready" for name in bridges))
+                and all(self.bridge_states.get(name) == "ready" for name in bridges | planners))
 
     def _not_ready(self, bridges: set[str]) -> str:
         waiting = sorted(f"{name} ({self.bridge_states.get(name, 'silent')})" for name in bridges
                          if self.bridge_states.get(name) != "ready")
-        return f"; drivers not ready: {', '.join(waiting)}" if waiting else ""
+        return f"; not ready: {', '.join(waiting)}" if waiting else ""
 
     def execute(self, specs: list[NodeSpec], job_path: str, timeout_s: float) -> Outcome:
         started = time.monotonic()
@@ -151,9 +152,10 @@ class RunSession:
             for spec in specs:          # all at once: they find each other over DDS
                 self.graph.start(spec)
             expected, bridges = {spec.name for spec in specs}, bridge_names(specs)
-            if not self._spin_until(lambda: self._connected(expected, bridges), READY_TIMEOUT_S):
+            planners = {spec.name for spec in specs if spec.executable.endswith("_planner")}
+            if not self._spin_until(lambda: self._connected(expected, bridges, planners), READY_TIMEOUT_S):
                 return self._outcome(False, f"the graph did not connect within {READY_TIMEOUT_S:.0f} s"
-                                     f"{self._not_ready(bridges)}", job_id, started)
+                                     f"{self._not_ready(bridges | planners)}", job_id, started)
             job_id = self._load(job_path)
             print(f"job {job_id} running", flush=True)
             finished = self._spin_until(lambda: self._ended(job_id), timeout_s)
