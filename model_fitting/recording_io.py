@@ -88,7 +88,8 @@ def setpoint_chunk_messages(store, job_id: str, start_ns: int, interval_s: float
             positions=np.ascontiguousarray(positions[rows], dtype=np.float64).ravel(),
             velocities=np.ascontiguousarray(velocities[rows], dtype=np.float64).ravel(),
             accelerations=np.ascontiguousarray(accelerations[rows], dtype=np.float64).ravel(),
-            source_line=np.zeros(count, dtype=np.uint32), end_of_job=first + CHUNK_SAMPLES >= total)))
+            source_line=np.zeros(count, dtype=np.uint32), end_of_job=first + CHUNK_SAMPLES >= total,
+            replace_from_start=False)))
     return messages
 
 
