@@ -15,7 +15,7 @@ import sys
 import time
 
 DISCOVERY_S = 10.0         # the graph's services become visible within this
-STABLE_S = 1.5             # no new bridge this long: all are found
+STABLE_S = 3.0             # no new bridge this long: all are found (discovery is slow on a busy machine)
 CALL_TIMEOUT_S = 5.0
 LATCH_CLEAR_RETRIES = 10   # a bridge may get the reset before the false on /emergency_stop
 RETRY_S = 0.2
