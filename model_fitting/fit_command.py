@@ -16,7 +16,7 @@ import os
 import sys
 import time
 
-from machine_models.config import ConfigError, load_machine, machine_from_yaml, machine_path
+from machine_models.config import ConfigError, machine_from_yaml, machine_path
 from machine_models.inverse_model import plant_from_machine
 from model_fitting.job_fit import FitSettings, NotIdentifiable, fit_job
 from model_fitting.job_samples import MOTION_SOURCES

@@ -1,7 +1,6 @@
 """model_fitter fed by bag_replay (a synthetic job's recording, made with the shared models):
 asked to refit, it publishes a ModelParams with a rising version, the fitted values with their
 standard deviations and the held-out errors, latched, and writes the model and its report."""
-import math
 
 import pytest
 from motion_control_msgs.msg import ModelParams
@@ -50,5 +49,6 @@ def test_model_fitter_publishes_a_model_from_replayed_data(synthetic_bag, tmp_pa
     assert "motors.a.kt_nm_per_a" in model.fitted_parameters
     kt = model.motors[0].kt_nm_per_a
     assert abs(kt / 0.1564 - 1.0) < 0.02 and 0.0 < model.motors[0].kt_nm_per_a_std < 0.01
+    assert model.motors[0].ke_v_s_per_rad == 0.17    # ke stays from characterisation (here: nominal)
     assert model.fit_error_a < model.prior_error_a and model.samples_used > 1000
     assert (out / "model-v1" / "machine.yaml").is_file() and (out / "model-v1" / "current.png").is_file()
