@@ -33,7 +33,7 @@ def test_model_fitter_publishes_a_model_from_replayed_data(synthetic_bag, tmp_pa
             ros.node.create_subscription(ModelParams, "/model/params", models.append, qos.LATCHED)
             client = ros.node.create_client(Trigger, "/model_fitter/refit")
             ros.spin_until(lambda: client.service_is_ready(), "the refit service")
-            replay = start_node(REPLAY, {"bag": str(synthetic_bag), "rate": 2.0}, domain, tmp_path / "replay.log")
+            replay = start_node(REPLAY, {"bag": str(synthetic_bag), "rate": 2.0, "start_delay_s": 5.0}, domain, tmp_path / "replay.log")
             ros.spin_until(lambda: replay.poll() is not None, "the replay to finish", WAIT_S * 2)
             assert replay.returncode == 0
             future = client.call_async(Trigger.Request())
@@ -49,6 +49,6 @@ def test_model_fitter_publishes_a_model_from_replayed_data(synthetic_bag, tmp_pa
     assert "motors.a.kt_nm_per_a" in model.fitted_parameters
     kt = model.motors[0].kt_nm_per_a
     assert abs(kt / 0.1564 - 1.0) < 0.02 and 0.0 < model.motors[0].kt_nm_per_a_std < 0.01
-    assert model.motors[0].ke_v_s_per_rad == 0.17    # ke stays from characterisation (here: nominal)
+    assert model.motors[0].ke_v_s_per_rad == pytest.approx(0.17)    # ke stays from characterisation (here: nominal)
     assert model.fit_error_a < model.prior_error_a and model.samples_used > 1000
     assert (out / "model-v1" / "machine.yaml").is_file() and (out / "model-v1" / "current.png").is_file()

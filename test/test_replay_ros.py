@@ -52,7 +52,7 @@ def test_replay_keeps_order_spacing_and_qos(short_bag, tmp_path, rate):
         arrivals, statuses = [], []
         ros.node.create_subscription(SetpointChunk, "/planner/setpoints",
                                      lambda m: arrivals.append((m.sequence, time.monotonic())), qos.SETPOINTS)
-        process = start_node(REPLAY, {"bag": str(short_bag), "rate": rate, "start_delay_s": 2.0}, domain,
+        process = start_node(REPLAY, {"bag": str(short_bag), "rate": rate, "start_delay_s": 5.0}, domain,
                              tmp_path / "replay.log")
         try:
             ros.wait_for_topic(MACHINE_TOPIC)
