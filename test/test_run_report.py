@@ -12,12 +12,13 @@ from motion_control.run_summary import before, series_from_chunks
 START_NS = 1_797_000_000_000_000_000
 
 
-def chunk(sequence: int, samples: int = 50, interval: float = 0.001, value: float = 0.0):
-    start = START_NS + int(sequence * samples * interval * 1e9)
-    return SimpleNamespace(sequence=sequence, actuator_names=["x", "y"], sample_interval_s=interval,
+def chunk(sequence: int, samples: int = 50, interval: float = 0.001, value: float = 0.0,
+          start_ns: int | None = None, replace: bool = False):
+    start = START_NS + int(sequence * samples * interval * 1e9) if start_ns is None else start_ns
+    return SimpleNamespace(job_id="job", sequence=sequence, actuator_names=["x", "y"], sample_interval_s=interval,
                            start_time=SimpleNamespace(sec=start // 1_000_000_000, nanosec=start % 1_000_000_000),
                            positions=[value] * 2 * samples, velocities=[0.0] * 2 * samples,
-                           accelerations=[0.0] * 2 * samples)
+                           accelerations=[0.0] * 2 * samples, end_of_job=False, replace_from_start=replace)
 
 
 def test_setpoints_due_after_the_failure_are_left_out():
@@ -44,3 +45,13 @@ def test_a_failure_before_the_first_setpoint_is_said():
 def test_a_chunk_recorded_in_two_bags_counts_once():
     series = series_from_chunks([chunk(0), chunk(1), chunk(1), chunk(2)])
     assert series.chunks == 3 and series.sequence_gaps == 0 and len(series.time_s) == 150
+
+
+def test_a_replacing_chunk_drops_the_samples_it_replaces():
+    """A stop on the path replaces what was sent from its start: the series is what ran."""
+    sent = [chunk(i) for i in range(4)]                       # 200 samples at value 0
+    stop = chunk(4, samples=30, value=1.0, start_ns=START_NS + 120_000_000, replace=True)
+    series = series_from_chunks(sent + [stop])
+    assert len(series.time_s) == 120 + 30
+    assert np.all(series.positions[:120] == 0.0) and np.all(series.positions[120:] == 1.0)
+    assert np.all(np.diff(series.time_s) > 0)
