@@ -117,6 +117,7 @@ class OptimizingPlanner:
         self._s, self._v, self._time = 0.0, 0.0, 0.0   # end of what was committed
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
         self._flushed: list[Stretch] = []    # committed by flush(), handed over by the next step()
+        self.sampled = SampledUpTo()         # how far the sampler has sampled (it sets it)
         self._ended = False
         self.records: list[SolveRecord] = []
         self.fallbacks = 0
@@ -245,7 +246,9 @@ class OptimizingPlanner:
         self._time += float(dt.sum() + self.path.dwell_at(s[1:k + 1]).sum())
         self._previous = (s[:count].copy(), v[:count].copy())
         self._ended = committed.end_of_job
-        self.path.drop_before(self._s)
+        # The sampler may still need the path behind the committed point (its samples lag the
+        # commits by up to the lead): forget only what it has sampled past.
+        self.path.drop_before(min(self._s, self.sampled.s))
         return committed
 
     def _grid(self):
@@ -323,8 +326,26 @@ def _step_times(ds: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.divide(2.0 * ds, pair, out=np.zeros_like(ds), where=(ds > 0) & (pair > 0))
 
 
+@dataclasses.dataclass
+class SampledUpTo:
+    """The path parameter of the sampler's next sample, shared by a planner and its sampler so
+    that the planner never forgets path the sampler still has to sample (one float: reading
+    and writing it from the two threads is atomic)."""
+    s: float = 0.0
+
+
 class OptimizerSampler(PathSampler):
     """The path sampler taking the planner's Stretches (the Sampler protocol)."""
+
+    def __init__(self, machine: MachineConfig, path: BlendedPath, interval_s: float, sampled: SampledUpTo):
+        super().__init__(machine, path, interval_s)
+        self.sampled = sampled
+
+    def take(self, max_samples: int):
+        chunk = super().take(max_samples)
+        if chunk is not None:
+            self.sampled.s = self.next_sample_s
+        return chunk
 
     def add(self, pieces: Stretch) -> None:
         if len(pieces.s) == 1 and not pieces.end_of_job:
@@ -360,5 +381,5 @@ def options_from(machine: MachineConfig, options: Mapping) -> OptimizerOptions:
 def load_planner(machine: MachineConfig, options: Mapping):
     """The planner registry's entry (motion_planner.planners): (planner, sampler) for one job."""
     planner = OptimizingPlanner(machine, options_from(machine, options))
-    sampler = OptimizerSampler(machine, planner.path, planner.options.sample_interval_s)
+    sampler = OptimizerSampler(machine, planner.path, planner.options.sample_interval_s, planner.sampled)
     return planner, sampler
