@@ -4,7 +4,7 @@ horizon time / the time-optimal reference's), peak hard-model current use judged
 setpoints sampled from the speeds (motion_planner.setpoint_judge), and the real-time factor.
 
 The horizons are acceleration-bound: a zigzag of short segments (2 to 12 mm) with sharp and
-shallow corners blended at 0.5 mm radius, feeds out of reach (the actuator speed limits bind).
+shallow corners blended at 1 mm radius (at most 0.25 rad per step on a blend), feeds out of reach (the actuator speed limits bind).
 Real-time factor = (horizon motion time / 2) / solve wall time: the planner commits about half
 a horizon per solve. The CPU is shared (2 cores): the figures are printed beside a baseline
 measured in the same run (one jitted evaluation of the inverse model over the horizon), so
@@ -31,7 +31,9 @@ from motion_planner.setpoint_judge import judge_setpoints
 
 DS = 0.0005
 HORIZONS = {"corexy_printer": 0.5, "cartesian_mill": 0.3}
-CORNER_RADIUS = 0.0005
+N_POINTS = {"corexy_printer": 2048, "cartesian_mill": 1280}   # lines at DS, blends finer
+CORNER_RADIUS = 0.001
+MAX_TURN_RAD = 0.25
 SAMPLE_S = 0.001
 REPEATS = 5
 
@@ -53,11 +55,12 @@ def zigzag(length, seed=1):
 def horizon_grid(machine, length, n_points):
     """The zigzag's grid with the machine's actuator speed limits through the tangent."""
     grid = sample_grids.grid_from_pieces(sample_grids.rounded_polyline(zigzag(length), CORNER_RADIUS), DS,
-                                         n_points, machine.n_axes, 10.0)
+                                         n_points, machine.n_axes, 10.0, max_turn_rad=MAX_TURN_RAD)
     rotor_per_path = np.abs(grid.tangent @ np.asarray(machine.kinematic_params.matrix).T)
     actuator_limit = np.asarray(machine.limits.actuator_max_velocity_rad_s, float)
     with np.errstate(divide="ignore"):
-        limit = np.where(rotor_per_path > 1e-9, actuator_limit / rotor_per_path, np.inf).min(axis=1)
+        limited = (rotor_per_path > 1e-9) & (actuator_limit > 0)   # 0 in the config: no actuator limit
+        limit = np.where(limited, actuator_limit / rotor_per_path, np.inf).min(axis=1)
     return grid._replace(speed_limit=np.where(grid.speed_limit > 0, np.minimum(grid.speed_limit, limit), 0.0))
 
 
@@ -92,7 +95,7 @@ def bench_machine(name, settings):
     machine = load_machine(name)
     plant = plant_from_machine(machine)
     margin = machine.limits.model_margin
-    n_points = int(round(HORIZONS[name] / DS)) + 1 + 40
+    n_points = N_POINTS[name]
     grid = horizon_grid(machine, HORIZONS[name], n_points)
     solver = Solver(settings, n_points, machine.n_axes)
     reference = solver.reference(grid, 0.0, plant, margin)

@@ -38,7 +38,8 @@ class Arc:
 
 def rounded_polyline(corners, radius):
     """Lines through the corner points (k, 2), each inner corner replaced by a tangent arc of
-    `radius` (a G64-style blend)."""
+    `radius` (a G64-style blend), smaller where the blend would take more than half of either
+    segment beside it (so neighbouring blends never overlap)."""
     corners = np.asarray(corners, float)
     pieces, start = [], corners[0]
     for before, corner, after in zip(corners[:-2], corners[1:-1], corners[2:]):
@@ -48,28 +49,41 @@ def rounded_polyline(corners, radius):
         turn = float(np.arctan2(cross, incoming @ outgoing))
         if abs(turn) < 1e-9:
             continue
-        setback = radius * np.tan(abs(turn) / 2)
+        room = 0.5 * min(np.linalg.norm(corner - before), np.linalg.norm(after - corner))
+        setback = min(radius * np.tan(abs(turn) / 2), room)
+        radius_here = setback / np.tan(abs(turn) / 2)
         entry = corner - setback * incoming
         left = np.array([-incoming[1], incoming[0]])
-        centre = entry + np.sign(turn) * radius * left
+        centre = entry + np.sign(turn) * radius_here * left
         start_angle = float(np.arctan2(*(entry - centre)[::-1]))
-        pieces += [Line(start, entry), Arc(centre, radius, start_angle, turn)]
+        if np.linalg.norm(entry - start) > 1e-12:
+            pieces.append(Line(start, entry))
+        pieces.append(Arc(centre, radius_here, start_angle, turn))
         start = corner + setback * outgoing
-    pieces.append(Line(start, corners[-1]))
+    if np.linalg.norm(corners[-1] - start) > 1e-12:
+        pieces.append(Line(start, corners[-1]))
     return pieces
 
 
-def grid_from_pieces(pieces, ds, n_points, n_axes, speed_limit, current_scale=1.0, didt_scale=1.0) -> PathGrid:
-    """Points every ~ds along the pieces (xy in axes 0 and 1), padded to n_points; the path
-    starts and ends at rest (speed_limit 0 at its last point)."""
+def grid_from_pieces(pieces, ds, n_points, n_axes, speed_limit, current_scale=1.0, didt_scale=1.0,
+                     max_turn_rad=None) -> PathGrid:
+    """Points every ~ds along the pieces (xy in axes 0 and 1), padded to n_points; on arcs at
+    most max_turn_rad of turn per step if given (a tight blend needs a finer step than a line).
+    The path starts and ends at rest (speed_limit 0 at its last point)."""
     lengths = np.array([piece.length for piece in pieces])
-    total = float(lengths.sum())
-    count = int(np.ceil(total / ds)) + 1
-    if count > n_points:
-        raise ValueError(f"path of {total:.4f} m at ds {ds} needs {count} points, the grid has {n_points}")
-    s = np.linspace(0.0, total, count)
-    which = np.minimum(np.searchsorted(np.cumsum(lengths), s, side="right"), len(pieces) - 1)
     offsets = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
+    s = [np.zeros(1)]
+    for piece, offset in zip(pieces, offsets):
+        step = ds
+        if max_turn_rad is not None and isinstance(piece, Arc):
+            step = min(ds, piece.radius * max_turn_rad)
+        steps = max(1, int(np.ceil(piece.length / step - 1e-9)))
+        s.append(offset + piece.length * np.arange(1, steps + 1) / steps)
+    s = np.concatenate(s)
+    count = len(s)
+    if count > n_points:
+        raise ValueError(f"path of {lengths.sum():.4f} m at ds {ds} needs {count} points, the grid has {n_points}")
+    which = np.minimum(np.searchsorted(np.cumsum(lengths), s, side="right"), len(pieces) - 1)
     grid = empty_grid(n_points, n_axes)._asdict()
     for index, piece in enumerate(pieces):
         rows = np.flatnonzero(which == index)
