@@ -175,3 +175,41 @@ def test_dq_current_bounds_collapse_to_the_least_voltage_point_past_the_no_load_
     lower, upper = (float(b) for b in motor.dq_current_bounds(NEMA17, speed))
     reactance = 50 * speed * 0.003
     assert lower == upper == pytest.approx(-1.5 * 0.17 * speed / (1.5 ** 2 + reactance ** 2))
+
+
+@pytest.mark.parametrize("width", [0.2, 0.05, 0.01])
+def test_softplus_dq_bounds_converge_to_the_hard_ones(width):
+    speeds = jnp.linspace(-120.0, 120.0, 49)
+    hard = np.asarray(motor.dq_current_bounds(NEMA17, speeds))
+    soft = np.asarray(motor.smooth_dq_current_bounds(NEMA17, speeds, 1.0, "softplus", width))
+    assert np.max(np.abs(soft - hard)) <= width * np.log(2.0) + 1e-4
+
+
+def test_tanh_dq_bounds_stay_inside_the_hard_ones_and_give_away_more():
+    speeds = jnp.linspace(-120.0, 120.0, 49)
+    hard_lower, hard_upper = (np.asarray(b) for b in motor.dq_current_bounds(NEMA17, speeds, margin=0.8))
+    lower, upper = (np.asarray(b) for b in motor.smooth_dq_current_bounds(NEMA17, speeds, 0.8, "tanh"))
+    assert np.all(lower >= hard_lower - 1e-6) and np.all(upper <= hard_upper + 1e-6)
+    _, soft_upper = motor.smooth_dq_current_bounds(NEMA17, speeds, 0.8, "softplus", 0.02)
+    assert np.sum(hard_upper - upper) > 5 * np.sum(hard_upper - np.asarray(soft_upper))
+    with pytest.raises(ValueError, match="saturation"):
+        motor.smooth_dq_current_bounds(NEMA17, speeds, 0.8, "relu")
+
+
+@pytest.mark.parametrize("speed, current", [(0.0, 0.0), (40.0, 1.0), (-60.0, 0.5), (80.0, -1.5)])
+def test_dq_current_rate_bounds_put_the_voltage_vector_on_the_supply(speed, current):
+    lower, upper = (float(b) for b in motor.dq_current_rate_bounds(NEMA17, speed, current))
+    reactance = 50 * speed * 0.003
+    for rate in (lower, upper):
+        v_q = 0.003 * rate + 1.5 * current + 0.17 * speed
+        assert np.hypot(reactance * current, v_q) == pytest.approx(24.0, rel=1e-4)
+    if speed == 0.0 and current == 0.0:
+        assert upper == pytest.approx(24.0 / 0.003, rel=1e-6) and lower == pytest.approx(-upper, rel=1e-6)
+
+
+def test_current_use_is_the_share_of_the_bound_in_the_demanded_direction():
+    use = np.asarray(motor.current_use(jnp.array([1.0, -1.0, 0.0, 0.5]), jnp.array([-2.0, -4.0, -1.0, 0.1]),
+                                       jnp.array([2.0, 4.0, 1.0, 0.2])))
+    np.testing.assert_allclose(use[:3], [0.5, 0.25, 0.0])
+    assert use[3] == pytest.approx(2.5)
+    assert float(motor.current_use(jnp.array(-0.1), 0.1, 0.2)) == np.inf
