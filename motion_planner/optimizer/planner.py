@@ -41,6 +41,9 @@ from motion_planner.optimizer.timing import PathSampler
 WARM_TAIL_FRACTION = 0.2
 # Fallback margins, tried in turn when a solve is not healthy: fractions of the planner's margin.
 FALLBACK_MARGINS = (1.0, 0.9, 0.75, 0.5)
+# Repair of a reference that breaks the hard model at some steps: rounds, the cut of the speed
+# limit there (a fraction of the profile's speed), and what counts as broken (use above 1 + this).
+REPAIRS, REPAIR_FACTOR, REPAIR_TOLERANCE = 6, 0.85, 0.01
 # Below this the path parameter has not moved (m).
 EPSILON_M = 1e-9
 
@@ -121,6 +124,7 @@ class OptimizingPlanner:
         self._ended = False
         self.records: list[SolveRecord] = []
         self.fallbacks = 0
+        self.repairs_failed = 0
         self.last_fallback = ""
         self._cost = 0.0
         self._violation: float | None = None
@@ -232,7 +236,7 @@ class OptimizingPlanner:
         if count < 2:
             return None
         solver = self.solver
-        v_ref = solver.reference(grid, self._v, self.plant, self.margin)
+        grid, v_ref = self._feasible_reference(grid, self.margin)
         result = solver.solve(grid, self._v, self.plant, self.margin, self._warm_start(s, v_ref, count))
         v, fallback = result.v, ""
         if not (result.finite and result.within_limits):
@@ -267,6 +271,26 @@ class OptimizingPlanner:
             grid = grid._replace(valid=keep, speed_limit=speed_limit, ds=ds)
         return grid, s
 
+    def _feasible_reference(self, grid, margin: float):
+        """The reference, repaired where it breaks the hard model: the reachability passes are
+        exact only while the bounds vary little within a step, so where a step still asks more
+        than the motors give (the end of a tight blend at speed), the speed limit at both its
+        ends is cut below what the profile had there and the passes run again. Returns the
+        grid (its speed limits cut where it was repaired) and the speeds."""
+        for _ in range(REPAIRS):
+            v = self.solver.reference(grid, self._v, self.plant, margin)
+            use = self.solver.step_use(grid, v, self.plant, margin)
+            bad = np.flatnonzero(use > 1.0 + REPAIR_TOLERANCE)
+            if not len(bad):
+                return grid, v
+            points = np.unique(np.concatenate([bad, bad + 1]))
+            points = points[points > 0]          # point 0 is where the committed plan is
+            limit = grid.speed_limit.copy()
+            limit[points] = np.minimum(limit[points], REPAIR_FACTOR * v[points])
+            grid = grid._replace(speed_limit=limit)
+        self.repairs_failed += 1
+        return grid, v
+
     def _warm_start(self, s: np.ndarray, v_ref: np.ndarray, count: int) -> np.ndarray:
         """The previous solution rolled forward where it still holds, the reference beyond."""
         if self._previous is None:
@@ -284,7 +308,7 @@ class OptimizingPlanner:
                f"current use {result.current_use:.3f}, dI/dt use {result.didt_use:.3f}"
                if not result.within_limits else "not converged")
         for fraction in FALLBACK_MARGINS:
-            v = self.solver.reference(grid, self._v, self.plant, self.margin * fraction)
+            _, v = self._feasible_reference(grid, self.margin * fraction)
             if np.all(np.isfinite(v)):
                 self.last_fallback = f"{why}: reference at {fraction:.2f} x margin"
                 return v, self.last_fallback

@@ -180,6 +180,20 @@ def hard_use(v, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
     return jnp.maximum(peaks[0], peaks[1]), rate_use
 
 
+@jax.jit
+def step_use(v, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
+    """(n - 1,) worst current use of every step (either end, any actuator) against margin x
+    scale x the hard dq bounds; 0 on masked steps. What the planner repairs a profile by."""
+    currents = step_currents(v, horizon, plant, knobs)
+    scale = margin * horizon.current_scale
+    worst = jnp.zeros(currents.dt.shape)
+    for required, rotor, point_scale in ((currents.start, currents.rotor_start, scale[:-1]),
+                                         (currents.end, currents.rotor_end, scale[1:])):
+        lower, upper = dq_current_bounds(plant.motors, rotor, margin=point_scale[:, None])
+        worst = jnp.maximum(worst, jnp.max(current_use(required, lower, upper), axis=1))
+    return jnp.where(currents.mask, worst, 0.0)
+
+
 def time_scale_of(horizon: Horizon):
     """Normaliser of the time term: the horizon at its top speed limit (finite, > 0)."""
     length = jnp.sum(jnp.where(horizon.valid[:-1] & horizon.valid[1:], horizon.ds[:-1], 0.0))
@@ -294,6 +308,11 @@ class Solver:
         v = np.asarray(self._reference(self._horizon(grid), self._scalar(v0), self._plant(plant),
                                        self._scalar(margin)))
         return v if np.all(np.isfinite(v)) else self._at_rest(grid, v0)
+
+    def step_use(self, grid: PathGrid, v, plant: Plant, margin) -> np.ndarray:
+        """Worst hard-model current use of every step of speeds v (n_points - 1,)."""
+        return np.asarray(step_use(jnp.asarray(v, self._dtype), self._horizon(grid), self._plant(plant),
+                                   self._scalar(margin), jax.tree.map(self._scalar, self.settings.knobs())))
 
     def solve(self, grid: PathGrid, v0, plant: Plant, margin, v_init) -> SolveResult:
         """Adam from v_init (the previous solution rolled forward, or the reference)."""
