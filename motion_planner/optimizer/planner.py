@@ -239,7 +239,9 @@ class OptimizingPlanner:
         grid, v_ref = self._feasible_reference(grid, self.margin)
         result = solver.solve(grid, self._v, self.plant, self.margin, self._warm_start(s, v_ref, count))
         v, fallback = result.v, ""
-        if not (result.finite and result.within_limits):
+        # The solver's dI/dt is a difference over grid steps, some far shorter than a setpoint
+        # interval: it weighs in its cost, but only the current bound decides a fallback.
+        if not (result.finite and result.current_use <= 1.0 + self.options.solver.violation_tolerance):
             v, fallback = self._fallback(grid, result)
         k = self._commit_index(grid, s, v, need_until_s, everything, full_view)
         committed = Stretch(s[:k + 1].copy(), v[:k + 1].copy(), path=copy.copy(self.path))
@@ -316,8 +318,10 @@ class OptimizingPlanner:
         return np.where(np.arange(len(grid.ds)) == 0, self._v, 0.0), self.last_fallback
 
     def _commit_index(self, grid, s, v, need_until_s, everything, full_view) -> int:
-        """Last point of the committed prefix: commit_fraction of the horizon, fewer points when
-        the job clock needs less, all of it at the job's end or when flushing."""
+        """Last point of the committed prefix: commit_fraction of the horizon (a solve takes tens
+        to hundreds of ms here, so each commits far more than one 10 Hz cycle executes), only
+        what the job clock needs while the path ahead is short, all of it at the job's end or
+        when flushing."""
         count = grid.count
         last = count - 1
         if everything or (self.path.finished and s[last] >= self.path.final_s - EPSILON_M
@@ -325,10 +329,11 @@ class OptimizingPlanner:
             return last
         limit = self._s + self.options.commit_fraction * self.options.horizon_m
         k = max(1, int(np.searchsorted(s[:count], limit, side="right")) - 1)
-        if math.isfinite(need_until_s):
+        if math.isfinite(need_until_s) and not full_view:
+            # The path ahead is short (not yet arrived): commit only what the clock needs now,
+            # since what is committed must stop where the known path ends.
             elapsed = self._time + np.concatenate([[0.0], np.cumsum(_step_times(grid.ds[:last], v[:count]))])
-            needed = int(np.searchsorted(elapsed, need_until_s, side="left"))
-            k = min(k, max(1, needed)) if full_view else max(1, min(needed, last))
+            k = max(1, min(int(np.searchsorted(elapsed, need_until_s, side="left")), last))
         return min(k, last)
 
     def _record(self, started, result, v_ref, grid, v, committed, dt, fallback) -> None:

@@ -182,8 +182,10 @@ def hard_use(v, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
 
 @jax.jit
 def step_use(v, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
-    """(n - 1,) worst current use of every step (either end, any actuator) against margin x
-    scale x the hard dq bounds; 0 on masked steps. What the planner repairs a profile by."""
+    """(n - 1,) worst current use of every step (its ends and its middle, any actuator) against
+    margin x scale x the hard dq bounds; 0 on masked steps. What the planner repairs a profile
+    by: the setpoints are sampled all along a step, and within it the speed, and so the bound,
+    moves (the middle is where a step that is feasible at both ends is most often not)."""
     currents = step_currents(v, horizon, plant, knobs)
     scale = margin * horizon.current_scale
     worst = jnp.zeros(currents.dt.shape)
@@ -191,6 +193,16 @@ def step_use(v, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
                                          (currents.end, currents.rotor_end, scale[1:])):
         lower, upper = dq_current_bounds(plant.motors, rotor, margin=point_scale[:, None])
         worst = jnp.maximum(worst, jnp.max(current_use(required, lower, upper), axis=1))
+    # The middle of every step: speed where half the step's v^2 change is done, geometry halfway.
+    v_mid = jnp.sqrt(0.5 * (v[:-1] ** 2 + v[1:] ** 2))
+    accel = jnp.where(currents.mask, (v[1:] - v[:-1]) / jnp.where(currents.mask, currents.dt, 1.0), 0.0)
+    tangent = 0.5 * (horizon.tangent[:-1] + horizon.tangent[1:])
+    curvature = 0.5 * (horizon.curvature[:-1] + horizon.curvature[1:])
+    velocity = tangent * v_mid[:, None]
+    required = required_currents(plant, velocity, tangent * accel[:, None] + curvature * (v_mid ** 2)[:, None])
+    lower, upper = dq_current_bounds(plant.motors, kinematics.inverse_kinematics(plant.kinematics, velocity),
+                                     margin=jnp.minimum(scale[:-1], scale[1:])[:, None])
+    worst = jnp.maximum(worst, jnp.max(current_use(required, lower, upper), axis=1))
     return jnp.where(currents.mask, worst, 0.0)
 
 
