@@ -3,7 +3,12 @@
 Any planner of the registry (motion_planner.planners) runs through the same SetpointSchedule and
 sampler the planner node runs, with the job clock free-running: the offline plan is the live one.
 Prints the job time, path length, peak speed, the planning wall time, the planner's warm-up
-(compile) time and the real-time factor (--json: one JSON object). --out DIR also writes
+(compile) time and the real-time factor (job seconds per planning wall second, warm-up
+excluded), and the figures of motion_planner.plan_figures: bound_time_s (the time-optimal
+reference of the optimizer's constraints over the whole job, for either planner) and
+max_current_ratio (peak required / available current judged from the sampled setpoints) beside
+current_margin (--json: one JSON object). --compare plans with both planners and writes the
+comparison plots of motion_planner.plan_plots. --out DIR also writes
 DIR/setpoints.npz (actuator positions, velocities, accelerations per sample, source lines,
 interval) and DIR/speed.png (tool speed along the path vs time: for the trapezoid drawn from its
 exact block profiles, for any other planner from the sampled setpoints).
@@ -23,13 +28,17 @@ import zipfile
 import numpy as np
 
 from machine_models.config import ConfigError, MachineConfig, load_machine
-from motion_planner import ingest, planners
+from machine_models.inverse_model import plant_from_machine
+from motion_planner import ingest, plan_figures, plan_plots, planners
 from motion_planner.ingest.moves import MoveBatch
+from motion_planner.optimizer.path import BlendedPath
+from motion_planner.optimizer.planner import OptimizingPlanner
 from motion_planner.setpoint_schedule import SampleChunk, SetpointSchedule
 from motion_planner.trapezoid import Blocks, PlannerSettings
 
 DEFAULT_MACHINE = "corexy_printer"
 CHUNK_SAMPLES = 200_000
+COMPARED = ["trapezoid", "optimizer"]
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -39,6 +48,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         "(default %(default)s)")
     parser.add_argument("--machine", default=DEFAULT_MACHINE, help="machine name or YAML path")
     parser.add_argument("--out", metavar="DIR", help="write setpoints.npz and speed.png here")
+    parser.add_argument("--compare", action="store_true",
+                        help=f"plan with {' and '.join(COMPARED)} and write the comparison plots "
+                             "(speed.png, force_velocity.png, currents.png) into --out, each plan in DIR/<planner>/")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--buffer-blocks", type=int, default=PlannerSettings.buffer_size,
                         help="trapezoid look-ahead buffer (default %(default)s)")
@@ -55,36 +67,90 @@ def main_plan(argv: list[str]) -> int:
         machine = load_machine(args.machine)
         if not args.sample_interval > 0:
             raise ValueError(f"--sample-interval must be > 0, got {args.sample_interval}")
-        options = {"sample_interval_s": args.sample_interval, "buffer_blocks": args.buffer_blocks}
-        planner, sampler = planners.load_planner(args.planner, machine, options)
+        names = COMPARED if args.compare else [args.planner]
+        if args.compare and not args.out:
+            raise ValueError("--compare writes its plots into --out DIR: give --out")
+        for name in names:
+            problem = planners.planner_problem(name)
+            if problem:
+                raise ValueError(problem)
     except (ConfigError, ValueError) as error:
         print(f"motion-control plan: {error}", file=sys.stderr)
         return 2
-    compile_s = float(planner.warm_up())
-    record = JobRecord(machine, args.sample_interval)
-    started = time.perf_counter()
+    reports, plans = {}, []
     try:
-        with SetpointArchive(args.out, machine, args.sample_interval) as archive:
-            moves = ingest.iter_moves(args.file, machine, ingest.IngestOptions(homing=args.homing))
-            for chunk in run_offline(planner, sampler, moves, record):
-                record.add_chunk(chunk)
-                archive.add(chunk)
-            wall_s = time.perf_counter() - started - archive.writing_s
-            outputs = archive.finish() if args.out else {}
+        for name in names:
+            out_dir = os.path.join(args.out, name) if args.compare else args.out
+            report, record = plan_job(args, machine, name, out_dir)
+            reports[name] = report
+            plans.append(record.sampled_plan(name))
     except ingest.JobError as error:
         print(f"motion-control plan: {args.file} refused:\n{error}", file=sys.stderr)
         return 1
     except (OSError, ValueError, RuntimeError) as error:
         print(f"motion-control plan: {error}", file=sys.stderr)
         return 1
+    if args.compare:
+        title = os.path.basename(args.file)
+        written = plan_plots.write_comparison(args.out, machine, plant_from_machine(machine), plans, title)
+        report = {"file": args.file, "machine": machine.name, "planners": reports, "plots": written}
+        if "trapezoid" in reports and "optimizer" in reports:
+            report["optimizer_over_trapezoid"] = (reports["optimizer"]["job_time_s"]
+                                                  / reports["trapezoid"]["job_time_s"])
+        print(json.dumps(report) if args.json else "\n".join([*(as_text(r) for r in reports.values()),
+                                                              f"plots: {', '.join(written)}"]))
+        return 0
+    print(json.dumps(reports[args.planner]) if args.json else as_text(reports[args.planner]))
+    return 0
+
+
+def plan_job(args, machine: MachineConfig, planner_name: str, out_dir: str | None):
+    """Plan args.file with one planner: (report, record). Raises JobError, OSError, ValueError,
+    RuntimeError with messages that name what is wrong."""
+    options = {"sample_interval_s": args.sample_interval, "buffer_blocks": args.buffer_blocks}
+    planner, sampler = planners.load_planner(planner_name, machine, options)
+    compile_s = float(planner.warm_up())
+    record = JobRecord(machine, args.sample_interval)
+    started = time.perf_counter()
+    with SetpointArchive(out_dir, machine, args.sample_interval) as archive:
+        moves = ingest.iter_moves(args.file, machine, ingest.IngestOptions(homing=args.homing))
+        for chunk in run_offline(planner, sampler, moves, record):
+            record.add_chunk(chunk)
+            archive.add(chunk)
+        wall_s = time.perf_counter() - started - archive.writing_s
+        outputs = archive.finish() if out_dir else {}
     report = summary(args, machine, record, wall_s, compile_s)
-    if args.out:
+    report["planner"] = planner_name
+    report.update(judged_figures(machine, planner, record, options))
+    if out_dir:
         plot_started = time.perf_counter()
-        outputs["plot"] = record.plot(os.path.join(args.out, "speed.png"), machine.name, args.planner)
+        outputs["plot"] = record.plot(os.path.join(out_dir, "speed.png"), machine.name, planner_name)
         outputs["output_wall_s"] += time.perf_counter() - plot_started
         report.update(outputs)
-    print(json.dumps(report) if args.json else as_text(report))
-    return 0
+    return report, record
+
+
+def judged_figures(machine: MachineConfig, planner, record: "JobRecord", options: dict) -> dict:
+    """bound_time_s and the current figures (plan_figures), timed apart from planning."""
+    started = time.perf_counter()
+    if isinstance(planner, OptimizingPlanner):
+        reference, bound_options = plan_figures.planner_reference(planner), planner.options
+    else:   # the trapezoid is measured against the optimizer's bound on the same job
+        bound_options = plan_figures.optimizer_options(machine, options)
+        reference = plan_figures.standalone_reference(plant_from_machine(machine), machine.limits.model_margin)
+    record.bound_path.finish()
+    bound = plan_figures.bound_time(record.bound_path, bound_options, reference)
+    currents = plan_figures.judge_positions(plant_from_machine(machine), record.positions(),
+                                            record.interval_s, machine.actuator_names)
+    return {"bound_time_s": bound,
+            "bound_of": "time-optimal reference of the optimizer's constraints over the whole job",
+            "job_over_bound": record.job_time_s / bound if bound > 0 else math.inf,
+            "max_current_ratio": currents.max_current_ratio,
+            "max_current_ratio_at_s": currents.worst_time_s,
+            "max_current_ratio_actuator": currents.worst_actuator,
+            "max_didt_ratio": currents.max_didt_ratio,
+            "current_margin": float(machine.limits.model_margin),
+            "figures_wall_s": time.perf_counter() - started}
 
 
 def run_offline(planner, sampler, batches, record: "JobRecord"):
@@ -154,9 +220,13 @@ class JobRecord:
         self.last_xyz: np.ndarray | None = None
         self.sample_speeds: list[np.ndarray] = []
         self.end_time_s = 0.0
+        self._positions: list[np.ndarray] = []        # actuator positions, for the judge
+        self._axis_positions: list[np.ndarray] = []   # for the comparison plots
+        self.bound_path = BlendedPath(machine)        # the whole job, for the bound
 
     def add_moves(self, batch: MoveBatch) -> None:
         self.moves += len(batch)
+        self.bound_path.add(batch)
         xyz = np.linalg.norm(batch.end[:, :3] - batch.start[:, :3], axis=1)
         self.path_length_m += float(np.sum(np.where(xyz > 1e-12, xyz, 0.0)))
 
@@ -172,6 +242,8 @@ class JobRecord:
     def add_chunk(self, chunk: SampleChunk) -> None:
         self.samples += len(chunk)
         self.end_time_s = float(chunk.times[-1])
+        self._positions.append(np.asarray(chunk.positions, float))
+        self._axis_positions.append(np.asarray(chunk.axis_positions, float))
         if self.blocks_seen:
             return  # the blocks give the exact speeds
         xyz = chunk.axis_positions[:, :3]
@@ -179,6 +251,13 @@ class JobRecord:
         speeds = np.linalg.norm(np.diff(joined, axis=0), axis=1) / chunk.interval_s
         self.sample_speeds.append(speeds.astype(np.float32))
         self.last_xyz = xyz[-1:]
+
+    def positions(self) -> np.ndarray:
+        return np.concatenate(self._positions) if self._positions else np.zeros((0, 0))
+
+    def sampled_plan(self, planner_name: str) -> plan_plots.SampledPlan:
+        return plan_plots.SampledPlan(planner_name, self.interval_s, self.positions(),
+                                      np.concatenate(self._axis_positions))
 
     @property
     def job_time_s(self) -> float:
@@ -223,7 +302,11 @@ def as_text(report: dict) -> str:
              f"  path length   {report['path_length_m']:.4f} m",
              f"  peak speed    {report['peak_speed_m_s'] * 1e3:.1f} mm/s",
              f"  planning      {report['planner_wall_s']:.3f} s wall (parse, plan, sample), "
-             f"{report['realtime_factor']:.0f}x real time; warm-up {report['compile_s']:.3f} s"]
+             f"{report['realtime_factor']:.0f}x real time; warm-up {report['compile_s']:.3f} s",
+             f"  bound time    {report['bound_time_s']:.3f} s (job / bound {report['job_over_bound']:.3f})",
+             f"  current       peak {report['max_current_ratio']:.3f} of available "
+             f"(motor {report['max_current_ratio_actuator']} at {report['max_current_ratio_at_s']:.3f} s; "
+             f"margin {report['current_margin']:.2f}), peak dI/dt {report['max_didt_ratio']:.3f} of available"]
     if "setpoints" in report:
         lines += [f"  {report['samples']} samples -> {report['setpoints']}, {report['plot']}"]
     return "\n".join(lines)
