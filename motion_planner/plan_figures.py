@@ -28,11 +28,14 @@ from motion_planner.optimizer.planner import OptimizerOptions, options_from
 from motion_planner.optimizer.reference import path_time, time_optimal_speeds
 from motion_planner.setpoint_judge import judge_setpoints
 
-# Samples judged per call: one shape, one compile, bounded memory on hour-long jobs.
+# Samples judged per call: few shapes (powers of two up to this), few compiles, bounded memory
+# on hour-long jobs.
 JUDGE_WINDOW = 65536
+SMALLEST_WINDOW = 4096
 EPSILON_M = 1e-9
 
 Reference = Callable[[PathGrid, float], np.ndarray]
+_REFERENCE = jax.jit(time_optimal_speeds)
 
 
 class CurrentFigures(NamedTuple):
@@ -50,7 +53,7 @@ def judge_positions(plant: Plant, positions: np.ndarray, interval_s: float, actu
     n = len(positions)
     if n < 4:
         raise ValueError(f"a plan needs at least 4 samples to be judged, got {n}")
-    window = min(JUDGE_WINDOW, n)
+    window = min(JUDGE_WINDOW, max(SMALLEST_WINDOW, 1 << (n - 1).bit_length()))
     peak, worst, rate_peak = -1.0, (0, 0), 0.0
     start = 0
     while start + 2 < n:
@@ -75,12 +78,11 @@ def optimizer_options(machine: MachineConfig, options: dict | None = None) -> Op
 
 
 def standalone_reference(plant: Plant, margin: float) -> Reference:
-    """The reference alone, compiled at first use (the trapezoid's runs need no Adam solver)."""
-    compiled = jax.jit(time_optimal_speeds)
-
+    """The reference alone, compiled at first use per grid shape (the trapezoid's runs need no
+    Adam solver)."""
     def reference(grid: PathGrid, v0: float) -> np.ndarray:
         cast = lambda value: jnp.asarray(value, jnp.zeros(()).dtype)
-        return np.asarray(compiled(plant, cast(grid.ds), cast(grid.tangent), cast(grid.curvature),
+        return np.asarray(_REFERENCE(plant, cast(grid.ds), cast(grid.tangent), cast(grid.curvature),
                                    cast(grid.speed_limit), cast(grid.current_scale),
                                    jnp.asarray(grid.valid, bool), cast(v0), cast(margin)), float)
     return reference

@@ -156,7 +156,9 @@ def plot_force_velocity(path: str, machine: MachineConfig, plant: Plant, runs: d
 
 
 def plot_currents(path: str, machine: MachineConfig, runs: dict[str, Derived], title: str) -> str:
-    """Rows: actuators; columns: planners; one y scale per row so the planners compare."""
+    """Rows: actuators; columns: planners; one y scale per row so the planners compare. The
+    available current drawn is the bound on the side the current is asked for (the dq bounds
+    differ by direction at speed), as magnitudes, so one line each reads as required vs available."""
     margin = float(machine.limits.model_margin)
     names = list(runs)
     rows = machine.n_actuators
@@ -166,25 +168,27 @@ def plot_currents(path: str, machine: MachineConfig, runs: dict[str, Derived], t
     for column, planner in enumerate(names):
         run = runs[planner]
         time_s, required, lower, upper = _thin(run.time_s, run.required_a, run.lower_a, run.upper_a)
+        available = np.abs(np.where(required >= 0, upper, lower))
         for j, actuator in enumerate(machine.actuator_names):
             panel = panels[j, column]
-            panel.fill_between(time_s, lower[:, j], upper[:, j], color="tab:green", alpha=0.15,
-                               label="available (exact dq bounds)")
-            panel.plot(time_s, margin * upper[:, j], ":", color="tab:green", linewidth=0.8,
-                       label=f"{margin:.0%} of available")
-            panel.plot(time_s, margin * lower[:, j], ":", color="tab:green", linewidth=0.8)
-            panel.plot(time_s, required[:, j], color=_color(planner, column), linewidth=0.6, label="required")
-            use = np.max(np.abs(required[:, j]) / np.maximum(np.where(required[:, j] >= 0, upper[:, j],
-                                                                       -lower[:, j]), 1e-9), initial=0.0)
+            panel.plot(time_s, available[:, j], color="tab:green", linewidth=0.7,
+                       label="available in the direction asked (exact dq bounds)")
+            panel.plot(time_s, margin * available[:, j], ":", color="tab:green", linewidth=0.8,
+                       label=f"{margin:.0%} of available (the planners' margin)")
+            panel.plot(time_s, np.abs(required[:, j]), color=_color(planner, column), linewidth=0.6,
+                       label="|required| (inverse model of the setpoints)")
+            use = np.max(np.abs(required[:, j]) / np.maximum(available[:, j], 1e-9), initial=0.0)
             panel.set_title(f"{planner}, motor {actuator}: peak {use:.0%} of available", fontsize=9)
             panel.set_xlim(0.0, end)
+            panel.set_ylim(bottom=0.0)
             panel.grid(alpha=0.3)
             if column == 0:
                 panel.set_ylabel("current (A)")
         panels[-1, column].set_xlabel("time from job start (s)")
-    panels[0, 0].legend(loc="upper right", fontsize=7)
+    handles, labels = panels[0, 0].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
     figure.suptitle(f"{machine.name}: {title}: required against available current per motor")
-    figure.tight_layout()
+    figure.tight_layout(rect=(0.0, 0.03, 1.0, 1.0))
     figure.savefig(path, dpi=100)
     return path
 
