@@ -81,7 +81,7 @@ def lifted_feeds(text: str, factor: float = 10.0) -> str:
 
 
 def demo_fast(machine: MachineConfig) -> str:
-    with open(paths.builtin_job(), encoding="utf-8") as stream:
+    with open(paths.builtin_job(machine), encoding="utf-8") as stream:
         return lifted_feeds(stream.read())
 
 
