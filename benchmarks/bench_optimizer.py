@@ -123,17 +123,21 @@ def dynamics_row(machine_name: str, job: str, reports: dict) -> dict:
             "current_margin": optimizer["current_margin"],
             "realtime_factor": optimizer["realtime_factor"],
             "trapezoid_realtime_factor": trapezoid["realtime_factor"],
-            "compile_s": optimizer["compile_s"]}
+            "compile_s": optimizer["compile_s"],
+            "solves": optimizer["solves"], "fallbacks": optimizer["fallbacks"],
+            "last_fallback": optimizer["last_fallback"]}
 
 
 def print_dynamics(rows: list[dict]) -> None:
     print(f"{'machine':15s} {'job':16s} {'trap s':>7s} {'opt s':>7s} {'bound s':>7s} {'opt/trap':>8s} "
-          f"{'opt/bnd':>7s} {'I trap':>6s} {'I opt':>6s} {'dI/dt opt':>9s} {'RTF opt':>8s} {'RTF trap':>8s}")
+          f"{'opt/bnd':>7s} {'I trap':>6s} {'I opt':>6s} {'dI/dt opt':>9s} {'RTF opt':>8s} {'RTF trap':>8s} "
+          f"{'fallbacks':>10s}")
     for r in rows:
         print(f"{r['machine']:15s} {r['job']:16s} {r['trapezoid_s']:7.3f} {r['optimizer_s']:7.3f} "
               f"{r['bound_s']:7.3f} {r['optimizer_over_trapezoid']:8.3f} {r['optimizer_over_bound']:7.3f} "
               f"{r['trapezoid_current_ratio']:6.3f} {r['optimizer_current_ratio']:6.3f} "
-              f"{r['optimizer_didt_ratio']:9.3f} {r['realtime_factor']:8.1f} {r['trapezoid_realtime_factor']:8.1f}")
+              f"{r['optimizer_didt_ratio']:9.3f} {r['realtime_factor']:8.1f} {r['trapezoid_realtime_factor']:8.1f} "
+              f"{r['fallbacks']:4d}/{r['solves']:<5d}")
     print(f"targets: opt/trap <= {TARGETS['optimizer_over_trapezoid']}, opt/bound <= "
           f"{TARGETS['optimizer_over_bound']}, I opt <= margin x {TARGETS['current_slack']}, "
           f"RTF >= {TARGETS['realtime_factor']:.0f} (I: peak required / available current from the "
@@ -157,14 +161,16 @@ def verdicts(rows: list[dict]) -> dict:
 
 def main() -> int:
     started = time.perf_counter()
-    rows, slicer, live = [], [], {}
+    rows, slicer, live, compile_s = [], [], {}, {}
     with tempfile.TemporaryDirectory() as scratch:
         for machine_name in MACHINES:
             machine = load_machine(machine_name)
             for job, path in write_jobs(machine, scratch, JOBS[machine_name]).items():
                 reports = plan_both(machine, path, os.path.join(OUT, f"{machine_name}_{job}"))
                 rows.append(dynamics_row(machine_name, job, reports))
-                print(f"  planned {machine_name} {job} ({time.perf_counter() - started:.0f} s)", flush=True)
+                print(f"  planned {machine_name} {job} ({time.perf_counter() - started:.0f} s): "
+                      f"{json.dumps(rows[-1])}", flush=True)
+            compile_s[machine_name] = max(r["compile_s"] for r in rows if r["machine"] == machine_name)
             if machine_name == "corexy_printer":
                 for name in SLICER_FILES:
                     path = str(DATA / name)
@@ -184,6 +190,7 @@ def main() -> int:
         print(f"{r['file']:15s} {r['floor_s']:8.3f} {r['trapezoid_s']:8.3f} {r['optimizer_s']:8.3f} "
               f"{r['optimizer_over_trapezoid']:8.3f} {r['trapezoid_s'] / r['floor_s']:10.3f} "
               f"{r['optimizer_s'] / r['floor_s']:9.3f} {r['optimizer_current_ratio']:6.3f}")
+    print(f"optimizer compile: {', '.join(f'{m} {c:.1f} s' for m, c in compile_s.items())} (once per machine)")
     live["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
     print(f"\nlive-style ({live['machine']} {live['job']}, {LIVE_CYCLE_S:.1f} s committed per cycle): "
           f"{live['cycles']} cycles, solve median {live['solve_median_ms']:.1f} ms, p99 "
@@ -192,7 +199,7 @@ def main() -> int:
           f"{live['fallbacks']} fallbacks")
     total_s = time.perf_counter() - started
     print(f"bench wall {total_s:.0f} s; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
-    figures = {"dynamics": rows, "slicer": slicer, "live": live, "verdicts": verdicts(rows),
+    figures = {"dynamics": rows, "slicer": slicer, "live": live, "compile_s": compile_s, "verdicts": verdicts(rows),
                "bench_wall_s": total_s}
     print(json.dumps(figures, allow_nan=True))
     return 0

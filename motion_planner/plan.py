@@ -142,7 +142,11 @@ def judged_figures(machine: MachineConfig, planner, record: "JobRecord", options
     bound = plan_figures.bound_time(record.bound_path, bound_options, reference)
     currents = plan_figures.judge_positions(plant_from_machine(machine), record.positions(),
                                             record.interval_s, machine.actuator_names)
-    return {"bound_time_s": bound,
+    solves = getattr(planner, "records", None)
+    planner_health = {} if solves is None else {
+        "solves": len(solves), "fallbacks": sum(1 for r in solves if r.fallback),
+        "last_fallback": next((r.fallback for r in reversed(solves) if r.fallback), "")}
+    return {**planner_health, "bound_time_s": bound,
             "bound_of": "time-optimal reference of the optimizer's constraints over the whole job",
             "job_over_bound": record.job_time_s / bound if bound > 0 else math.inf,
             "max_current_ratio": currents.max_current_ratio,

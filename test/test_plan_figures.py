@@ -109,3 +109,12 @@ def test_windowed_judgement_equals_one_judgement(monkeypatch):
     assert windowed.max_current_ratio == pytest.approx(direct.peak_current_use, rel=1e-6)
     assert windowed.worst_time_s == pytest.approx(direct.worst_sample * interval)
     assert windowed.max_didt_ratio == pytest.approx(direct.peak_didt_use, rel=1e-6)
+
+
+def test_optimizer_reports_its_solves_and_fallbacks(compared):
+    reports = compared[0]["planners"]
+    optimizer = reports["optimizer"]
+    assert optimizer["solves"] >= 1
+    assert 0 <= optimizer["fallbacks"] <= optimizer["solves"]
+    assert (optimizer["fallbacks"] > 0) == bool(optimizer["last_fallback"])
+    assert "solves" not in reports["trapezoid"]
