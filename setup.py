@@ -27,7 +27,7 @@ setup(
         "model_fitting", "model_fitting.*",
         "recording", "recording.*",
     ]),
-    package_data={"motion_planner": ["data/*.gcode"]},
+    package_data={"motion_planner": ["data/*.gcode", "data/*.ngc"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -50,6 +50,8 @@ setup(
             "bag_recorder = recording.bag_recorder_node:main",
             "sim_machine = motor_driver_bridge.sim_machine_node:main",
             "driver_bridge = motor_driver_bridge.driver_bridge_node:main",
+            "model_fitter = model_fitting.model_fitter_node:main",
+            "bag_replay = recording.bag_replay_node:main",
         ],
     },
 )

@@ -43,7 +43,8 @@ def parse_args(argv):
     parser = argparse.ArgumentParser(prog="motion-control run", description=__doc__.split("\n\n")[0])
     parser.add_argument("--job", help="job file (default: the machine's built-in job, machine.demo_job)")
     parser.add_argument("--machine", default=DEFAULT_MACHINE, help="machine name or YAML path")
-    parser.add_argument("--planner", default="trapezoid", choices=tuple(PLANNER_EXECUTABLES))
+    parser.add_argument("--planner", default="optimizer", choices=tuple(PLANNER_EXECUTABLES),
+                        help="optimizer (default: the model-based planner) or trapezoid (the baseline)")
     parser.add_argument("--graph", help="graph YAML (default: config/graphs/motion_control.yaml)")
     parser.add_argument("--out", help="run folder (default: runs/<date-time>)")
     parser.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))
@@ -109,7 +110,10 @@ def main(argv=None) -> int:
     if not bags:
         print("the job did not run; no summary", file=sys.stderr)
         return EXIT_INTERRUPTED if outcome.interrupted else 1
-    write_report(run_dir, bags, machine, args, outcome, started_ns)
+    try:
+        write_report(run_dir, bags, machine, args, outcome, started_ns)
+    except (ValueError, OSError) as error:   # e.g. the job failed before its first setpoint was due
+        print(f"no summary: {error}", file=sys.stderr)
     if outcome.interrupted:
         return EXIT_INTERRUPTED
     return 0 if outcome.done else 1

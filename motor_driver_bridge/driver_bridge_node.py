@@ -22,7 +22,6 @@ Services, for characterisation while no job streams: /motors/<motor>/command_cur
 """
 from __future__ import annotations
 
-import array
 import time
 
 import numpy as np
@@ -36,6 +35,8 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from machine_models.config import load_machine, machine_problem
+from motion_control.setpoint_messages import chunk_arrays
+from motion_control.telemetry_messages import state_columns
 from motion_control.ros import qos
 from motion_control.ros.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from motion_control.ros.parameters import ParamSpec, above, at_least, declare, non_empty, one_of, within
@@ -77,7 +78,8 @@ SPECS = [
               "(CONFIGURE control_flags: needs a protocol 1.1 driver when off)", None, True),
     ParamSpec("watchdog_timeout_s", 0.25, "driver watchdog: no host frame this long is a fault, s",
               within(0.001, 65.0), True),
-    ParamSpec("hold_time_s", 0.5, "after a communication fault the driver holds this long, then disables, s",
+    ParamSpec("hold_time_s", 0.5, "after a communication fault the driver holds this long, then disables "
+              "(a gravity-loaded motor holds until released), s",
               within(0.0, 65.0), True),
     ParamSpec("heartbeat_interval_s", 0.05, "heartbeat period, s (at most a quarter of the watchdog)",
               above(0.0), True),
@@ -93,6 +95,11 @@ SPECS = [
     ParamSpec("planner_deadline_s", 0.3, "while a job streams, /planner/status silent this long is a fault "
               "(the planner publishes it every 0.1 s), s", above(0.0), True),
 ]
+
+
+def holds_on_fault(machine, motor: str) -> bool:
+    """Gravity would move it and no brake holds it: never disabled but by an operator."""
+    return motor in machine.gravity_loaded and motor not in machine.brakes
 
 
 def job_is_stopped(state: int) -> bool:
@@ -165,7 +172,7 @@ class DriverBridgeNode(Node):
                             poll_s=LINK_POLL_S)
         return BridgeSettings(self.motor, baud=values["baud"], min_lead_s=values["lead_s"],
                               start_tolerance_rad=values["start_tolerance_rad"], reconnect_period_s=values["reconnect_period_s"],
-                              holds_on_fault=self.motor in self.machine.gravity_loaded, link=link)
+                              holds_on_fault=holds_on_fault(self.machine, self.motor), link=link)
 
     def _port(self) -> str | None:
         if self.values["mode"] == "serial":
@@ -179,18 +186,15 @@ class DriverBridgeNode(Node):
     # ---- setpoints in ----------------------------------------------------------------------
 
     def _on_setpoints(self, message: SetpointChunk) -> None:
-        names = list(message.actuator_names)
-        if self.motor not in names:
-            self.bridge.fail_job(message.job_id, f"chunk {message.sequence} has no column for motor {self.motor}")
+        try:
+            chunk = chunk_arrays(message)
+            positions, velocities, accelerations = chunk.column(self.motor)
+        except (KeyError, ValueError) as error:
+            self.bridge.fail_job(message.job_id, str(error.args[0]))
             return
-        column, count = names.index(self.motor), len(names)
-        def part(values):
-            return np.asarray(values, dtype=np.float64).reshape(-1, count)[:, column]
-        start = message.start_time.sec + message.start_time.nanosec * 1e-9
-        chunk = Chunk(message.job_id, message.sequence, start, message.sample_interval_s, part(message.positions),
-                      part(message.velocities), part(message.accelerations), message.end_of_job,
-                      message.replace_from_start)
-        self.bridge.stream_chunk(chunk, self._clock_offset_s())
+        self.bridge.stream_chunk(Chunk(chunk.job_id, chunk.sequence, chunk.start_s, chunk.interval_s, positions,
+                                       velocities, accelerations, chunk.end_of_job, chunk.replace_from_start),
+                                 self._clock_offset_s())
 
     def _on_job_status(self, message: JobStatus) -> None:
         if job_is_stopped(message.state) and message.job_id:
@@ -286,15 +290,11 @@ class DriverBridgeNode(Node):
             self._publish_diagnostics(now)
 
     def _publish_state(self, samples: np.ndarray) -> None:
-        state = MotorState(actuator_name=self.motor, sequence=self.sequence)
+        state = MotorState(actuator_name=self.motor, sequence=self.sequence, **state_columns(samples, python_arrays=True))
         state.header.stamp = self.get_clock().now().to_msg()
-        state.timestamp_us = array.array("Q", samples["timestamp_us"].astype(np.uint64).tobytes())
-        state.encoder_raw = array.array("H", samples["encoder_raw"].astype(np.uint16).tobytes())
-        for name in ("maxl_position", "obsv_position"):
-            setattr(state, name, array.array("d", samples[name].astype(np.float64).tobytes()))
-        for name in ("maxl_velocity", "maxl_accel", "maxl_jerk", "obsv_velocity", "obsv_accel", "vcc_rails",
-                     "vcc_d", "vcc_q", "cur_cmd", "cur_d", "cur_q"):
-            setattr(state, name, array.array("f", samples[name].astype(np.float32).tobytes()))
+        offset = self.bridge.clock_offset_ns()
+        state.clock_offset_known = offset is not None
+        state.clock_offset_ns = offset or 0
         self.state_publisher.publish(state)
         self.sequence += 1
 
