@@ -15,6 +15,7 @@ import yaml
 
 from machine_models import kinematics
 from machine_models.params import AxisParams, KinematicParams, MotorParams
+from machine_models.tool_table import UNIT_M, ToolTableError, read_tool_table
 
 PREFIX = "machine."
 
@@ -61,6 +62,7 @@ class GcodeSettings:
     retract_speed_m_s: float = 0.0
     unretract_extra_length_m: float = 0.0
     unretract_speed_m_s: float = 0.0
+    tool_diameters_m: Mapping[int, float] = field(default_factory=dict)   # tool_table.py
 
 
 @dataclass(frozen=True)
@@ -307,11 +309,26 @@ def machine_from_parameters(parameters: Mapping[str, Any], source: str = "") -> 
         true_motors=_motors(read, "true_motors", n_act), true_axes=_axes(read, "true_axes", n_axes),
         source=source,
         parameters={k: v for k, v in parameters.items() if k.startswith(PREFIX)},
-        gcode=_gcode_settings(read),
+        gcode=_gcode_settings(read, source),
     )
 
 
-def _gcode_settings(read: "_Reader") -> GcodeSettings:
+def _tool_table(read: "_Reader", given, source: str) -> dict[int, float]:
+    """machine.gcode.tool_table: a file relative to the machine config's folder (tool_table.py)."""
+    units = read.string("gcode.tool_table_units", tuple(UNIT_M)) if given("tool_table_units") else "mm"
+    if not given("tool_table"):
+        return {}
+    name = read.string("gcode.tool_table")
+    path = os.path.join(os.path.dirname(source) if os.path.isfile(source) else "", name)
+    try:
+        return read_tool_table(path, units)
+    except OSError as error:
+        raise ConfigError(f"{PREFIX}gcode.tool_table: cannot read {path}: {error.strerror}") from None
+    except ToolTableError as error:
+        raise ConfigError(f"{PREFIX}gcode.tool_table: {error}") from None
+
+
+def _gcode_settings(read: "_Reader", source: str) -> GcodeSettings:
     def given(key):
         return PREFIX + "gcode." + key in read.parameters
 
@@ -331,7 +348,8 @@ def _gcode_settings(read: "_Reader") -> GcodeSettings:
         unknown_codes=unknown, code_policy=policy,
         retract_length_m=length("retract_length_m"), retract_speed_m_s=length("retract_speed_m_s"),
         unretract_extra_length_m=length("unretract_extra_length_m"),
-        unretract_speed_m_s=length("unretract_speed_m_s"))
+        unretract_speed_m_s=length("unretract_speed_m_s"),
+        tool_diameters_m=_tool_table(read, given, source))
     if settings.retract_length_m > 0 and not (settings.retract_speed_m_s > 0 and settings.unretract_speed_m_s > 0):
         raise ConfigError(f"{PREFIX}gcode.retract_speed_m_s: with retract_length_m > 0, retract_speed_m_s "
                           "and unretract_speed_m_s must be > 0")

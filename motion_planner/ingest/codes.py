@@ -19,7 +19,9 @@ G_CODES = {
     900: ("distance", True), 910: ("distance", False),
     901: ("arc_distance", True), 911: ("arc_distance", False),
     930: ("feed_mode", True), 940: ("feed_mode", False),
-    400: ("cutter", None),
+    400: ("cutter", None),   # cutter_comp.py: (side, D is the diameter)
+    410: ("cutter", (1, False)), 420: ("cutter", (-1, False)),
+    411: ("cutter", (1, True)), 421: ("cutter", (-1, True)),
     430: ("tool_length", None), 490: ("tool_length", None),
     **{key: ("coordinates", index) for index, key in enumerate((540, 550, 560, 570, 580, 590, 591, 592, 593))},
     610: ("path", None), 611: ("path", None), 640: ("path", None),
@@ -40,10 +42,6 @@ IGNORED_GROUPS = ("tool_length", "path")
 SKIPPED_GROUPS = ("spindle_mode",)
 
 UNSUPPORTED_G = {
-    410: "cutter radius compensation (G41) is unsupported",
-    420: "cutter radius compensation (G42) is unsupported",
-    411: "dynamic cutter compensation (G41.1) is unsupported",
-    421: "dynamic cutter compensation (G42.1) is unsupported",
     52: "NURBS (G5.2) are unsupported",
     70: "lathe diameter mode (G7) is unsupported", 80: "lathe radius mode (G8) is unsupported",
     330: "spindle-synchronised motion (G33) is unsupported",
@@ -72,6 +70,7 @@ UNSUPPORTED_G_REPRAP = {
        for key in (550, 560, 570, 580, 590, 591, 592, 593)},
     **{key * 10: "canned cycles are unsupported in RepRap files" for key in (73, 81, 82, 83, 85, 89)},
     930: "inverse-time feed (G93) is unsupported in RepRap files",
+    **{key: "cutter radius compensation is unsupported in RepRap files" for key in (410, 420, 411, 421)},
     50: "splines (G5) are unsupported in RepRap files", 51: "splines (G5.1) are unsupported in RepRap files",
 }
 HOMING_REFUSED = {

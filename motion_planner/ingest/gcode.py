@@ -53,6 +53,7 @@ from motion_planner.ingest import codes
 from motion_planner.ingest.arcs import (CENTRE_WORDS, MAX_SEGMENTS, OFF_PLANE_WORD, PLANES, Arc,
                                         ArcError, centre_from_radius, check_radii)
 from motion_planner.ingest.buffer import INF, MoveBuffer
+from motion_planner.ingest.cutter_comp import CompError, CutterComp
 from motion_planner.ingest.cycles import CYCLES, CycleError, hole_moves
 from motion_planner.ingest.errors import ErrorLog, GcodeError
 from motion_planner.ingest.machine_view import MachineView
@@ -73,7 +74,6 @@ FAST_M = re.compile(r"M(\d{1,4}+(?:\.\d)?+)(?:[ \t][ -)+-FH-fh-~]*+)?$")
 AXES = "XYZE"
 CLAIM_AXES = ("offset", "home", "probe", "g10")   # non-modal codes whose axis words are not a move
 BAD_LETTERS = {letter: f"axis {letter} is unsupported (x, y, z and e only)" for letter in "ABCUVW"}
-BAD_LETTERS["D"] = "D word (cutter compensation) is unsupported"
 SPLINES = (5, 51)
 
 
@@ -118,6 +118,7 @@ class GcodeInterpreter:
         self.last_cubic: tuple[float, float] | None = None   # the last G5's P, Q (m)
         self.selected_tool, self.tool = 0, 0   # T, and what M6 (or M61 Q) put in the spindle: #5400
         self.retracted = False
+        self.comp: CutterComp | None = None    # G41/G42 on (cutter_comp.py)
         self.saved_modes: tuple | None = None     # M70
         self.autosave: tuple | None = None        # M73: the state a subroutine's return restores
         self.pauses: list[tuple[int, str]] = []   # (line, code) of M0/M1/M600/M601
@@ -169,6 +170,7 @@ class GcodeInterpreter:
 
     def finish(self, strict: bool) -> Iterator[MoveBatch]:
         """What is left at the end of the job (strict: raises JobError first if any error)."""
+        self._comp_off(self.line_count)   # the program's end turns compensation off (LinuxCNC)
         yield from self.ready(strict)
         if strict:
             self.log.raise_if_any()
@@ -393,7 +395,8 @@ class GcodeInterpreter:
         users = {"I": arc or spline, "J": arc or spline, "K": arc, "R": arc or cycle or g10,
                  "P": arc or non_modal == "dwell" or g64 or g10 or cycle or cubic,
                  "Q": g64 or cycle or cubic or any(key == 610 for key, _ in block.m),   # M61 Q: tool number
-                 "H": block.has_code(430), "L": g10 or cycle}
+                 "H": block.has_code(430), "L": g10 or cycle or block.has_code(411) or block.has_code(421),
+                 "D": any(block.has_code(key) for key in (410, 420, 411, 421))}
         for letter, used in users.items():
             if letter in block.p and not used:
                 self._error(lineno, block.p[letter], f"{letter} word with nothing on the line to use it")
@@ -401,6 +404,9 @@ class GcodeInterpreter:
             self._error(lineno, block.g["non_modal"][2], "G4 needs P (seconds)")
         if non_modal == "offset" and not block.axis_words():
             self._error(lineno, block.g["non_modal"][2], "G92 needs at least one axis word")
+        if (block.has_code(411) or block.has_code(421)) and "L" in block.p:
+            self._error(lineno, block.p["L"], "lathe tool orientation (L on G41.1/G42.1) is unsupported: "
+                                              "this is a mill")
         distance = block.group_value("distance")
         if non_modal == "machine" and not (self.absolute if distance is None else distance):
             self._error(lineno, block.g["non_modal"][2], "G53 needs G90 (absolute distance)")
@@ -411,7 +417,7 @@ class GcodeInterpreter:
         self._set_modes(block, lineno)
         if self.log.seen != errors_before:
             return
-        self._count_words(block)
+        self._count_words(block, lineno)
         non_modal = block.group_value("non_modal")
         if non_modal == "dwell":
             self._dwell(block, lineno)
@@ -455,8 +461,16 @@ class GcodeInterpreter:
                 self._modal_state(key, word, lineno)
         for group, (key, value, word) in block.g.items():
             if group == "plane":
+                if self.comp is not None and value != self.plane:
+                    self._error(lineno, word, f"{word.text}: the plane cannot change while cutter "
+                                              "compensation is on (G40 first)")
+                    continue
                 self.plane = value
             elif group == "units":
+                if self.comp is not None and value != self.unit:
+                    self._error(lineno, word, f"{word.text}: units cannot change while cutter "
+                                              "compensation is on (G40 first)")
+                    continue
                 self.unit = value
             elif group == "distance":
                 self.absolute = value
@@ -472,6 +486,8 @@ class GcodeInterpreter:
                 self.skipped[codes.code_name("G", key)] += 1
         if self.feed is not None:
             self.feed_m_s = self.feed * self.unit / 60.0
+        if "cutter" in block.g:
+            self._set_cutter(block, lineno)
 
     def _set_feed(self, block: Block, lineno: int) -> None:
         feed = block.p.get("F")
@@ -484,6 +500,89 @@ class GcodeInterpreter:
             self.line_feed = feed.value
         else:
             self.feed = feed.value
+
+    # --- cutter radius compensation (cutter_comp.py) -----------------------------------------
+    def _set_cutter(self, block: Block, lineno: int) -> None:
+        key, value, word = block.g["cutter"]
+        if value is None:
+            self._comp_off(lineno)
+            return
+        side, dynamic = value
+        if self.comp is not None:
+            self._error(lineno, word, f"{word.text}: cutter compensation is already on (G40 first)")
+        elif self.plane != 17:
+            self._error(lineno, word, f"{word.text}: cutter compensation works in the G17 (XY) plane only, "
+                                      f"not G{self.plane}")
+        else:
+            diameter = self._comp_diameter(block, word, dynamic, lineno)
+            if diameter is not None:
+                self.buffer.settle()
+                self.comp = CutterComp(side, diameter / 2, self.pos)
+
+    def _comp_diameter(self, block: Block, word: Word, dynamic: bool, lineno: int) -> float | None:
+        """G41.1/G42.1: D is the diameter (program units); G41/G42: D is a tool number, the tool in
+        the spindle without it (tool 0, no tool: diameter 0, as LinuxCNC)."""
+        d = block.p.get("D")
+        if dynamic:
+            if d is None or d.value < 0:
+                self._error(lineno, d or word, f"{word.text} needs D, the tool diameter (>= 0)")
+                return None
+            return d.value * self.unit
+        tool = self.tool if d is None else d.value
+        if tool != int(tool) or tool < 0:
+            self._error(lineno, d, f"{word.text} D{tool:g}: D is a tool number, a whole number >= 0")
+            return None
+        if tool == 0:
+            return 0.0
+        table = self.policy.tool_diameters_m
+        if int(tool) not in table:
+            self._error(lineno, d or word, f"{word.text}: tool {int(tool)} is not in the tool table "
+                                           f"(machine.gcode.tool_table of {self.view.name or 'no machine'})")
+            return None
+        return table[int(tool)]
+
+    def _comp_off(self, lineno: int) -> None:
+        """G40: the held move ends at its offset end; the program goes on from the tool's point."""
+        if self.comp is None:
+            return
+        self.buffer.settle()
+        comp, self.comp = self.comp, None
+        self._emit(comp.finish(), lineno)
+        self.pos = [comp.tool[0], comp.tool[1], comp.tool_ze[0], comp.tool_ze[1]]
+
+    def _comp_call(self, word: Word, lineno: int, make) -> bool:
+        """Run one compensated move; False (logged) when compensation cannot make it."""
+        try:
+            outputs = make()
+        except CompError as error:
+            self._error(lineno, word, str(error))
+            self.comp = None   # the job is refused; the rest runs uncompensated (no cascade)
+            return False
+        self.buffer.settle()
+        self._emit(outputs, lineno)
+        return True
+
+    def _emit(self, outputs: list, lineno: int) -> None:
+        """The compensated path's rows, in order, each checked against the work volume."""
+        rows = []
+        for output in outputs:
+            kind = output[0]
+            if kind == "row":
+                rows.append(output[1])
+            elif kind == "line":
+                _, point, feed, rapid, line = output
+                rows.append((point[0], point[1], point[2], point[3], feed, 0.0, line, float(rapid)))
+            else:
+                _, arc, feed, rapid, line = output
+                count = arc.segment_count(self.options.chordal_tolerance_m)
+                for points in arc.chunks(count, self.buffer.batch_size):
+                    rows.extend((x, y, z, e, feed, 0.0, line, float(rapid)) for x, y, z, e in points.tolist())
+        for row in rows:   # one error per compensated step, at the first point outside
+            axis = self.view.outside(row[0], row[1], row[2])
+            if axis >= 0:
+                self._outside_error(row, axis, Word("XYZ"[axis], None, 1, "XYZ"[axis]), int(row[6]))
+                break
+        self.buffer.rows.extend(rows)
 
     def modes(self) -> tuple:
         """The modal state M70 saves and M72 restores (LinuxCNC's list, where it applies here)."""
@@ -509,11 +608,14 @@ class GcodeInterpreter:
         else:
             self.autosave = self.modes()   # ngc_program.py restores it when the subroutine returns
 
-    def _count_words(self, block: Block) -> None:
+    def _count_words(self, block: Block, lineno: int) -> None:
         if "T" in block.p:
             self.selected_tool = int(block.p["T"].value)
         for key, word in block.m:
-            if key == 60:
+            if key in (60, 610) and self.comp is not None:
+                self._error(lineno, word, f"{word.text}: the tool (its radius) cannot change while cutter "
+                                          "compensation is on (G40 first)")
+            elif key == 60:
                 self.tool = self.selected_tool
             elif key == 610 and "Q" in block.p:
                 self.tool = int(block.p["Q"].value)
@@ -547,6 +649,9 @@ class GcodeInterpreter:
 
     def _home(self, block: Block, lineno: int) -> None:
         word = block.g["non_modal"][2]
+        if self.comp is not None:
+            self._error(lineno, word, f"{word.text} cannot run with cutter compensation on (G40 first)")
+            return
         if self.reprap:
             axes = [axis for axis, letter in enumerate("XYZ") if letter in block.p] or [0, 1, 2]
             target = list(self.pos)
@@ -627,6 +732,9 @@ class GcodeInterpreter:
         """A stop row: zero length, come to rest, wait dwell s (moves.py)."""
         self.buffer.settle()   # an arc earlier on this line comes first
         p = self.pos
+        if self.comp is not None:   # it waits with the held move, at its end
+            self._emit(self.comp.hold(p[2], p[3], INF, dwell, lineno, False), lineno)
+            return
         self.append((p[0], p[1], p[2], p[3], INF, dwell, lineno, 0.0))
 
     # --- motion ----------------------------------------------------------------------------
@@ -634,6 +742,13 @@ class GcodeInterpreter:
         explicit = block.g.get("motion")
         axis_words = block.axis_words()
         word = explicit[2] if explicit else min(axis_words, key=lambda w: w.column)
+        if self.comp is not None and (self.motion in CYCLES or self.motion in SPLINES
+                                      or block.group_value("non_modal") == "machine"):
+            what = ("canned cycles" if self.motion in CYCLES else "splines (G5, G5.1)"
+                    if self.motion in SPLINES else "G53")
+            self._error(lineno, word, f"{what} cannot run with cutter compensation on (G40 first)")
+            self._advance(self._target(block), lineno)
+            return
         if self.motion in CYCLES:
             self._cycle(block, word, lineno)
             return
@@ -678,12 +793,23 @@ class GcodeInterpreter:
             feed = self._feed_for(word, lineno, length)
             if feed is None:
                 return
+        if self.comp is not None:
+            self._comp_linear(target, feed, rapid, word, lineno)
+            return
         axis = self.view.outside(target[0], target[1], target[2])
         if axis >= 0:
             self._outside_error(target, axis, block.p.get("XYZ"[axis], word), lineno)
         if target != self.pos:
             self.append((target[0], target[1], target[2], target[3], feed, 0.0, lineno, float(rapid)))
             self.pos = target
+
+    def _comp_linear(self, target: list[float], feed: float, rapid: bool, word: Word, lineno: int) -> None:
+        start, comp = self.pos, self.comp
+        if target[0] != start[0] or target[1] != start[1]:
+            self._comp_call(word, lineno, lambda: comp.line(start, target, feed, rapid, lineno))
+        elif target != start:   # z (and e) only: it waits with the held move
+            self._comp_call(word, lineno, lambda: comp.hold(target[2], target[3], feed, 0.0, lineno, rapid))
+        self.pos = target   # the programmed point, even after an error (no cascade)
 
     def _outside_error(self, point, axis: int, word: Word, lineno: int) -> None:
         low, high = self.view.lower[axis], self.view.upper[axis]
@@ -832,6 +958,11 @@ class GcodeInterpreter:
         feed = self._feed_for(word, lineno, arc.length())
         if feed is None:
             self._advance(target, lineno)
+            return
+        if self.comp is not None:
+            comp = self.comp
+            self._comp_call(located, lineno, lambda: comp.arc(arc, feed, lineno))
+            self.pos = target
             return
         self.buffer.pending = self._arc_rows(arc, count, feed, word, lineno)
         self.pos = target

@@ -1,0 +1,273 @@
+"""Cutter radius compensation (G41/G42) in the XY plane, as LinuxCNC computes it.
+
+LinuxCNC's documentation (docs/src/gcode/tool-compensation.adoc, g-code.adoc G40-G42.1) is the
+reference. The tool centre runs at the tool radius r to the left (G41, side +1) or right (G42,
+side -1) of the programmed path. Each move is held back until the next one is known, since its
+end depends on the corner it makes with the next:
+- a convex corner (the tool outside the turn) is joined with an arc of radius r around the
+  programmed corner point;
+- a concave corner is cut where the two offset paths intersect; when that point is not on both
+  offset moves the tool cannot reach the corner without gouging, and the program is refused.
+The entry move (the first XY move after G41/G42, a line) ends where it touches the circle of
+radius r around its programmed end; it is refused when it is not longer than r. G40 ends the
+move held back at its offset end; the next move goes from there to the programmed point.
+Moves in Z only and stops wait with the held move and happen at its (final) end.
+
+Points are machine metres; a segment's programmed geometry is XY, z and e end with it.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from motion_planner.ingest.arcs import Arc
+
+EPS_M = 1e-9   # points closer than this coincide (well under any machine's resolution)
+
+
+class CompError(ValueError):
+    """A move cutter compensation cannot make; the message says why."""
+
+
+def _unit(dx: float, dy: float) -> tuple[float, float]:
+    length = math.hypot(dx, dy)
+    return dx / length, dy / length
+
+
+def _left(t: tuple[float, float]) -> tuple[float, float]:
+    return -t[1], t[0]
+
+
+def _progress(centre, start, point, clockwise: bool) -> float:
+    """Angle (rad, in [0, 2 pi)) turned from start to point about centre in the arc's sense."""
+    a = math.atan2(start[1] - centre[1], start[0] - centre[0])
+    b = math.atan2(point[1] - centre[1], point[0] - centre[0])
+    return ((a - b) if clockwise else (b - a)) % (2 * math.pi)
+
+
+@dataclass
+class Segment:
+    """One move's offset path: a line (centre None) or an arc about centre of radius radius."""
+    start: tuple[float, float]        # where the tool begins it (resolved)
+    end: tuple[float, float]          # its offset end before the next corner is known
+    corner: tuple[float, float]       # the programmed end point
+    tangent_end: tuple[float, float]  # unit direction of the programmed path at its end
+    end_ze: tuple[float, float]
+    feed: float
+    rapid: bool
+    line: int
+    centre: tuple[float, float] | None = None
+    radius: float = 0.0
+    clockwise: bool = False
+    turns: int = 1
+    direction: tuple[float, float] | None = None   # a line's unit direction
+    followers: list = field(default_factory=list)   # rows (z, e, feed, dwell, line, rapid) held
+
+    def sweep_to(self, point) -> float:
+        return _progress(self.centre, self.start, point, self.clockwise)
+
+    def total_sweep(self) -> float:
+        sweep = self.sweep_to(self.end)
+        if sweep <= 1e-12:
+            sweep = 2 * math.pi
+        return sweep + 2 * math.pi * (self.turns - 1)
+
+
+class CutterComp:
+    """The compensation of one G41/G42 .. G40 stretch; outputs are ("line", end, feed, rapid,
+    line) and ("arc", Arc, feed, rapid, line) and ("row", row) for held rows."""
+
+    def __init__(self, side: int, radius: float, tool):
+        self.side, self.radius = side, radius
+        self.tool = (tool[0], tool[1])   # where the tool is (before anything held): x, y
+        self.tool_ze = (tool[2], tool[3])
+        self.held: Segment | None = None
+
+    def offset(self, point, tangent) -> tuple[float, float]:
+        n = _left(tangent)
+        s = self.side * self.radius
+        return point[0] + s * n[0], point[1] + s * n[1]
+
+    # --- moves ----------------------------------------------------------------------------
+    def line(self, start, end, feed: float, rapid: bool, lineno: int) -> list:
+        """A programmed straight move from start to end (x, y, z, e); XY must change."""
+        t = _unit(end[0] - start[0], end[1] - start[1])
+        if self.held is None:
+            return self._entry(end, feed, rapid, lineno)
+        s = self.offset(start, t)
+        new = Segment(s, self.offset(end, t), (end[0], end[1]), t, (end[2], end[3]), feed, rapid,
+                      lineno, direction=t)
+        return self._join(new)
+
+    def arc(self, arc: Arc, feed: float, lineno: int) -> list:
+        """A programmed G17 arc."""
+        if self.held is None:
+            raise CompError("cutter compensation cannot start with an arc: make the first move "
+                            "after G41/G42 a straight one")
+        cx, cy = arc.centre
+        r_start, r_end = arc.radii()
+        ccw = not arc.clockwise
+        # the left of a counter-clockwise arc is its centre's side
+        inward = self.side * self.radius if ccw else -self.side * self.radius
+        if inward > 0 and min(r_start, r_end) - inward <= EPS_M:
+            raise CompError(f"arc radius {min(r_start, r_end):.6g} m is not larger than the tool radius "
+                            f"{self.radius:.6g} m on the inside of the arc")
+        t_start, t_end = self._arc_tangent(arc, arc.start), self._arc_tangent(arc, arc.end)
+        new = Segment(self.offset(arc.start, t_start), self.offset(arc.end, t_end),
+                      (arc.end[0], arc.end[1]), t_end, (arc.end[2], arc.end[3]), feed, False, lineno,
+                      centre=(cx, cy), radius=r_end - inward, clockwise=arc.clockwise, turns=arc.turns)
+        return self._join(new)
+
+    def hold(self, z: float, e: float, feed: float, dwell: float, lineno: int, rapid: bool) -> list:
+        """A move in Z (and e) only or a stop: it happens where the held move ends."""
+        if self.held is None:
+            self.tool_ze = (z, e)
+            return [("row", (self.tool[0], self.tool[1], z, e, feed, dwell, lineno, float(rapid)))]
+        self.held.followers.append((z, e, feed, dwell, lineno, float(rapid)))
+        return []
+
+    def finish(self) -> list:
+        """G40 (or the program's end): the held move ends at its offset end."""
+        out = self._release(self.held.end) if self.held is not None else []
+        self.held = None
+        return out
+
+    # --- geometry -------------------------------------------------------------------------
+    @staticmethod
+    def _arc_tangent(arc: Arc, point) -> tuple[float, float]:
+        u = _unit(point[0] - arc.centre[0], point[1] - arc.centre[1])
+        return (u[1], -u[0]) if arc.clockwise else (-u[1], u[0])
+
+    def _entry(self, end, feed, rapid, lineno) -> list:
+        """The first move: from the tool to the point where it touches the circle of radius r
+        about the programmed end (LinuxCNC's straight entry)."""
+        sx, sy = self.tool
+        distance = math.hypot(end[0] - sx, end[1] - sy)
+        if distance <= self.radius + EPS_M:
+            raise CompError(f"cutter compensation entry move ({distance:.6g} m) is not longer than "
+                            f"the tool radius ({self.radius:.6g} m)")
+        away = math.atan2(sy - end[1], sx - end[0])
+        spread = math.acos(self.radius / distance)
+        for angle in (away + spread, away - spread):
+            point = (end[0] + self.radius * math.cos(angle), end[1] + self.radius * math.sin(angle))
+            t = _unit(point[0] - sx, point[1] - sy)
+            if self.radius == 0 or (_left(t)[0] * (point[0] - end[0]) + _left(t)[1] * (point[1] - end[1])) \
+                    * self.side > 0:
+                break
+        self.held = Segment(self.tool, point, (end[0], end[1]), t, (end[2], end[3]), feed, rapid, lineno,
+                            direction=t)
+        return []
+
+    def _join(self, new: Segment) -> list:
+        held = self.held
+        t1, t2 = held.tangent_end, self._start_tangent(new)
+        cross = t1[0] * t2[1] - t1[1] * t2[0]
+        dot = t1[0] * t2[0] + t1[1] * t2[1]
+        gap = math.hypot(held.end[0] - new.start[0], held.end[1] - new.start[1])
+        if gap <= EPS_M:
+            out = self._release(held.end)
+        elif self.side * cross < 0 or (abs(cross) < 1e-12 and dot < 0):
+            out = self._release(held.end)
+            out.append(self._corner_arc(held, new))
+        else:
+            point = self._intersection(held, new)
+            out = self._release(point)
+            new.start = point
+        self.held = new
+        return out
+
+    @staticmethod
+    def _start_tangent(segment: Segment) -> tuple[float, float]:
+        if segment.centre is None:
+            return segment.direction
+        u = _unit(segment.start[0] - segment.centre[0], segment.start[1] - segment.centre[1])
+        return (u[1], -u[0]) if segment.clockwise else (-u[1], u[0])
+
+    def _corner_arc(self, held: Segment, new: Segment):
+        """The arc about the programmed corner joining a convex corner (clockwise for G41)."""
+        z, e = self.tool_ze
+        arc = Arc((held.end[0], held.end[1], z, e), (new.start[0], new.start[1], z, e), 17, held.corner,
+                  self.side > 0, 1)
+        return ("arc", arc, new.feed, new.rapid, new.line)
+
+    def _intersection(self, held: Segment, new: Segment) -> tuple[float, float]:
+        """Where the offset paths of a concave corner cross, nearest the corner; refused when it is
+        not on both moves (the tool cannot reach the corner without gouging)."""
+        points = _crossings(held, new)
+        corner = held.corner
+        if points:
+            point = min(points, key=lambda p: math.hypot(p[0] - corner[0], p[1] - corner[1]))
+            if self._on(held, point) and self._on(new, point):
+                return point
+        raise CompError(f"gouging: the tool (radius {self.radius:.6g} m) cannot reach the concave corner "
+                        f"at x = {corner[0]:.6g} m, y = {corner[1]:.6g} m between the moves of lines "
+                        f"{held.line} and {new.line}")
+
+    @staticmethod
+    def _on(segment: Segment, point) -> bool:
+        """Is point on the segment's offset path, between its start and its end?"""
+        if segment.centre is None:
+            d = segment.direction
+            along = (point[0] - segment.start[0]) * d[0] + (point[1] - segment.start[1]) * d[1]
+            size = (segment.end[0] - segment.start[0]) * d[0] + (segment.end[1] - segment.start[1]) * d[1]
+            return -EPS_M <= along <= size + EPS_M
+        turned = segment.sweep_to(point)
+        return turned >= 2 * math.pi - 1e-9 or turned <= segment.total_sweep() + 1e-9
+
+    def _release(self, end) -> list:
+        """Hand out the held move ending at end, then what waited for it."""
+        held = self.held
+        if held is None:
+            return []
+        z, e = held.end_ze
+        point = (end[0], end[1], z, e)
+        if held.centre is None:
+            out = [("line", point, held.feed, held.rapid, held.line)]
+        else:
+            start = (held.start[0], held.start[1], *self.tool_ze)
+            out = [("arc", Arc(start, point, 17, held.centre, held.clockwise, held.turns), held.feed,
+                    False, held.line)]
+        self.tool, self.tool_ze = (end[0], end[1]), (z, e)
+        for fz, fe, feed, dwell, lineno, rapid in held.followers:
+            out.append(("row", (end[0], end[1], fz, fe, feed, dwell, lineno, rapid)))
+            self.tool_ze = (fz, fe)
+        return out
+
+
+def _crossings(a: Segment, b: Segment) -> list[tuple[float, float]]:
+    if a.centre is None and b.centre is None:
+        return _line_line(a.start, a.direction, b.start, b.direction)
+    if a.centre is None:
+        return _line_circle(a.start, a.direction, b.centre, b.radius)
+    if b.centre is None:
+        return _line_circle(b.start, b.direction, a.centre, a.radius)
+    return _circle_circle(a.centre, a.radius, b.centre, b.radius)
+
+
+def _line_line(p, d, q, e) -> list:
+    cross = d[0] * e[1] - d[1] * e[0]
+    if abs(cross) < 1e-12:
+        return []
+    s = ((q[0] - p[0]) * e[1] - (q[1] - p[1]) * e[0]) / cross
+    return [(p[0] + s * d[0], p[1] + s * d[1])]
+
+
+def _line_circle(p, d, c, r) -> list:
+    fx, fy = p[0] - c[0], p[1] - c[1]
+    b = fx * d[0] + fy * d[1]
+    disc = b * b - (fx * fx + fy * fy - r * r)
+    if disc < 0:
+        return []
+    root = math.sqrt(disc)
+    return [(p[0] + s * d[0], p[1] + s * d[1]) for s in (-b - root, -b + root)]
+
+
+def _circle_circle(c1, r1, c2, r2) -> list:
+    dx, dy = c2[0] - c1[0], c2[1] - c1[1]
+    d = math.hypot(dx, dy)
+    if d < 1e-15 or d > r1 + r2 or d < abs(r1 - r2):
+        return []
+    a = (r1 * r1 - r2 * r2 + d * d) / (2 * d)
+    h = math.sqrt(max(0.0, r1 * r1 - a * a))
+    mx, my = c1[0] + a * dx / d, c1[1] + a * dy / d
+    return [(mx - h * dy / d, my + h * dx / d), (mx + h * dy / d, my - h * dx / d)]
