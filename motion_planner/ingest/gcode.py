@@ -190,7 +190,7 @@ class GcodeInterpreter:
 
     def _fast(self, match: re.Match, lineno: int) -> bool:
         """Apply a canonical G0/G1 line; False (nothing changed) sends it to the general path."""
-        if self.inverse_time:
+        if self.inverse_time or self.comp is not None:
             return False
         code, xs, ys, zs, es, fs = match.groups()
         p, unit = self.pos, self.unit

@@ -1,0 +1,129 @@
+"""Cutter radius compensation G41/G42 (cutter_comp.py): offset paths against independent sums
+(the comments give them), and LinuxCNC's refusals with their located errors."""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from test_ingest_support import MM, machine, moves, only_error
+
+from machine_models.config import ConfigError, load_machine
+
+R = 5 * MM   # the tool radius of every test (D10)
+
+
+def ngc(tmp_path, text, **kwargs):
+    return moves(tmp_path, text, name="job.ngc", **kwargs)
+
+
+def rows_of(batch, line):
+    """(start, end) xy of the rows the given program line made."""
+    keep = batch.line == line
+    return batch.start[keep, :2], batch.end[keep, :2]
+
+
+def length_of(batch, lines):
+    keep = np.isin(batch.line, lines)
+    return float(np.sum(np.hypot(*(batch.end[keep, :2] - batch.start[keep, :2]).T)))
+
+
+# lines: 1 setup, 2 rapid, 3 G41/G42 entry, 4 north, 5 east, 6 south, 7 west, 8 north again, 9 G40 exit
+SQUARE_CW = "G21 G90 F600\nG0 X-20 Y-20\nG{side}.1 D10 G1 X0 Y0\nY40\nX40\nY0\nX0\nY40\nG40 G1 X-20 Y60\n"
+
+
+def test_g41_outside_square_profile_adds_a_corner_arc_per_corner(tmp_path):
+    # clockwise with the tool on the left: outside. Lines 5-8 hold the square's four 40 mm sides
+    # at 5 mm outside and the four convex corner arcs of radius 5: 160 mm + 2 pi 5 mm.
+    batch = ngc(tmp_path, SQUARE_CW.format(side=41))
+    assert length_of(batch, [5, 6, 7, 8]) == pytest.approx((160 + 2 * math.pi * 5) * MM, rel=1e-3)
+    for line, corner in ((5, (40, 45)), (6, (45, 0)), (7, (0, -5)), (8, (-5, 40))):
+        assert np.allclose(rows_of(batch, line)[1][-1], np.array(corner) * MM)
+    starts, _ = rows_of(batch, 5)   # the corner arc begins at the end of the left side
+    assert np.allclose(starts[0], [-5 * MM, 40 * MM])
+    assert np.allclose(batch.end[-1, :2], [-20 * MM, 60 * MM])   # G40: exit to the programmed point
+
+
+def test_g42_inside_square_pocket_cuts_concave_corners_at_the_intersections(tmp_path):
+    # clockwise with the tool on the right: inside. Sides 40 - 2 * 5 = 30 mm between corner points
+    # (5, 35) (35, 35) (35, 5) (5, 5); line 8 ends at its own offset end (5, 40) before G40: 35 mm.
+    batch = ngc(tmp_path, SQUARE_CW.replace("X-20 Y-20", "X20 Y20").replace("X-20 Y60", "X20 Y20")
+                .format(side=42))
+    assert length_of(batch, [5, 6, 7, 8]) == pytest.approx((3 * 30 + 35) * MM)
+    for line, corner in ((4, (5, 35)), (5, (35, 35)), (6, (35, 5)), (7, (5, 5)), (8, (5, 40))):
+        assert np.allclose(rows_of(batch, line)[1][-1], np.array(corner) * MM)
+    assert rows_of(batch, 5)[0].shape[0] == 1   # a concave corner adds no arc
+
+
+def test_g42_square_counter_clockwise_is_outside(tmp_path):
+    text = "G21 G90 F600\nG0 X-20 Y-20\nG42.1 D10 G1 X0 Y0\nX40\nY40\nX0\nY0\nX40\nG40 G1 X60 Y-20\n"
+    batch = ngc(tmp_path, text)
+    assert length_of(batch, [5, 6, 7, 8]) == pytest.approx((160 + 2 * math.pi * 5) * MM, rel=1e-3)
+
+
+def test_arc_outside_offsets_by_plus_the_tool_radius(tmp_path):
+    # G41 clockwise round a boss of radius 20: the tool circle is 25; the G1 west before it is
+    # tangent to the circle at its bottom, so no corner arc joins them
+    text = "G21 G90 F600\nG0 X40 Y-50\nG41.1 D10 G1 X30 Y-20\nX0\nG2 I0 J20\nG40 G1 X0 Y-40\n"
+    batch = ngc(tmp_path, text)
+    _, ends = rows_of(batch, 5)
+    assert np.allclose(np.hypot(*ends.T), 25 * MM)
+    assert length_of(batch, [5]) == pytest.approx(2 * math.pi * 25 * MM, rel=1e-4)
+
+
+def test_arc_inside_offsets_by_minus_the_tool_radius(tmp_path):
+    # G42 clockwise inside a pocket of radius 20: the tool circle is 15
+    text = "G21 G90 F600\nG0 X0 Y0\nG42.1 D10 G1 X0 Y-20\nG2 I0 J20\nG40 G1 X0 Y0\n"
+    batch = ngc(tmp_path, text)
+    _, ends = rows_of(batch, 4)
+    assert np.allclose(np.hypot(*ends.T), 15 * MM)
+
+
+def test_z_moves_pass_through_at_the_held_moves_end(tmp_path):
+    text = "G21 G90 F600\nG0 X-20 Y-20\nG41.1 D10 G1 X0 Y0\nY40\nG1 Z-2\nX40\nG40 G1 X60 Y60\n"
+    batch = ngc(tmp_path, text)
+    starts, ends = rows_of(batch, 5)
+    assert np.allclose(ends[0], [-5 * MM, 40 * MM]) and batch.end[batch.line == 5][0, 2] == pytest.approx(-2 * MM)
+
+
+def tool_machine(diameters):
+    mill = machine("cartesian_mill")
+    return dataclasses.replace(mill, gcode=dataclasses.replace(mill.gcode, tool_diameters_m=diameters))
+
+
+def test_g41_takes_the_diameter_of_the_tool_in_the_spindle(tmp_path):
+    text = "G21 G90 F600\nT3 M6\nG0 X10 Y10\nG41 G1 X50 Y20\nY60\nX90\nG40 G1 X100 Y100\n"
+    batch = ngc(tmp_path, text, machine=tool_machine({3: 10 * MM}))
+    assert np.allclose(rows_of(batch, 6)[1][-1], [90 * MM, 65 * MM])   # 5 mm left of the top side
+
+
+@pytest.mark.parametrize("text, line, column, words", [
+    ("G21 F600\nG41.1 D10 G1 X3\n", 2, 11, "entry move"),
+    ("G21 F600\nG0 X-20\nG41.1 D10 G1 X0\nG3 X0 Y0 I4 J0\n", 4, 10, "not larger than the tool radius"),
+    ("G21 F600\nG0 X-20\nG41.1 D10 G2 X0 Y0 I10 J0\n", 3, 20, "start with an arc"),
+    ("G21 F600\nG0 X4 Y4\nG41.1 D10 G1 X0 Y0\nX8\nY8\nX0\n", 4, 1, "gouging"),
+    ("G21 F600\nG41.1 D10\nG41.1 D6\n", 3, 1, "already on"),
+    ("G21 F600\nT1\nG41.1 D10\nM6\n", 4, 1, "cannot change"),
+    ("G21 F600\nG18 G41.1 D10\n", 2, 5, "G17"),
+    ("G21 F600\nG41.1 D10\nG18\n", 3, 1, "plane cannot change"),
+    ("G21 F600\nG41.1 D10 L2\n", 2, 11, "orientation"),
+    ("G21 F600\nT7 M6\nG41\n", 3, 1, "tool 7 is not in the tool table"),
+    ("G21 F600\nG41.1 D10\nG81 X1 Y1 Z-1 R1\n", 3, 1, "canned cycles"),
+])
+def test_refusals_are_located(tmp_path, text, line, column, words):
+    error = only_error(tmp_path, text, name="job.ngc")
+    assert (error.line, error.column) == (line, column) and words in error.message
+
+
+def test_tool_table_from_the_machine_config(tmp_path):
+    source = load_machine("cartesian_mill").source
+    text = open(source, encoding="utf-8").read()
+    (tmp_path / "tools.tbl").write_text("T1 P1 D6.35 Z+12.7 ;1/4 end mill\n\nT2 P2 D3\n")
+    (tmp_path / "mill.yaml").write_text(text.replace("gcode:", "gcode:\n        tool_table: tools.tbl", 1)
+                                        if "gcode:" in text else text)
+    if "gcode:" not in text:
+        pytest.skip("the mill config has no gcode section to extend")
+    mill = load_machine(str(tmp_path / "mill.yaml"))
+    assert mill.gcode.tool_diameters_m == pytest.approx({1: 6.35 * MM, 2: 3 * MM})
+    (tmp_path / "tools.tbl").write_text("T1 D-1\n")
+    with pytest.raises(ConfigError, match="tools.tbl:1"):
+        load_machine(str(tmp_path / "mill.yaml"))
