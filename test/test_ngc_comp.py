@@ -99,7 +99,7 @@ def test_g41_takes_the_diameter_of_the_tool_in_the_spindle(tmp_path):
 @pytest.mark.parametrize("text, line, column, words", [
     ("G21 F600\nG41.1 D10 G1 X3\n", 2, 11, "entry move"),
     ("G21 F600\nG0 X-20\nG41.1 D10 G1 X0\nG3 X0 Y0 I4 J0\n", 4, 10, "not larger than the tool radius"),
-    ("G21 F600\nG0 X-20\nG41.1 D10 G2 X0 Y0 I10 J0\n", 3, 20, "start with an arc"),
+    ("G21 F600\nG0 X-2\nG41.1 D10 G2 X2 I2 J0\n", 3, 17, "entry arc"),
     ("G21 F600\nG0 X4 Y4\nG41.1 D10 G1 X0 Y0\nX8\nY8\nX0\n", 4, 1, "gouging"),
     ("G21 F600\nG41.1 D10\nG41.1 D6\n", 3, 1, "already on"),
     ("G21 F600\nT1\nG41.1 D10\nM6\n", 4, 1, "cannot change"),

@@ -236,9 +236,9 @@ def test_g5_needs_p_and_q(tmp_path):
 
 
 def test_a_refused_code_still_moves_the_program_on(tmp_path):
-    # LinuxCNC's nc_files/mmount.ngc: "g41 g0 x.. y.." then arcs from there; the G41 is
-    # refused once, and the arcs are judged from where the program put the tool
-    text = "G21 G90 F100\nG0 X20 Y10\nG41 G0 X10 Y5\nG3 X10 Y5 I0 J-5\n"
+    # a code refused on a line that moves (here G95): it is refused once, and the arcs are
+    # judged from where the program put the tool
+    text = "G21 G90 F100\nG0 X20 Y10\nG95 G0 X10 Y5\nG3 X10 Y5 I0 J-5\n"
     result = check(tmp_path, text, name="job.ngc")
-    assert [(e.line, e.word) for e in result.errors] == [(3, "G41")]
+    assert [(e.line, e.word) for e in result.errors] == [(3, "G95")]
     assert result.end_position_m[:2] == pytest.approx([10 * MM, 5 * MM])

@@ -6,10 +6,12 @@ side -1) of the programmed path. Each move is held back until the next one is kn
 end depends on the corner it makes with the next:
 - a convex corner (the tool outside the turn) is joined with an arc of radius r around the
   programmed corner point;
-- a concave corner is cut where the two offset paths intersect; when that point is not on both
-  offset moves the tool cannot reach the corner without gouging, and the program is refused.
-The entry move (the first XY move after G41/G42, a line) ends where it touches the circle of
-radius r around its programmed end; it is refused when it is not longer than r. G40 ends the
+- a concave corner is cut where the two offset paths intersect (nearest the corner); when they
+  do not meet, or meeting there would run a straight move backwards, the tool cannot reach the
+  corner without gouging, and the program is refused (LinuxCNC's tests).
+The entry move (the first XY move after G41/G42) ends at its programmed end offset by r: a line
+square to its direction, an arc along its radius (LinuxCNC's convert_straight_comp1 and
+convert_arc_comp1); it is refused when it is not longer than r. G40 ends the
 move held back at its offset end; the next move goes from there to the programmed point.
 Moves in Z only and stops wait with the held move and happen at its (final) end.
 
@@ -23,6 +25,7 @@ from dataclasses import dataclass, field
 from motion_planner.ingest.arcs import Arc
 
 EPS_M = 1e-9   # points closer than this coincide (well under any machine's resolution)
+CORNER_TOLERANCE = 0.05   # rad: a turn this small is no corner (LinuxCNC TOLERANCE_CONCAVE_CORNER)
 
 
 class CompError(ValueError):
@@ -101,17 +104,15 @@ class CutterComp:
 
     def arc(self, arc: Arc, feed: float, lineno: int) -> list:
         """A programmed G17 arc."""
-        if self.held is None:
-            raise CompError("cutter compensation cannot start with an arc: make the first move "
-                            "after G41/G42 a straight one")
         cx, cy = arc.centre
         r_start, r_end = arc.radii()
-        ccw = not arc.clockwise
         # the left of a counter-clockwise arc is its centre's side
-        inward = self.side * self.radius if ccw else -self.side * self.radius
+        inward = -self.side * self.radius if arc.clockwise else self.side * self.radius
         if inward > 0 and min(r_start, r_end) - inward <= EPS_M:
             raise CompError(f"arc radius {min(r_start, r_end):.6g} m is not larger than the tool radius "
                             f"{self.radius:.6g} m on the inside of the arc")
+        if self.held is None:
+            return self._entry_arc(arc, feed, lineno, inward > 0)
         t_start, t_end = self._arc_tangent(arc, arc.start), self._arc_tangent(arc, arc.end)
         new = Segment(self.offset(arc.start, t_start), self.offset(arc.end, t_end),
                       (arc.end[0], arc.end[1]), t_end, (arc.end[2], arc.end[3]), feed, False, lineno,
@@ -139,42 +140,72 @@ class CutterComp:
         return (u[1], -u[0]) if arc.clockwise else (-u[1], u[0])
 
     def _entry(self, end, feed, rapid, lineno) -> list:
-        """The first move: from the tool to the point where it touches the circle of radius r
-        about the programmed end (LinuxCNC's straight entry)."""
+        """The first straight move: from the tool to the programmed end offset by r square to the
+        move's direction (LinuxCNC's convert_straight_comp1)."""
         sx, sy = self.tool
         distance = math.hypot(end[0] - sx, end[1] - sy)
-        if distance <= self.radius + EPS_M:
+        if distance <= self.radius:
             raise CompError(f"cutter compensation entry move ({distance:.6g} m) is not longer than "
                             f"the tool radius ({self.radius:.6g} m)")
-        away = math.atan2(sy - end[1], sx - end[0])
-        spread = math.acos(self.radius / distance)
-        for angle in (away + spread, away - spread):
-            point = (end[0] + self.radius * math.cos(angle), end[1] + self.radius * math.sin(angle))
-            t = _unit(point[0] - sx, point[1] - sy)
-            if self.radius == 0 or (_left(t)[0] * (point[0] - end[0]) + _left(t)[1] * (point[1] - end[1])) \
-                    * self.side > 0:
-                break
+        t = _unit(end[0] - sx, end[1] - sy)
+        point = self.offset(end, t)
         self.held = Segment(self.tool, point, (end[0], end[1]), t, (end[2], end[3]), feed, rapid, lineno,
-                            direction=t)
+                            direction=_unit(point[0] - sx, point[1] - sy))
+        return []
+
+    def _entry_arc(self, arc: Arc, feed: float, lineno: int, inside: bool) -> list:
+        """The first move an arc (LinuxCNC's convert_arc_comp1): the tool ends r from the programmed
+        end along its radius (towards the centre when it runs inside), on an arc from where it is
+        whose centre lies on that radius line, equally far from both ends."""
+        sx, sy = self.tool
+        (cx, cy), (px, py) = arc.centre, arc.end[:2]
+        if math.hypot(px - sx, py - sy) <= self.radius:
+            raise CompError(f"cutter compensation entry arc ({math.hypot(px - sx, py - sy):.6g} m to its "
+                            f"end) is not longer than the tool radius ({self.radius:.6g} m)")
+        outward = _unit(px - cx, py - cy)
+        toward = -self.radius if inside else self.radius
+        ex, ey = px + toward * outward[0], py + toward * outward[1]
+        axis = _unit(cx - ex, cy - ey) if math.hypot(cx - ex, cy - ey) > EPS_M else (-outward[0], -outward[1])
+        chord = math.hypot(sx - ex, sy - ey)
+        cosine = ((sx - ex) * axis[0] + (sy - ey) * axis[1]) / chord if chord > EPS_M else 0.0
+        if abs(cosine) < 1e-9:
+            raise CompError(f"the tool radius ({self.radius:.6g} m) is not less than the entry arc's radius")
+        reach = chord / 2 / cosine
+        centre = (ex + reach * axis[0], ey + reach * axis[1])
+        self.held = Segment(self.tool, (ex, ey), (px, py), self._arc_tangent(arc, arc.end),
+                            (arc.end[2], arc.end[3]), feed, False, lineno, centre=centre, radius=abs(reach),
+                            clockwise=arc.clockwise, turns=arc.turns)
         return []
 
     def _join(self, new: Segment) -> list:
         held = self.held
         t1, t2 = held.tangent_end, self._start_tangent(new)
-        cross = t1[0] * t2[1] - t1[1] * t2[0]
-        dot = t1[0] * t2[0] + t1[1] * t2[1]
-        gap = math.hypot(held.end[0] - new.start[0], held.end[1] - new.start[1])
-        if gap <= EPS_M:
-            out = self._release(held.end)
-        elif self.side * cross < 0 or (abs(cross) < 1e-12 and dot < 0):
-            out = self._release(held.end)
-            out.append(self._corner_arc(held, new))
-        else:
+        # how far the path turns away from the tool's side (rad, in (-pi, pi]): > 0 convex
+        convex_turn = -self.side * math.atan2(t1[0] * t2[1] - t1[1] * t2[0], t1[0] * t2[0] + t1[1] * t2[1])
+        if self._concave(convex_turn, held, new):
             point = self._intersection(held, new)
             out = self._release(point)
             new.start = point
+        elif convex_turn > CORNER_TOLERANCE:
+            out = self._release(held.end)
+            out.append(self._corner_arc(held, new))
+        else:   # nearly tangent: the next move starts where the tool is (LinuxCNC)
+            out = self._release(held.end)
+            new.start = held.end
         self.held = new
         return out
+
+    def _concave(self, convex_turn: float, held: Segment, new: Segment) -> bool:
+        """LinuxCNC's corner test: concave beyond the tolerance; a near reversal is convex (the
+        tool goes round) except where the tool runs outside an arc (the "h" shape: it stays on
+        that side)."""
+        if abs(convex_turn) >= math.pi - CORNER_TOLERANCE:
+            arc = new if new.centre is not None else held if held.centre is not None else None
+            return arc is not None and not self._inside(arc)
+        return convex_turn < -CORNER_TOLERANCE
+
+    def _inside(self, arc: Segment) -> bool:
+        return (self.side > 0) != arc.clockwise   # G41 on a counter-clockwise arc, G42 clockwise
 
     @staticmethod
     def _start_tangent(segment: Segment) -> tuple[float, float]:
@@ -197,22 +228,21 @@ class CutterComp:
         corner = held.corner
         if points:
             point = min(points, key=lambda p: math.hypot(p[0] - corner[0], p[1] - corner[1]))
-            if self._on(held, point) and self._on(new, point):
+            if self._reachable(held, point):
                 return point
         raise CompError(f"gouging: the tool (radius {self.radius:.6g} m) cannot reach the concave corner "
                         f"at x = {corner[0]:.6g} m, y = {corner[1]:.6g} m between the moves of lines "
                         f"{held.line} and {new.line}")
 
     @staticmethod
-    def _on(segment: Segment, point) -> bool:
-        """Is point on the segment's offset path, between its start and its end?"""
-        if segment.centre is None:
-            d = segment.direction
-            along = (point[0] - segment.start[0]) * d[0] + (point[1] - segment.start[1]) * d[1]
-            size = (segment.end[0] - segment.start[0]) * d[0] + (segment.end[1] - segment.start[1]) * d[1]
-            return -EPS_M <= along <= size + EPS_M
-        turned = segment.sweep_to(point)
-        return turned >= 2 * math.pi - 1e-9 or turned <= segment.total_sweep() + 1e-9
+    def _reachable(held: Segment, point) -> bool:
+        """May the held move end at point instead of its offset end? Not when that runs it
+        backwards (LinuxCNC's test when it moves a queued end point)."""
+        if held.centre is None:
+            d = held.direction
+            return (point[0] - held.start[0]) * d[0] + (point[1] - held.start[1]) * d[1] > -EPS_M
+        turned = held.sweep_to(point)
+        return turned >= 2 * math.pi - 1e-9 or turned <= held.total_sweep() + 1e-9
 
     def _release(self, end) -> list:
         """Hand out the held move ending at end, then what waited for it."""
@@ -221,6 +251,9 @@ class CutterComp:
             return []
         z, e = held.end_ze
         point = (end[0], end[1], z, e)
+        if held.centre is None and not self._reachable(held, end):
+            raise CompError(f"gouging: the move of line {held.line} is too short for the tool (radius "
+                            f"{self.radius:.6g} m): between its corners it would run backwards")
         if held.centre is None:
             out = [("line", point, held.feed, held.rapid, held.line)]
         else:

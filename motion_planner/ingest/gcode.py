@@ -547,7 +547,10 @@ class GcodeInterpreter:
             return
         self.buffer.settle()
         comp, self.comp = self.comp, None
-        self._emit(comp.finish(), lineno)
+        try:
+            self._emit(comp.finish(), lineno)
+        except CompError as error:
+            self.log.add(lineno, 1, "G40", str(error))
         self.pos = [comp.tool[0], comp.tool[1], comp.tool_ze[0], comp.tool_ze[1]]
 
     def _comp_call(self, word: Word, lineno: int, make) -> bool:
