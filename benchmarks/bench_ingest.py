@@ -6,7 +6,8 @@ expressions and control flow cost over plain words.
     .venv/bin/python benchmarks/bench_ingest.py [--corpus DIR]
 
 --corpus DIR also checks every *.ngc in DIR (LinuxCNC's nc_files/) on a mill with a 20 m cube
-of travel and prints which check clean and the first error of the others.
+of travel and the tool table nc_files_tools.tbl (inch: the tools the programs describe, for
+cutter compensation), and prints which check clean and the first error of the others.
 """
 from __future__ import annotations
 
@@ -21,10 +22,12 @@ import time
 import numpy as np
 
 from machine_models.config import load_machine
+from machine_models.tool_table import read_tool_table
 from motion_planner import ingest
 
 LINES = 5000
 REPEATS = 3
+CORPUS_TOOLS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "nc_files_tools.tbl")
 
 
 def ngc_program(lines: int) -> str:
@@ -81,7 +84,9 @@ def executed_lines(path: str) -> int:
 
 def corpus(directory: str) -> dict:
     mill = load_machine("cartesian_mill")
-    big = dataclasses.replace(mill, workspace_min_m=np.full(3, -10.0), workspace_max_m=np.full(3, 10.0))
+    gcode = dataclasses.replace(mill.gcode, tool_diameters_m=read_tool_table(CORPUS_TOOLS, "inch"))
+    big = dataclasses.replace(mill, workspace_min_m=np.full(3, -10.0), workspace_max_m=np.full(3, 10.0),
+                              gcode=gcode)
     clean, refused = [], {}
     for path in sorted(glob.glob(os.path.join(directory, "*.ngc"))):
         result = ingest.validate_job(path, big)
