@@ -8,8 +8,9 @@ import pytest
 from test_ingest_support import MM, machine, moves, only_error
 
 from machine_models.config import ConfigError, load_machine
+from machine_models.tool_table import ToolTableError, parse_tool_table
 
-R = 5 * MM   # the tool radius of every test (D10)
+# every test's tool is D10: radius 5 mm
 
 
 def ngc(tmp_path, text, **kwargs):
@@ -100,7 +101,7 @@ def test_g41_takes_the_diameter_of_the_tool_in_the_spindle(tmp_path):
     ("G21 F600\nG41.1 D10 G1 X3\n", 2, 11, "entry move"),
     ("G21 F600\nG0 X-20\nG41.1 D10 G1 X0\nG3 X0 Y0 I4 J0\n", 4, 10, "not larger than the tool radius"),
     ("G21 F600\nG0 X-2\nG41.1 D10 G2 X2 I2 J0\n", 3, 17, "entry arc"),
-    ("G21 F600\nG0 X4 Y4\nG41.1 D10 G1 X0 Y0\nX8\nY8\nX0\n", 4, 1, "gouging"),
+    ("G21 F600\nG0 X4 Y4\nG41.1 D10 G1 X0 Y0\nX8\nY8\nX0\n", 5, 1, "gouging"),
     ("G21 F600\nG41.1 D10\nG41.1 D6\n", 3, 1, "already on"),
     ("G21 F600\nT1\nG41.1 D10\nM6\n", 4, 1, "cannot change"),
     ("G21 F600\nG18 G41.1 D10\n", 2, 5, "G17"),
@@ -118,12 +119,62 @@ def test_tool_table_from_the_machine_config(tmp_path):
     source = load_machine("cartesian_mill").source
     text = open(source, encoding="utf-8").read()
     (tmp_path / "tools.tbl").write_text("T1 P1 D6.35 Z+12.7 ;1/4 end mill\n\nT2 P2 D3\n")
-    (tmp_path / "mill.yaml").write_text(text.replace("gcode:", "gcode:\n        tool_table: tools.tbl", 1)
-                                        if "gcode:" in text else text)
-    if "gcode:" not in text:
-        pytest.skip("the mill config has no gcode section to extend")
+    assert "      gcode:\n" in text   # the key goes into the mill's gcode section
+    (tmp_path / "mill.yaml").write_text(text.replace("      gcode:\n", "      gcode:\n        tool_table: tools.tbl\n", 1))
     mill = load_machine(str(tmp_path / "mill.yaml"))
     assert mill.gcode.tool_diameters_m == pytest.approx({1: 6.35 * MM, 2: 3 * MM})
     (tmp_path / "tools.tbl").write_text("T1 D-1\n")
     with pytest.raises(ConfigError, match="tools.tbl:1"):
         load_machine(str(tmp_path / "mill.yaml"))
+
+
+def test_straight_entry_ends_offset_square_to_the_move(tmp_path):
+    # east to (20, 0) with the tool on the left: it ends at (20, 5); after G40 an incremental move
+    # counts from the tool's point
+    batch = ngc(tmp_path, "G21 G90 F600\nG41.1 D10 G1 X20 Y0\nG40\nG91 G1 X10\n")
+    assert np.allclose(rows_of(batch, 2)[1][-1], [20 * MM, 5 * MM])
+    assert np.allclose(batch.end[-1, :2], [30 * MM, 5 * MM])
+
+
+def test_arc_entry_ends_on_the_radius_of_its_programmed_end(tmp_path):
+    # G3 from (0, 0) about (20, 0) to (40, 0), tool left: inside, so it ends 5 mm towards the
+    # centre at (35, 0), on an arc centred on the x axis equally far from both ends: (17.5, 0)
+    batch = ngc(tmp_path, "G21 G90 F600\nG41.1 D10 G3 X40 Y0 I20 J0\nG40 G1 X35 Y10\n")
+    _, ends = rows_of(batch, 2)
+    assert np.allclose(ends[-1], [35 * MM, 0])
+    assert np.allclose(np.hypot(ends[:, 0] - 17.5 * MM, ends[:, 1]), 17.5 * MM)
+
+
+def test_a_pause_waits_with_the_held_move_at_its_end(tmp_path):
+    text = "G21 G90 F600\nG0 X-20 Y-20\nG41.1 D10 G1 X0 Y0\nY40\nM0\nX40\nG40 G1 X60 Y60\n"
+    result = ngc(tmp_path, text)
+    stop = result.line == 5
+    assert np.allclose(result.end[stop][0, :2], [-5 * MM, 40 * MM])   # before the corner arc
+
+
+def test_a_rapid_goes_round_a_convex_corner_straight(tmp_path):
+    # G0 after the north side: a straight traverse from (-5, 40) to (0, 45), then the top side
+    batch = ngc(tmp_path, "G21 G90 F600\nG0 X-20 Y-20\nG41.1 D10 G1 X0 Y0\nY40\nG0 X40\nG40 G1 X60 Y60\n")
+    starts, ends = rows_of(batch, 5)
+    assert len(ends) == 2 and batch.rapid[batch.line == 5].all()
+    assert np.allclose(ends[0], [0, 45 * MM]) and np.allclose(ends[1], [40 * MM, 45 * MM])
+
+
+def test_a_nearly_straight_join_adds_no_corner(tmp_path):
+    # 0.02 rad to the right (under LinuxCNC's 0.05): no corner arc, the next move starts where
+    # the tool is
+    text = "G21 G90 F600\nG0 X-20 Y0\nG41.1 D10 G1 X0 Y0\nG1 X100 Y-2\nG40 G1 X100 Y20\n"
+    batch = ngc(tmp_path, text)
+    assert rows_of(batch, 4)[0].shape[0] == 1
+
+
+@pytest.mark.parametrize("text, words", [
+    ("T1 P1 D3 K2\n", "unknown word"),
+    ("P1 D3\n", "needs T"),
+    ("T1 D3\nT1 D4\n", "listed twice"),
+    ("T1 Dx\n", "not a number"),
+])
+def test_tool_table_errors_name_the_line(text, words):
+    with pytest.raises(ToolTableError, match=words) as caught:
+        parse_tool_table(text, "tools.tbl", MM)
+    assert "tools.tbl:" in str(caught.value)

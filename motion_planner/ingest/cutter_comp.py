@@ -63,7 +63,8 @@ class Segment:
     radius: float = 0.0
     clockwise: bool = False
     turns: int = 1
-    direction: tuple[float, float] | None = None   # a line's unit direction
+    direction: tuple[float, float] | None = None   # a line's programmed unit direction
+    forward: tuple[float, float] | None = None     # the direction it must not reverse (below)
     followers: list = field(default_factory=list)   # rows (z, e, feed, dwell, line, rapid) held
 
     def sweep_to(self, point) -> float:
@@ -149,8 +150,11 @@ class CutterComp:
                             f"the tool radius ({self.radius:.6g} m)")
         t = _unit(end[0] - sx, end[1] - sy)
         point = self.offset(end, t)
+        # LinuxCNC records the offset direction as this move's direction of motion: a concave
+        # corner after it may pull its end back only while that stays ahead of the start.
+        normal = _left(t)
         self.held = Segment(self.tool, point, (end[0], end[1]), t, (end[2], end[3]), feed, rapid, lineno,
-                            direction=_unit(point[0] - sx, point[1] - sy))
+                            direction=t, forward=(self.side * normal[0], self.side * normal[1]))
         return []
 
     def _entry_arc(self, arc: Arc, feed: float, lineno: int, inside: bool) -> list:
@@ -215,8 +219,11 @@ class CutterComp:
         return (u[1], -u[0]) if segment.clockwise else (-u[1], u[0])
 
     def _corner_arc(self, held: Segment, new: Segment):
-        """The arc about the programmed corner joining a convex corner (clockwise for G41)."""
+        """The arc about the programmed corner joining a convex corner (clockwise for G41); before
+        a rapid, a straight traverse, there being no rapid arc (LinuxCNC)."""
         z, e = self.tool_ze
+        if new.rapid:
+            return ("line", (new.start[0], new.start[1], z, e), new.feed, True, new.line)
         arc = Arc((held.end[0], held.end[1], z, e), (new.start[0], new.start[1], z, e), 17, held.corner,
                   self.side > 0, 1)
         return ("arc", arc, new.feed, new.rapid, new.line)
@@ -239,7 +246,7 @@ class CutterComp:
         """May the held move end at point instead of its offset end? Not when that runs it
         backwards (LinuxCNC's test when it moves a queued end point)."""
         if held.centre is None:
-            d = held.direction
+            d = held.forward or held.direction
             return (point[0] - held.start[0]) * d[0] + (point[1] - held.start[1]) * d[1] > -EPS_M
         turned = held.sweep_to(point)
         return turned >= 2 * math.pi - 1e-9 or turned <= held.total_sweep() + 1e-9
@@ -268,10 +275,12 @@ class CutterComp:
 
 
 def _crossings(a: Segment, b: Segment) -> list[tuple[float, float]]:
+    """Where the held move a's offset path (a line: through its end along the programmed
+    direction, as LinuxCNC) meets the next move b's."""
     if a.centre is None and b.centre is None:
-        return _line_line(a.start, a.direction, b.start, b.direction)
+        return _line_line(a.end, a.direction, b.start, b.direction)
     if a.centre is None:
-        return _line_circle(a.start, a.direction, b.centre, b.radius)
+        return _line_circle(a.end, a.direction, b.centre, b.radius)
     if b.centre is None:
         return _line_circle(b.start, b.direction, a.centre, a.radius)
     return _circle_circle(a.centre, a.radius, b.centre, b.radius)

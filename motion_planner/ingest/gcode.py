@@ -4,7 +4,8 @@ Supported: G0 (rapid: feed inf), G1, G2/G3 (I/J/K centre or R radius, R < 0 the 
 circles, with no axis words too, P turns, helices; linearised by arcs.py), G4 dwell, G17/G18/G19,
 G20/G21, G90/G91, G90.1/G91.1, G93/G94, G92 (with E), G92.1/G92.2, G54-G59.3 with G10 L2/L20
 and G53 (offsets.py), G28/G30 with G28.1/G30.1 (LinuxCNC files), canned cycles G73 G81 G82 G83
-G85 G89 with G98/G99 and L repeats (cycles.py), G5/G5.1 splines (splines.py), M70-M73 (LinuxCNC files), firmware retraction
+G85 G89 with G98/G99 and L repeats (cycles.py), G5/G5.1 splines (splines.py), M70-M73 (LinuxCNC files),
+cutter radius compensation G40/G41/G42/G41.1/G42.1 in G17 (cutter_comp.py), firmware retraction
 G10/G11 (RepRap files, lengths and speeds from the machine), M82/M83, F (modal, program units
 per minute), E (the 4th column, metres of filament), N line numbers and `*` checksums (words.py),
 modal motion (a line of axis words continues the last motion mode). docs/gcode.md has the table.
@@ -29,7 +30,7 @@ Policy:
   axes (all of x, y, z when none) followed by a stop, clearing their G92 offsets (as Klipper);
   G29 is skipped. In LinuxCNC files G28/G30 go to their stored positions (the machine's start
   position until G28.1/G30.1 stores another), through the point the axis words give.
-- Refused with a located error: cutter compensation G41/G42, probing, G95, NURBS, lathe
+- Refused with a located error: probing, G95, NURBS, lathe
   codes; A/B/C/U/V/W axes; M-codes that move on their own (M125, M701, ...).
 - Any error refuses the whole job; the line holding it does nothing, parsing goes on so that
   every error is found. A move outside the work volume is an error but the program's position
