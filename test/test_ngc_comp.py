@@ -178,3 +178,16 @@ def test_tool_table_errors_name_the_line(text, words):
     with pytest.raises(ToolTableError, match=words) as caught:
         parse_tool_table(text, "tools.tbl", MM)
     assert "tools.tbl:" in str(caught.value)
+
+
+@pytest.mark.parametrize("select", ["T3 M6", "M61 Q3"])
+def test_the_tool_in_the_spindle_gives_the_diameter(tmp_path, select):
+    text = f"G21 G90 F600\n{select}\nG41 G1 X20 Y0\nG40\n"
+    batch = ngc(tmp_path, text, machine=tool_machine({3: 10 * MM}))
+    assert np.allclose(batch.end[-1, :2], [20 * MM, 5 * MM])
+
+
+def test_tool_0_compensates_by_nothing(tmp_path):
+    # LinuxCNC: no tool in the spindle has diameter 0; the path stays as programmed
+    batch = ngc(tmp_path, "G21 G90 F600\nG41 G1 X20 Y0\nY20\nG2 X40 Y20 I10\nG40 G1 X50\n")
+    assert np.allclose(batch.end[:, :2][[0, 1, -2]], np.array([[20, 0], [20, 20], [40, 20]]) * MM)

@@ -190,7 +190,7 @@ class CutterComp:
             point = self._intersection(held, new)
             out = self._release(point)
             new.start = point
-        elif convex_turn > CORNER_TOLERANCE:
+        elif convex_turn > CORNER_TOLERANCE and self.radius > 0:
             out = self._release(held.end)
             out.append(self._corner_arc(held, new))
         else:   # nearly tangent: the next move starts where the tool is (LinuxCNC)

@@ -105,6 +105,7 @@ class GcodeInterpreter:
         self.view, self.options, self.log = view, options, log
         self.has_e, self.lower, self.upper = view.has_e, view.lower, view.upper
         self.reprap = flavor == "reprap"
+        self.share_line = codes.M_SHARE_LINE if self.reprap else codes.M_SHARE_LINE_LINUXCNC
         self.policy = view.gcode
         self.tokenizer = Tokenizer(log, codes.m_owns_rest(flavor))
         self.buffer = MoveBuffer(view.start, options.batch_size, options.current_scale, options.didt_scale)
@@ -228,7 +229,8 @@ class GcodeInterpreter:
     def _fast_m(self, match: re.Match) -> bool:
         """Count an M-code line that only skips or ignores; False sends it to the general path."""
         key = codes.code_key(float(match.group(1)))
-        if key in codes.M_SHARE_LINE or key in codes.M_PAUSE or key in codes.M_MODAL_STATE or key in codes.UNSUPPORTED_M or (
+        # M61 Q (LinuxCNC) sets the tool in the spindle: the general path runs it
+        if key in self.share_line or key in codes.M_PAUSE or key in codes.M_MODAL_STATE or key in codes.UNSUPPORTED_M or (
                 self.reprap and key in codes.UNSUPPORTED_M_REPRAP):
             return False
         self._count_m(key)
