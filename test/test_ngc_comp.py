@@ -104,7 +104,7 @@ def test_g41_takes_the_diameter_of_the_tool_in_the_spindle(tmp_path):
     ("G21 F600\nG0 X4 Y4\nG41.1 D10 G1 X0 Y0\nX8\nY8\nX0\n", 5, 1, "gouging"),
     ("G21 F600\nG41.1 D10\nG41.1 D6\n", 3, 1, "already on"),
     ("G21 F600\nT1\nG41.1 D10\nM6\n", 4, 1, "cannot change"),
-    ("G21 F600\nG18 G41.1 D10\n", 2, 5, "G17"),
+    ("G21 F600\nG19 G41.1 D10\n", 2, 5, "not G19"),
     ("G21 F600\nG41.1 D10\nG18\n", 3, 1, "plane cannot change"),
     ("G21 F600\nG41.1 D10 L2\n", 2, 11, "orientation"),
     ("G21 F600\nT7 M6\nG41\n", 3, 1, "tool 7 is not in the tool table"),
@@ -191,3 +191,45 @@ def test_tool_0_compensates_by_nothing(tmp_path):
     # LinuxCNC: no tool in the spindle has diameter 0; the path stays as programmed
     batch = ngc(tmp_path, "G21 G90 F600\nG41 G1 X20 Y0\nY20\nG2 X40 Y20 I10\nG40 G1 X50\n")
     assert np.allclose(batch.end[:, :2][[0, 1, -2]], np.array([[20, 0], [20, 20], [40, 20]]) * MM)
+
+
+# --- the G18 (ZX) plane: LinuxCNC compensates in its first two axes, Z then X (left seen from +Y)
+
+def in_zx(text):
+    """A G17 program written in G18: X words become Z, Y words X, J centre words I and I words K."""
+    swapped = text.translate(str.maketrans({"X": "Z", "Y": "X", "I": "K", "J": "I"}))
+    return swapped.replace("G21", "G18 G21", 1)
+
+
+@pytest.mark.parametrize("side", [41, 42])
+def test_g18_square_is_the_g17_square_in_z_and_x(tmp_path, side):
+    xy = ngc(tmp_path, SQUARE_CW.format(side=side))
+    zx = ngc(tmp_path, in_zx(SQUARE_CW.format(side=side)))
+    assert np.allclose(zx.end[:, [2, 0]], xy.end[:, [0, 1]]) and np.allclose(zx.end[:, 1], 0.0)
+    assert np.array_equal(zx.line, xy.line)
+
+
+def test_g18_outside_square_profile_corners(tmp_path):
+    # the G17 outside profile's corner points with (x, y) read as (z, x): 160 mm + 2 pi 5 mm
+    batch = ngc(tmp_path, in_zx(SQUARE_CW.format(side=41)))
+    for line, (z, x) in ((5, (40, 45)), (6, (45, 0)), (7, (0, -5)), (8, (-5, 40))):
+        assert np.allclose(batch.end[batch.line == line][-1, [2, 0]], np.array([z, x]) * MM)
+    keep = np.isin(batch.line, [5, 6, 7, 8])
+    length = np.sum(np.hypot(*(batch.end[keep][:, [2, 0]] - batch.start[keep][:, [2, 0]]).T))
+    assert length == pytest.approx((160 + 2 * math.pi * 5) * MM, rel=1e-3)
+
+
+def test_g18_arc_outside_offsets_by_plus_the_tool_radius(tmp_path):
+    # G2 in G18 round a boss of radius 20 in the ZX plane (centre words K, I): the tool circle is 25
+    text = "G18 G21 G90 F600\nG0 Z40 X-50\nG41.1 D10 G1 Z30 X-20\nZ0\nG2 K0 I20\nG40 G1 Z0 X-40\n"
+    batch = ngc(tmp_path, text)
+    ends = batch.end[batch.line == 5]
+    assert np.allclose(np.hypot(ends[:, 2], ends[:, 0]), 25 * MM) and np.allclose(ends[:, 1], 0.0)
+
+
+def test_g18_y_moves_wait_with_the_held_move(tmp_path):
+    # Y is the G18 plane's normal: a Y-only move happens at the held move's offset end
+    text = "G18 G21 G90 F600\nG0 Z-20 X-20\nG41.1 D10 G1 Z0 X0\nX40\nG1 Y-2\nZ40\nG40 G1 Z60 X60\n"
+    batch = ngc(tmp_path, text)
+    first = batch.end[batch.line == 5][0]
+    assert np.allclose(first[[2, 0]], [-5 * MM, 40 * MM]) and first[1] == pytest.approx(-2 * MM)

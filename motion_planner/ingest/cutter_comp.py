@@ -1,4 +1,4 @@
-"""Cutter radius compensation (G41/G42) in the XY plane, as LinuxCNC computes it.
+"""Cutter radius compensation (G41/G42) in the G17 (XY) or G18 (ZX) plane, as LinuxCNC computes it.
 
 LinuxCNC's documentation (docs/src/gcode/tool-compensation.adoc, g-code.adoc G40-G42.1) is the
 reference. The tool centre runs at the tool radius r to the left (G41, side +1) or right (G42,
@@ -15,14 +15,18 @@ convert_arc_comp1); it is refused when it is not longer than r. G40 ends the
 move held back at its offset end; the next move goes from there to the programmed point.
 Moves in Z only and stops wait with the held move and happen at its (final) end.
 
-Points are machine metres; a segment's programmed geometry is XY, z and e end with it.
+Points are machine metres. Inside, a point is (first, second, normal, e) of the plane (arcs.py's
+PLANES: G17 x, y, z; G18 z, x, y), so "left" is left seen from the normal's positive end in both
+planes, as LinuxCNC's comp_get_current swaps the axes; a segment's programmed geometry is the first
+two, the normal coordinate and e end with it. LinuxCNC refuses compensation in G19
+(NCE_RADIUS_COMP_ONLY_IN_XY_OR_XZ), and so does gcode.py, though nothing here depends on the plane.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 
-from motion_planner.ingest.arcs import Arc
+from motion_planner.ingest.arcs import PLANES, Arc
 
 EPS_M = 1e-9   # points closer than this coincide (well under any machine's resolution)
 CORNER_TOLERANCE = 0.05   # rad: a turn this small is no corner (LinuxCNC TOLERANCE_CONCAVE_CORNER)
@@ -81,11 +85,33 @@ class CutterComp:
     """The compensation of one G41/G42 .. G40 stretch; outputs are ("line", end, feed, rapid,
     line) and ("arc", Arc, feed, rapid, line) and ("row", row) for held rows."""
 
-    def __init__(self, side: int, radius: float, tool):
-        self.side, self.radius = side, radius
-        self.tool = (tool[0], tool[1])   # where the tool is (before anything held): x, y
-        self.tool_ze = (tool[2], tool[3])
+    def __init__(self, side: int, radius: float, tool, plane: int = 17):
+        self.side, self.radius, self.plane = side, radius, plane
+        self.axes = PLANES[plane]
+        u, v, w, e = self._inward(tool)
+        self.tool = (u, v)   # where the tool is (before anything held), in the plane
+        self.tool_ze = (w, e)   # its normal coordinate and e
         self.held: Segment | None = None
+
+    # --- machine points <-> plane points --------------------------------------------------
+    def _inward(self, point) -> tuple[float, float, float, float]:
+        first, second, normal = self.axes
+        return point[first], point[second], point[normal], point[3]
+
+    def _outward(self, u: float, v: float, w: float, e: float) -> tuple[float, float, float, float]:
+        xyz = [0.0, 0.0, 0.0]
+        for axis, value in zip(self.axes, (u, v, w)):
+            xyz[axis] = value
+        return xyz[0], xyz[1], xyz[2], e
+
+    def position(self) -> list[float]:
+        """Where the tool is (x, y, z, e)."""
+        return list(self._outward(*self.tool, *self.tool_ze))
+
+    def in_plane(self, start, end) -> bool:
+        """Does a move from start to end (x, y, z, e) move in the plane?"""
+        first, second, _ = self.axes
+        return end[first] != start[first] or end[second] != start[second]
 
     def offset(self, point, tangent) -> tuple[float, float]:
         n = _left(tangent)
@@ -94,7 +120,8 @@ class CutterComp:
 
     # --- moves ----------------------------------------------------------------------------
     def line(self, start, end, feed: float, rapid: bool, lineno: int) -> list:
-        """A programmed straight move from start to end (x, y, z, e); XY must change."""
+        """A programmed straight move from start to end (x, y, z, e); it must move in the plane."""
+        start, end = self._inward(start), self._inward(end)
         t = _unit(end[0] - start[0], end[1] - start[1])
         if self.held is None:
             return self._entry(end, feed, rapid, lineno)
@@ -104,28 +131,31 @@ class CutterComp:
         return self._join(new)
 
     def arc(self, arc: Arc, feed: float, lineno: int) -> list:
-        """A programmed G17 arc."""
+        """A programmed arc in the compensation's plane."""
         cx, cy = arc.centre
         r_start, r_end = arc.radii()
+        start, end = self._inward(arc.start), self._inward(arc.end)
         # the left of a counter-clockwise arc is its centre's side
         inward = -self.side * self.radius if arc.clockwise else self.side * self.radius
         if inward > 0 and min(r_start, r_end) - inward <= EPS_M:
             raise CompError(f"arc radius {min(r_start, r_end):.6g} m is not larger than the tool radius "
                             f"{self.radius:.6g} m on the inside of the arc")
         if self.held is None:
-            return self._entry_arc(arc, feed, lineno, inward > 0)
-        t_start, t_end = self._arc_tangent(arc, arc.start), self._arc_tangent(arc, arc.end)
-        new = Segment(self.offset(arc.start, t_start), self.offset(arc.end, t_end),
-                      (arc.end[0], arc.end[1]), t_end, (arc.end[2], arc.end[3]), feed, False, lineno,
+            return self._entry_arc(arc, end, feed, lineno, inward > 0)
+        t_start, t_end = self._arc_tangent(arc, start), self._arc_tangent(arc, end)
+        new = Segment(self.offset(start, t_start), self.offset(end, t_end),
+                      (end[0], end[1]), t_end, (end[2], end[3]), feed, False, lineno,
                       centre=(cx, cy), radius=r_end - inward, clockwise=arc.clockwise, turns=arc.turns)
         return self._join(new)
 
-    def hold(self, z: float, e: float, feed: float, dwell: float, lineno: int, rapid: bool) -> list:
-        """A move in Z (and e) only or a stop: it happens where the held move ends."""
+    def hold(self, point, feed: float, dwell: float, lineno: int, rapid: bool) -> list:
+        """A move to point (x, y, z, e) along the plane's normal (and e) only, or a stop: it
+        happens where the held move ends."""
+        _, _, w, e = self._inward(point)
         if self.held is None:
-            self.tool_ze = (z, e)
-            return [("row", (self.tool[0], self.tool[1], z, e, feed, dwell, lineno, float(rapid)))]
-        self.held.followers.append((z, e, feed, dwell, lineno, float(rapid)))
+            self.tool_ze = (w, e)
+            return [("row", (*self._outward(*self.tool, w, e), feed, dwell, lineno, float(rapid)))]
+        self.held.followers.append((w, e, feed, dwell, lineno, float(rapid)))
         return []
 
     def finish(self) -> list:
@@ -157,12 +187,12 @@ class CutterComp:
                             direction=t, forward=(self.side * normal[0], self.side * normal[1]))
         return []
 
-    def _entry_arc(self, arc: Arc, feed: float, lineno: int, inside: bool) -> list:
+    def _entry_arc(self, arc: Arc, end, feed: float, lineno: int, inside: bool) -> list:
         """The first move an arc (LinuxCNC's convert_arc_comp1): the tool ends r from the programmed
         end along its radius (towards the centre when it runs inside), on an arc from where it is
         whose centre lies on that radius line, equally far from both ends."""
         sx, sy = self.tool
-        (cx, cy), (px, py) = arc.centre, arc.end[:2]
+        (cx, cy), (px, py) = arc.centre, end[:2]
         if math.hypot(px - sx, py - sy) <= self.radius:
             raise CompError(f"cutter compensation entry arc ({math.hypot(px - sx, py - sy):.6g} m to its "
                             f"end) is not longer than the tool radius ({self.radius:.6g} m)")
@@ -177,7 +207,7 @@ class CutterComp:
         reach = chord / 2 / cosine
         centre = (ex + reach * axis[0], ey + reach * axis[1])
         self.held = Segment(self.tool, (ex, ey), (px, py), self._arc_tangent(arc, arc.end),
-                            (arc.end[2], arc.end[3]), feed, False, lineno, centre=centre, radius=abs(reach),
+                            (end[2], end[3]), feed, False, lineno, centre=centre, radius=abs(reach),
                             clockwise=arc.clockwise, turns=arc.turns)
         return []
 
@@ -223,8 +253,8 @@ class CutterComp:
         a rapid, a straight traverse, there being no rapid arc (LinuxCNC)."""
         z, e = self.tool_ze
         if new.rapid:
-            return ("line", (new.start[0], new.start[1], z, e), new.feed, True, new.line)
-        arc = Arc((held.end[0], held.end[1], z, e), (new.start[0], new.start[1], z, e), 17, held.corner,
+            return ("line", self._outward(*new.start, z, e), new.feed, True, new.line)
+        arc = Arc(self._outward(*held.end, z, e), self._outward(*new.start, z, e), self.plane, held.corner,
                   self.side > 0, 1)
         return ("arc", arc, new.feed, new.rapid, new.line)
 
@@ -238,8 +268,12 @@ class CutterComp:
             if self._reachable(held, point):
                 return point
         raise CompError(f"gouging: the tool (radius {self.radius:.6g} m) cannot reach the concave corner "
-                        f"at x = {corner[0]:.6g} m, y = {corner[1]:.6g} m between the moves of lines "
+                        f"at {self._corner_text(corner)} between the moves of lines "
                         f"{held.line} and {new.line}")
+
+    def _corner_text(self, corner) -> str:
+        first, second, _ = self.axes
+        return f"{'xyz'[first]} = {corner[0]:.6g} m, {'xyz'[second]} = {corner[1]:.6g} m"
 
     @staticmethod
     def _reachable(held: Segment, point) -> bool:
@@ -257,19 +291,19 @@ class CutterComp:
         if held is None:
             return []
         z, e = held.end_ze
-        point = (end[0], end[1], z, e)
+        point = self._outward(end[0], end[1], z, e)
         if held.centre is None and not self._reachable(held, end):
             raise CompError(f"gouging: the move of line {held.line} is too short for the tool (radius "
                             f"{self.radius:.6g} m): between its corners it would run backwards")
         if held.centre is None:
             out = [("line", point, held.feed, held.rapid, held.line)]
         else:
-            start = (held.start[0], held.start[1], *self.tool_ze)
-            out = [("arc", Arc(start, point, 17, held.centre, held.clockwise, held.turns), held.feed,
+            start = self._outward(*held.start, *self.tool_ze)
+            out = [("arc", Arc(start, point, self.plane, held.centre, held.clockwise, held.turns), held.feed,
                     False, held.line)]
         self.tool, self.tool_ze = (end[0], end[1]), (z, e)
         for fz, fe, feed, dwell, lineno, rapid in held.followers:
-            out.append(("row", (end[0], end[1], fz, fe, feed, dwell, lineno, rapid)))
+            out.append(("row", (*self._outward(end[0], end[1], fz, fe), feed, dwell, lineno, rapid)))
             self.tool_ze = (fz, fe)
         return out
 

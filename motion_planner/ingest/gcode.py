@@ -5,7 +5,7 @@ circles, with no axis words too, P turns, helices; linearised by arcs.py), G4 dw
 G20/G21, G90/G91, G90.1/G91.1, G93/G94, G92 (with E), G92.1/G92.2, G54-G59.3 with G10 L2/L20
 and G53 (offsets.py), G28/G30 with G28.1/G30.1 (LinuxCNC files), canned cycles G73 G81 G82 G83
 G85 G89 with G98/G99 and L repeats (cycles.py), G5/G5.1 splines (splines.py), M70-M73 (LinuxCNC files),
-cutter radius compensation G40/G41/G42/G41.1/G42.1 in G17 (cutter_comp.py), firmware retraction
+cutter radius compensation G40/G41/G42/G41.1/G42.1 in G17/G18 (cutter_comp.py), firmware retraction
 G10/G11 (RepRap files, lengths and speeds from the machine), M82/M83, F (modal, program units
 per minute), E (the 4th column, metres of filament), N line numbers and `*` checksums (words.py),
 modal motion (a line of axis words continues the last motion mode). docs/gcode.md has the table.
@@ -513,14 +513,14 @@ class GcodeInterpreter:
         side, dynamic = value
         if self.comp is not None:
             self._error(lineno, word, f"{word.text}: cutter compensation is already on (G40 first)")
-        elif self.plane != 17:
-            self._error(lineno, word, f"{word.text}: cutter compensation works in the G17 (XY) plane only, "
-                                      f"not G{self.plane}")
+        elif self.plane == 19:   # LinuxCNC: NCE_RADIUS_COMP_ONLY_IN_XY_OR_XZ
+            self._error(lineno, word, f"{word.text}: cutter compensation works in the G17 (XY) or G18 (XZ) "
+                                      "plane only, not G19 (as LinuxCNC)")
         else:
             diameter = self._comp_diameter(block, word, dynamic, lineno)
             if diameter is not None:
                 self.buffer.settle()
-                self.comp = CutterComp(side, diameter / 2, self.pos)
+                self.comp = CutterComp(side, diameter / 2, self.pos, self.plane)
 
     def _comp_diameter(self, block: Block, word: Word, dynamic: bool, lineno: int) -> float | None:
         """G41.1/G42.1: D is the diameter (program units); G41/G42: D is a tool number, the tool in
@@ -554,7 +554,7 @@ class GcodeInterpreter:
             self._emit(comp.finish(), lineno)
         except CompError as error:
             self.log.add(lineno, 1, "G40", str(error))
-        self.pos = [comp.tool[0], comp.tool[1], comp.tool_ze[0], comp.tool_ze[1]]
+        self.pos = comp.position()
 
     def _comp_call(self, word: Word, lineno: int, make) -> bool:
         """Run one compensated move; False (logged) when compensation cannot make it."""
@@ -739,7 +739,7 @@ class GcodeInterpreter:
         self.buffer.settle()   # an arc earlier on this line comes first
         p = self.pos
         if self.comp is not None:   # it waits with the held move, at its end
-            self._emit(self.comp.hold(p[2], p[3], INF, dwell, lineno, False), lineno)
+            self._emit(self.comp.hold(p, INF, dwell, lineno, False), lineno)
             return
         self.append((p[0], p[1], p[2], p[3], INF, dwell, lineno, 0.0))
 
@@ -811,10 +811,10 @@ class GcodeInterpreter:
 
     def _comp_linear(self, target: list[float], feed: float, rapid: bool, word: Word, lineno: int) -> None:
         start, comp = self.pos, self.comp
-        if target[0] != start[0] or target[1] != start[1]:
+        if comp.in_plane(start, target):
             self._comp_call(word, lineno, lambda: comp.line(start, target, feed, rapid, lineno))
-        elif target != start:   # z (and e) only: it waits with the held move
-            self._comp_call(word, lineno, lambda: comp.hold(target[2], target[3], feed, 0.0, lineno, rapid))
+        elif target != start:   # along the plane's normal (and e) only: it waits with the held move
+            self._comp_call(word, lineno, lambda: comp.hold(target, feed, 0.0, lineno, rapid))
         self.pos = target   # the programmed point, even after an error (no cascade)
 
     def _outside_error(self, point, axis: int, word: Word, lineno: int) -> None:
