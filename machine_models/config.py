@@ -55,7 +55,9 @@ class GcodeSettings:
     counts and reports it and goes on (a printer's, as Klipper); code_policy overrides it per
     code ({"M1002": "warn"}). Firmware retraction (G10/G11 on a printer) moves E by
     retract_length_m at retract_speed_m_s, and back by the same plus unretract_extra_length_m at
-    unretract_speed_m_s; 0 length: G10/G11 are refused."""
+    unretract_speed_m_s; 0 length: G10/G11 are refused. subroutine_path: the folders (given
+    relative to the machine config) searched, after the program's own, for name.ngc when a
+    program calls o<name> it does not define (LinuxCNC's SUBROUTINE_PATH)."""
     unknown_codes: str = "error"
     code_policy: Mapping[str, str] = field(default_factory=dict)
     retract_length_m: float = 0.0
@@ -63,6 +65,7 @@ class GcodeSettings:
     unretract_extra_length_m: float = 0.0
     unretract_speed_m_s: float = 0.0
     tool_diameters_m: Mapping[int, float] = field(default_factory=dict)   # tool_table.py
+    subroutine_path: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -328,6 +331,22 @@ def _tool_table(read: "_Reader", given, source: str) -> dict[int, float]:
         raise ConfigError(f"{PREFIX}gcode.tool_table: {error}") from None
 
 
+def _subroutine_path(read: "_Reader", given, source: str) -> tuple[str, ...]:
+    """machine.gcode.subroutine_path: a list of existing folders, relative to the config's folder."""
+    if not given("subroutine_path"):
+        return ()
+    key = PREFIX + "gcode.subroutine_path"
+    value = read.raw("gcode.subroutine_path")
+    if not isinstance(value, (list, tuple)) or not all(isinstance(d, str) and d for d in value):
+        raise ConfigError(f"{key}: must be a list of folder names, got {value!r}")
+    base = os.path.dirname(source) if os.path.isfile(source) else ""
+    folders = tuple(os.path.join(base, folder) for folder in value)
+    for folder in folders:
+        if not os.path.isdir(folder):
+            raise ConfigError(f"{key}: {folder} is not a folder")
+    return folders
+
+
 def _gcode_settings(read: "_Reader", source: str) -> GcodeSettings:
     def given(key):
         return PREFIX + "gcode." + key in read.parameters
@@ -349,7 +368,8 @@ def _gcode_settings(read: "_Reader", source: str) -> GcodeSettings:
         retract_length_m=length("retract_length_m"), retract_speed_m_s=length("retract_speed_m_s"),
         unretract_extra_length_m=length("unretract_extra_length_m"),
         unretract_speed_m_s=length("unretract_speed_m_s"),
-        tool_diameters_m=_tool_table(read, given, source))
+        tool_diameters_m=_tool_table(read, given, source),
+        subroutine_path=_subroutine_path(read, given, source))
     if settings.retract_length_m > 0 and not (settings.retract_speed_m_s > 0 and settings.unretract_speed_m_s > 0):
         raise ConfigError(f"{PREFIX}gcode.retract_speed_m_s: with retract_length_m > 0, retract_speed_m_s "
                           "and unretract_speed_m_s must be > 0")

@@ -50,6 +50,7 @@ class ErrorLog:
         self.context = None   # () -> str: where a line runs from, when an RS274NGC program calls or loops
         self.muted = False    # while set, errors are counted in `seen` only (see gcode.run_words)
         self.muted_count = 0
+        self.place = None     # (file, line) of a line run from a subroutine file (ngc_program.py)
 
     @property
     def seen(self) -> int:
@@ -63,7 +64,8 @@ class ErrorLog:
         self.total += 1
         if len(self.errors) < self.cap:
             where = self.context() if self.context is not None else ""
-            self.errors.append(GcodeError(self.file, line, max(1, column), word, message + where))
+            file, line = self.place or (self.file, line)
+            self.errors.append(GcodeError(file, line, max(1, column), word, message + where))
 
     def put_first(self, error: GcodeError) -> None:
         """An error that explains the others, in front of them."""

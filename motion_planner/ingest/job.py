@@ -35,8 +35,9 @@ class GcodeReader:
         self.interpreter = GcodeInterpreter(view, options, flavor, log)
         self.program: NgcProgram | None = None
         if flavor == "linuxcnc" and needs_program(read_lines(path)):
+            folders = (os.path.dirname(os.path.abspath(path)), *view.gcode.subroutine_path)
             self.program = NgcProgram(self.interpreter, log, list(read_lines(path)),
-                                      options.max_executed_lines)
+                                      options.max_executed_lines, folders)
 
     def batches(self, strict: bool) -> Iterator[MoveBatch]:
         if self.program is not None:

@@ -166,6 +166,9 @@ class _Reader:
         if keyword is None:
             raise NgcSyntaxError(pos, f"unknown O-word keyword (known: {', '.join(O_KEYWORDS)})")
         pos += len(keyword)
+        if text[pos:pos + 1].isalpha():   # o<x> callsub: LinuxCNC "Unexpected character after O-word"
+            raise NgcSyntaxError(pos, f"O{label} {keyword}: unexpected '{text[pos:]}' after the keyword "
+                                      "(LinuxCNC refuses it too)")
         oword = OWord(label, keyword, self.column(start), "", [])
         while pos < len(text):
             if text[pos] != "[":

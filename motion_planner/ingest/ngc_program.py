@@ -8,12 +8,20 @@ made, as the standard says. O-words:
 
     oN sub / endsub [v] / return [v]   a subroutine: #1..#30 its arguments, its own local
                                        #<names>; the value goes to #<_value>
-    oN call [a] [b] ...                call it (defined anywhere in the file)
+    oN call [a] [b] ...                call it (defined anywhere in the file, or in its own
+                                       file N.ngc: see below)
     oN while [c] / endwhile            loop while c
     oN do / oN while [c]               loop at least once
     oN repeat [n] / endrepeat          loop n times
     oN if / elseif [c] / else / endif
     oN break / continue                leave / restart the loop labelled N
+
+A subroutine the file does not define is looked for, as LinuxCNC does, in a file of its name
+(lower case, o<Probe> -> probe.ngc) holding `oN sub ... oN endsub`: in the program's folder, then
+in the machine's subroutine folders (machine.gcode.subroutine_path, LinuxCNC's SUBROUTINE_PATH).
+Its lines are appended to the program's, run only through calls; an error on one of them names
+that file and its line (ErrorLog.place) and the call site, while the moves it makes carry the line
+of the main program's call that ran them (what a display of the running line should show).
 
 A runaway program is stopped after IngestOptions.max_executed_lines lines, with the error at
 the line where the limit struck and the loop it was in. An error on a line run inside a
@@ -22,6 +30,7 @@ subroutine or a loop says so: the call site and the loop's pass.
 from __future__ import annotations
 
 import math
+import os
 import re
 from dataclasses import dataclass
 from typing import Iterator
@@ -31,6 +40,7 @@ from motion_planner.ingest.moves import MoveBatch
 from motion_planner.ingest.ngc_expr import NgcValueError
 from motion_planner.ingest.ngc_line import NgcLine, NgcLineError, OWord, parse_line
 from motion_planner.ingest.ngc_params import MachineParameters, Parameters
+from motion_planner.ingest.source import read_lines
 from motion_planner.ingest.words import MAX_NUMBER, Word
 
 O_LINE = re.compile(r"^[ \t]*(?:[nN][ \t]*[\d.]+[ \t]*)?[oO][ \t]*(\d+|<[^>]*>)[ \t]*([a-zA-Z]+)")
@@ -55,7 +65,7 @@ def o_label(text: str) -> str:
 class Frame:
     label: str
     return_to: int
-    call_line: int
+    called_from: str   # "line 12", or "probe.ngc:4" for a call in a subroutine file
     saved: list
     loop_depth: int
     autosave: tuple | None = None
@@ -71,8 +81,13 @@ class Loop:
 
 
 class NgcProgram:
-    def __init__(self, interpreter, log: ErrorLog, lines: list[str], max_executed_lines: int):
+    def __init__(self, interpreter, log: ErrorLog, lines: list[str], max_executed_lines: int,
+                 folders: tuple[str, ...] = ()):
         self.interpreter, self.log, self.lines = interpreter, log, lines
+        self.main_count = len(lines)   # the program's own lines; subroutine files' come after
+        self.folders = folders         # where subroutine files are looked for, in order
+        self.files: list[tuple[int, str]] = []   # (first index, path) of each subroutine file read
+        self.searched: set[str] = set()
         self.params = Parameters(MachineParameters(interpreter))
         self.params.globals.update({"_value": 0.0, "_value_returned": 0.0})
         self.max_executed = max_executed_lines
@@ -84,13 +99,13 @@ class NgcProgram:
         self.loops: list[Loop] = []
         self.messages: list[tuple[int, str, str]] = []   # (line, kind, text): (print,) (debug,) (msg,)
         self.executed = 0
-        self._index_owords()
+        self._index_owords(0)
 
     # --- the file's O-word structure -------------------------------------------------------
-    def _index_owords(self) -> None:
+    def _index_owords(self, first: int) -> None:
         open_subs: dict[str, int] = {}
-        for index, text in enumerate(self.lines):
-            match = O_LINE.match(text)
+        for index in range(first, len(self.lines)):
+            match = O_LINE.match(self.lines[index])
             if match is None:
                 continue
             label, keyword = o_label(match.group(1)), match.group(2).lower()
@@ -109,19 +124,21 @@ class NgcProgram:
         interpreter = self.interpreter
         self.log.context = self._context
         index = 0
-        count, buffer, step = len(self.lines), interpreter.buffer, self._step
-        while 0 <= index < count and not interpreter.ended:
+        buffer, step = interpreter.buffer, self._step
+        # a subroutine file's lines run only inside a call
+        while 0 <= index < (len(self.lines) if self.frames else self.main_count) and not interpreter.ended:
             self.executed += 1
+            self.log.place = self._place(index)
             if self.executed > self.max_executed:
                 self._runaway(index)
                 break
-            interpreter.line_count = index + 1
+            interpreter.line_count = self._row_line(index)
             index = step(index)
             if buffer.full():
                 yield from interpreter.ready(strict)
-        self.log.context = None
+        self.log.context = self.log.place = None
         if not interpreter.ended:
-            interpreter.line_count = count
+            interpreter.line_count = self.main_count
         yield from interpreter.finish(strict)
 
     def _runaway(self, index: int) -> None:
@@ -137,14 +154,30 @@ class NgcProgram:
         for depth in range(len(self.loops) - 1, -1, -1):
             while frames and frames[-1].loop_depth > depth:
                 frame = frames.pop()
-                parts.append(f"in o{frame.label} called from line {frame.call_line}")
+                parts.append(f"in o{frame.label} called from {frame.called_from}")
             loop = self.loops[depth]
-            parts.append(f"pass {loop.passes} of o{loop.label} {loop.kind} at line {loop.start + 1}")
-        parts += [f"in o{frame.label} called from line {frame.call_line}" for frame in reversed(frames)]
+            parts.append(f"pass {loop.passes} of o{loop.label} {loop.kind} at {self._where(loop.start)}")
+        parts += [f"in o{frame.label} called from {frame.called_from}" for frame in reversed(frames)]
         return f" ({'; '.join(parts)})" if parts else ""
 
+    # --- where a line is -------------------------------------------------------------------
+    def _place(self, index: int) -> tuple[str, int] | None:
+        """(path, line) of a subroutine file's line; None for the program's own."""
+        if index < self.main_count:
+            return None
+        first, path = next((first, path) for first, path in reversed(self.files) if first <= index)
+        return path, index - first + 1
+
+    def _where(self, index: int) -> str:
+        place = self._place(index)
+        return f"line {index + 1}" if place is None else f"{os.path.basename(place[0])}:{place[1]}"
+
+    def _row_line(self, index: int) -> int:
+        """The program line a line's moves carry: its own, or the main program's call that ran it."""
+        return index + 1 if index < self.main_count else self.frames[0].return_to
+
     def _step(self, index: int) -> int:
-        lineno = index + 1
+        lineno = self._row_line(index)
         if self.plain[index]:
             self.interpreter.line(self.lines[index], lineno)
             self._autosave()
@@ -312,10 +345,9 @@ class NgcProgram:
         return frame.return_to
 
     def _o_call(self, oword: OWord, index: int) -> int:
-        span = self.subs.get(oword.label)
+        span = self.subs.get(oword.label) or self._load(oword, index)
         if span is None:
-            return self._error(index, oword, f"subroutine o{oword.label} is not defined in this file "
-                                             "(subroutine files are not searched)")
+            return index + 1
         if len(self.frames) >= MAX_CALL_DEPTH:
             return self._error(index, oword, f"calls nested deeper than {MAX_CALL_DEPTH} (runaway recursion?)")
         arguments = []
@@ -328,8 +360,37 @@ class NgcProgram:
             return self._error(index, oword, f"{len(arguments)} arguments: a call takes at most 30")
         saved = self.params.enter(arguments)
         self.params.globals["_value_returned"] = 0.0
-        self.frames.append(Frame(oword.label, index + 1, index + 1, saved, len(self.loops)))
+        self.frames.append(Frame(oword.label, index + 1, self._where(index), saved, len(self.loops)))
         return span[0] + 1
+
+    def _load(self, oword: OWord, index: int) -> tuple[int, int] | None:
+        """The subroutine from its own file, read once (LinuxCNC's find_ngc_file); None, logged,
+        when no folder has it or the file does not define it."""
+        name = oword.label.strip("<>") + ".ngc"
+        path = next((os.path.join(folder, name) for folder in self.folders
+                     if os.path.isfile(os.path.join(folder, name))), None)
+        if path is None:
+            where = ", ".join(self.folders) or "no folder"
+            self._error(index, oword, f"subroutine o{oword.label} is not defined in this file, and no "
+                                      f"file {name} is in {where} (machine.gcode.subroutine_path)")
+            return None
+        if path not in self.searched:
+            self.searched.add(path)
+            try:
+                lines = list(read_lines(path))
+            except OSError as error:
+                self._error(index, oword, f"cannot read {path}: {error.strerror}")
+                return None
+            self.files.append((len(self.lines), path))
+            first = len(self.lines)
+            self.lines.extend(lines)
+            self.plain.extend(not SPECIAL.search(text) and not O_LINE.match(text) for text in lines)
+            self._index_owords(first)
+        span = self.subs.get(oword.label)
+        if span is None:
+            self._error(index, oword, f"{path} does not define the subroutine "
+                                      f"(o{oword.label} sub ... o{oword.label} endsub)")
+        return span
 
     def _innermost(self, label: str) -> Loop | None:
         floor = self.frames[-1].loop_depth if self.frames else 0
