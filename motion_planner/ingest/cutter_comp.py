@@ -9,11 +9,12 @@ end depends on the corner it makes with the next:
 - a concave corner is cut where the two offset paths intersect (nearest the corner); when they
   do not meet, or meeting there would run a straight move backwards, the tool cannot reach the
   corner without gouging, and the program is refused (LinuxCNC's tests).
-The entry move (the first XY move after G41/G42) ends at its programmed end offset by r: a line
-square to its direction, an arc along its radius (LinuxCNC's convert_straight_comp1 and
-convert_arc_comp1); it is refused when it is not longer than r. G40 ends the
-move held back at its offset end; the next move goes from there to the programmed point.
-Moves in Z only and stops wait with the held move and happen at its (final) end.
+The entry move (the first move in the plane after G41/G42) ends at its programmed end offset
+by r: a line square to its direction, an arc along its radius (LinuxCNC's convert_straight_comp1
+and convert_arc_comp1); it is refused when it is not longer than r. G40 ends the move held back
+at its offset end; the next move goes from there to the programmed point. Moves along the
+plane's normal only (Z in G17, Y in G18) and stops wait with the held move and happen at its
+(final) end.
 
 Points are machine metres. Inside, a point is (first, second, normal, e) of the plane (arcs.py's
 PLANES: G17 x, y, z; G18 z, x, y), so "left" is left seen from the normal's positive end in both
