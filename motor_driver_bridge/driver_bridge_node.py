@@ -7,7 +7,7 @@ The driver is configured from the machine's nominal motor model (motor_driver_br
 Subscribes /planner/setpoints (this motor's column of each SetpointChunk is streamed to the
 driver, ROS time mapped to driver time through the link's clock; a chunk with
 replace_from_start supersedes what was sent from its start on), /job/status (a job that is
-stopped, any state >= FAILED but DONE, is halted and its setpoints refused), /emergency_stop
+stopped, FAILED or CANCELLED, is halted and its setpoints refused), /emergency_stop
 (std_msgs/Bool, latched: true stops the driver at once, ESTOP) and /planner/status (while a job
 streams, a planner silent past planner_deadline_s is a fault: the driver halts and holds).
 Services (std_srvs/Trigger): /motors/<motor>/reset acknowledges a fault (the bridge never sets
@@ -96,9 +96,9 @@ SPECS = [
 
 
 def job_is_stopped(state: int) -> bool:
-    """FAILED and every later state but DONE (CANCELLED is being added after FAILED): the job
-    will not go on, so its setpoints are stale."""
-    return state >= JobStatus.FAILED and state != JobStatus.DONE
+    """FAILED or CANCELLED: the job will not go on, so its setpoints are stale. Not PAUSED or
+    STOPPING (numbered after FAILED): their halt on the path is the job's own setpoints."""
+    return state in (JobStatus.FAILED, JobStatus.CANCELLED)
 
 
 def _check(values: dict) -> str | None:
