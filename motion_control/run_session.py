@@ -32,6 +32,7 @@ RESPONSE_MATCH_S = 1.0
 HALT_TIMEOUT_S = 5.0      # a halt on the path the ingest has not confirmed by then: stop the graph anyway
 SETTLE_S = 1.0            # after the end, for the recorder to take the last messages
 RECORDER = "bag_recorder"
+ACTIVE_STATES = (JobStatus.RUNNING, JobStatus.PAUSED, JobStatus.STOPPING)
 RECORDER_RESTARTS = 5
 
 
@@ -69,6 +70,7 @@ class RunSession:
         self.crashed_bags: list[str] = []
         self.recorder: NodeSpec | None = None
         self.reported_failure = False
+        self.node_lost: float | None = None   # when a node exited while the job was active
 
     def __enter__(self):
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -110,9 +112,26 @@ class RunSession:
         for name, code in self.graph.exited():
             if name == RECORDER and not self.recorder_fatal and len(self.bags) <= RECORDER_RESTARTS:
                 self._restart_recorder(code)
+            elif self._stop_under_way(name, code):
+                continue
             else:
                 print(f"node {name} exited with code {code}: stopping the run", file=sys.stderr, flush=True)
                 raise NodeFailed(f"node {name} exited with code {code}:\n{self.graph.log_tail(name)}")
+
+    def _stop_under_way(self, name: str, code: int) -> bool:
+        """A node died while a job is active: the others notice (liveness) and stop it on its
+        path; stopping the graph at once would cut that stop (and its recording) short. So the
+        run waits until the job has ended, at most HALT_TIMEOUT_S."""
+        now = time.monotonic()
+        if self.node_lost is None:
+            active = self.status is not None and self.status.state in ACTIVE_STATES
+            if not active:
+                return False
+            self.node_lost = now
+            print(f"node {name} exited with code {code}: waiting for the job to stop on its path",
+                  file=sys.stderr, flush=True)
+        active = self.status is not None and self.status.state in ACTIVE_STATES
+        return active and now - self.node_lost < HALT_TIMEOUT_S
 
     def _restart_recorder(self, code: int) -> None:
         """The job goes on; the recording goes on in the next folder beside the first."""

@@ -9,6 +9,11 @@ or a fault first goes to STOPPING, while the planner halts on the path, and ends
 reports the stop executed (or after stop_timeout_s). /emergency_stop (std_msgs/Bool, latched)
 fails the running job at once: the drivers have halted by themselves.
 
+Liveness: while a job is active and the planner has reported on it, a planner silent on
+/planner/status past planner_deadline_s (killed, stopped) fails the job at once with fault
+`planner` (it cannot halt on the path any more; the bridges halt their drivers for a FAILED job
+and watch the planner themselves as well).
+
 Flow control: at most `window_chunks` chunks beyond the newest one the planner reports taken in
 (PlannerStatus.last_trajectory_sequence), so the planner is never starved and never flooded.
 """
@@ -35,6 +40,9 @@ from motion_control.ros.spin import run
 from motion_planner import ingest, job_states
 from motion_planner.job_stream import chunks
 from motion_planner.trajectory_messages import to_message
+from motor_driver_bridge.liveness import Deadlines
+
+PLANNER = "planner"   # the watched /planner/status stream
 
 SPECS = [
     ParamSpec("machine", "corexy_printer", "machine name (config/machines) or machine YAML path"),
@@ -51,6 +59,8 @@ SPECS = [
     ParamSpec("didt_scale", 1.0, "fraction of available dI/dt the planner may use", within(0.0, 1.0)),
     ParamSpec("path_feed_m_s", 0.05, "feed for jobs that arrive as nav_msgs/Path, m/s", above(0.0)),
     ParamSpec("status_period_s", 0.5, "JobStatus and diagnostics period while running, s", above(0.0)),
+    ParamSpec("planner_deadline_s", 0.3, "while a job is active, /planner/status silent this long fails it "
+              "(the planner publishes every 0.1 s), s", above(0.0)),
     ParamSpec("stop_timeout_s", 3.0, "a stop the planner has not confirmed by then fails the job, s",
               above(0.0)),
 ]
@@ -80,6 +90,7 @@ class GcodeIngestNode(Node):
         self.sent_sequence = -1
         self.acked_sequence = -1
         self.last_status_time = 0.0
+        self.liveness = Deadlines()
         self.create_timer(0.01, self._pump)
         self._publish_status()
         if self.values["job"]:
@@ -182,6 +193,10 @@ class GcodeIngestNode(Node):
     def _on_planner_status(self, message: PlannerStatus) -> None:
         if message.job_id != self.status.job_id or self.status.state not in job_states.ACTIVE:
             return
+        now = time.monotonic()
+        if not self.liveness.watching(PLANNER):
+            self.liveness.watch(PLANNER, self.values["planner_deadline_s"], now)
+        self.liveness.heard(PLANNER, now)
         self.acked_sequence = max(self.acked_sequence, message.last_trajectory_sequence)
         self.status.current_line = message.executing_line
         if self.status.total_lines:
@@ -269,6 +284,7 @@ class GcodeIngestNode(Node):
     def _pump(self) -> None:
         if self.stream is not None:
             self._send_window()
+        self._watch_planner()
         if (self.status.state == JobStatus.STOPPING
                 and time.monotonic() - self.stopping_since > self.values["stop_timeout_s"]):
             self._fail(f"{self.status.reason}; the planner did not confirm the stop within "
@@ -276,6 +292,16 @@ class GcodeIngestNode(Node):
         now = time.monotonic()
         if now - self.last_status_time >= self.values["status_period_s"]:
             self._publish_status()
+
+    def _watch_planner(self) -> None:
+        """The planner, once it has reported on the active job, must go on reporting."""
+        if self.status.state not in job_states.ACTIVE:
+            self.liveness.forget(PLANNER)
+            return
+        for miss in self.liveness.check(time.monotonic()):
+            self._fail(f"{miss.name} silent for {miss.silent_s * 1e3:.0f} ms (deadline "
+                       f"{miss.deadline_s * 1e3:.0f} ms): it cannot halt on the path; the drivers halt",
+                       fault=PLANNER)
 
     def _send_window(self) -> None:
         if self.trajectory_publisher.get_subscription_count() == 0:

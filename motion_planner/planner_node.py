@@ -19,15 +19,24 @@ Subscribes /job/trajectory, /job/status (a job that failed elsewhere is no longe
 /model/params (a newer, valid model for this machine is adopted between cycles, no restart);
 publishes /planner/setpoints, /planner/status, /diagnostics and, latched, its nominal model on
 /model/params (version 1).
+
+Liveness (issue 9 section 1), while a job streams: every driver bridge must be heard on
+/joint_states (each publishes its joint about every 10-14 ms) within bridge_deadline_s, and the
+ingest on /job/status (every status_period_s while a job is active) within ingest_deadline_s.
+A silent bridge (killed, stopped, or its simulator link dead: no telemetry, no joint state) is
+a fault with its name on /motors/faults, and the planner halts the job on its path at once,
+without waiting for the ingest's STOPPING; a silent ingest halts it too (nobody could end it).
 """
 from __future__ import annotations
 
 import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from motion_control_msgs.msg import JobStatus, ModelParams, PlannerStatus, SetpointChunk, TargetTrajectory
 from rclpy.duration import Duration
 from rclpy.node import Node
+from sensor_msgs.msg import JointState
 
 from machine_models.config import load_machine, machine_problem
 from machine_models.inverse_model import Plant
@@ -39,6 +48,7 @@ from motion_planner import planners
 from motion_planner.setpoint_schedule import SetpointSchedule
 from motion_planner.stopping import PAUSED, RUNNING, STOPPED, Outgoing, StreamControl
 from motion_planner.trajectory_messages import from_message
+from motor_driver_bridge.liveness import Deadlines
 
 COMMON_SPECS = (
     ParamSpec("machine", "corexy_printer", "machine name (config/machines) or machine YAML path"),
@@ -49,13 +59,27 @@ COMMON_SPECS = (
     ParamSpec("status_period_s", 0.1, "PlannerStatus and diagnostics period, s", above(0.0)),
     ParamSpec("stop_time_s", 0.15, "a stop on the path (halt, pause, cancel, fault) takes this long, s",
               above(0.0)),
+    ParamSpec("bridge_deadline_s", 0.1, "while a job streams, a driver bridge silent on /joint_states this "
+              "long is a fault with its name (it publishes every 10-14 ms), s", above(0.0)),
+    ParamSpec("ingest_deadline_s", 1.5, "while a job streams, the ingest silent on /job/status this long "
+              "halts the job on its path (it publishes every 0.5 s), s", above(0.0)),
     ParamSpec("halt_latency_s", 0.03, "a stop replaces the setpoints from this long after the request "
               "on (the way to the drivers), s", above(0.0)),
 )
 # Job states whose setpoints are never published again.
 STOPPED_STATES = {JobStatus.FAILED, JobStatus.CANCELLED}
+ACTIVE_STATES = {JobStatus.RUNNING, JobStatus.PAUSED, JobStatus.STOPPING}
+INGEST = "gcode_ingest"   # the watched /job/status stream
 RELEASE_PERIOD_S = 0.01  # the timer that releases due chunks and publishes status
 WARMING_UP, READY = "warming up", "ready"  # diagnostics messages the run layer waits for
+
+
+BRIDGE_PREFIX = "driver_bridge_"
+
+
+def bridge_stream(actuator: str) -> str:
+    """The watched stream of an actuator's bridge: named as the run layer names its node."""
+    return BRIDGE_PREFIX + actuator
 
 
 def check_common(values: dict) -> str | None:
@@ -96,8 +120,12 @@ class PlannerNode(Node):
         self.model_version = nominal.version
         self.model_refusal = ""
         self.create_subscription(ModelParams, "/model/params", self._on_model, qos.LATCHED)
+        self.liveness = Deadlines()
+        self.fault_publisher = self.create_publisher(DiagnosticStatus, "/motors/faults", qos.STATUS)
+        self.create_subscription(JointState, "/joint_states", self._on_joint_state, qos.STATUS)
         self.lock = threading.Lock()
         self.job_id = ""
+        self.job_state = JobStatus.IDLE   # the current job's, from /job/status
         self.schedule: SetpointSchedule | None = None
         self.control = StreamControl(self.values["sample_interval_s"])  # each job gets its own
         self.sequence = 0         # SetpointChunk.sequence of the next message of the job
@@ -149,6 +177,7 @@ class PlannerNode(Node):
                 self.control = StreamControl(self.values["sample_interval_s"], self.values["stop_time_s"],
                                              self.values["halt_latency_s"])
                 self.sequence = 0
+                self.job_state = JobStatus.RUNNING   # its streaming is why the ingest sent it
                 self.offered_version = planner.model_version
                 self.get_logger().info(f"job {self.job_id}: planning ({self.planner_name})")
             if self.error or self.schedule is None:
@@ -166,6 +195,8 @@ class PlannerNode(Node):
         was cancelled is not streamed any further."""
         if message.job_id != self.job_id:
             return
+        self.liveness.heard(INGEST, time.monotonic())
+        self.job_state = message.state
         with self.lock:
             if self.schedule is not None:
                 self.schedule.feed_override = float(message.feed_override)
@@ -189,6 +220,49 @@ class PlannerNode(Node):
                                       f"({message.reason or 'operator'})")
             for out in outgoing:
                 self.setpoint_publisher.publish(self._message(out, self.job_start))
+
+    def _on_joint_state(self, message: JointState) -> None:
+        now = time.monotonic()
+        for name in message.name:
+            self.liveness.heard(bridge_stream(name), now)
+
+    def _watch_liveness(self) -> None:
+        """While a job streams, the bridges and the ingest are watched (their clocks start when
+        the stream does); a miss halts the job on its path."""
+        now = time.monotonic()
+        with self.lock:
+            streaming = (self.schedule is not None and self.job_start is not None and not self.error
+                         and self.job_state in ACTIVE_STATES)
+        streams = {bridge_stream(name): self.values["bridge_deadline_s"] for name in self.machine.actuator_names}
+        streams[INGEST] = self.values["ingest_deadline_s"]
+        for name, deadline in streams.items():
+            if not streaming:
+                self.liveness.forget(name)
+            elif not self.liveness.watching(name):
+                self.liveness.watch(name, deadline, now)
+        for miss in self.liveness.check(now):
+            self._on_silent(miss)
+
+    def _on_silent(self, miss) -> None:
+        what = (f"{miss.name} silent for {miss.silent_s * 1e3:.0f} ms "
+                f"(deadline {miss.deadline_s * 1e3:.0f} ms)")
+        with self.lock:
+            if self.schedule is None or self.job_start is None:
+                return
+            job_id, job_start = self.job_id, self.job_start
+            now = self._job_time(job_start)
+            outgoing = self.control.halt(now, end_job=True)
+            for out in outgoing:
+                self.setpoint_publisher.publish(self._message(out, job_start))
+        self.get_logger().error(f"job {job_id}: {what}: halt on the path at job time {now:.3f} s")
+        if miss.name.startswith(BRIDGE_PREFIX):   # a bridge's fault, for the ingest to fail the job
+            motor = miss.name[len(BRIDGE_PREFIX):]
+            status = DiagnosticStatus(level=DiagnosticStatus.ERROR, name=motor, message=what,
+                                      hardware_id=miss.name)
+            status.values = [KeyValue(key="job_id", value=job_id), KeyValue(key="node", value=self.get_name()),
+                             KeyValue(key="kind", value="liveness"),
+                             KeyValue(key="silent_ms", value=f"{miss.silent_s * 1e3:.1f}")]
+            self.fault_publisher.publish(status)
 
     def _on_model(self, message: ModelParams) -> None:
         """A model on the exchange topic: adopted if newer and valid, else refused with the reason."""
@@ -256,6 +330,7 @@ class PlannerNode(Node):
             schedule = self.schedule if not self.error else None
         if schedule is not None:
             self._release_due_chunks(schedule)
+        self._watch_liveness()
         if not self.error_reported or time.monotonic() - self.last_status >= self.values["status_period_s"]:
             self._publish_status()
 

@@ -1,0 +1,256 @@
+"""What a recording says about a stop (issue 9 section 4): from the bag alone, given the
+moment a fault was injected, the time to detection, the time to rest, the largest deviation
+from the planned path during the stop, Z moving without a command, and stale setpoints.
+
+Pure: works on deserialised messages (rosbags or rclpy objects, same field names) and on the
+bag through recording.reader; no rclpy. Times are ROS time in ns (the system clock: the graph
+runs on wall time), so a fault injected by another process at time.time_ns() lines up.
+
+- Detection: the first sign after the fault that the graph reacts: a fault on /motors/faults,
+  a /job/status that leaves RUNNING, or a setpoint chunk that replaces what was sent (the halt).
+- Rest: the first time after detection from which every measured axis stays below 1 mm/s
+  (xyz speed and the extruder's) until the telemetry ends (or the job resumes).
+- Path deviation: distance of the measured tool point (forward kinematics of the drivers'
+  observer positions) to the planned polyline (/job/trajectory), from detection to rest.
+- Z without a command: the largest |z measured - z commanded| after detection, the commanded
+  z being the last setpoint stream (halts replace what they supersede), held after its end.
+- Stale setpoints: samples of chunks published after the job was FAILED or CANCELLED.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from machine_models.config import MachineConfig
+from motion_planner import job_states
+
+REST_SPEED_M_S = 1e-3
+SPEED_SMOOTHING_S = 0.005       # the observer's velocity is noisy sample to sample
+STOP_STATES = {job_states.FAILED, job_states.PAUSED, job_states.STOPPING, job_states.CANCELLED}
+ENDED_BADLY = {job_states.FAILED, job_states.CANCELLED}   # their setpoints are stale afterwards
+
+
+@dataclass
+class StopEvidence:
+    detection_ms: float        # fault -> first reaction; nan when none was recorded
+    detected_by: str
+    rest_ms: float             # detection -> at rest; nan when the telemetry does not show it
+    deviation_mm: float        # largest distance from the planned path from detection to rest
+    z_drift_mm: float          # largest |z - z commanded| after detection
+    stale_samples: int
+    measured_axes: tuple[str, ...]
+    final_state: int           # the job's last recorded JobStatus.state (-1: none)
+    job_fault: str             # JobStatus.fault of the last status
+
+    def as_dict(self) -> dict:
+        data = asdict(self)
+        return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in data.items()}
+
+
+def stamp_ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+@dataclass
+class Telemetry:
+    """Each actuator's observer samples on ROS time: name -> (t_ns, position rad, velocity rad/s)."""
+    series: dict
+
+    @classmethod
+    def from_messages(cls, messages) -> Telemetry:
+        parts: dict[str, list] = {}
+        for message in messages:
+            times = np.asarray(message.timestamp_us, dtype=np.int64)
+            if not len(times):
+                continue
+            # The batch's stamp is when its last sample was received: earlier samples by driver time.
+            t_ns = stamp_ns(message.header.stamp) - (times[-1] - times) * 1000
+            parts.setdefault(message.actuator_name, []).append(
+                (t_ns, np.asarray(message.obsv_position, float), np.asarray(message.obsv_velocity, float)))
+        series = {}
+        for name, chunks in parts.items():
+            t = np.concatenate([c[0] for c in chunks])
+            order = np.argsort(t, kind="stable")
+            series[name] = (t[order], np.concatenate([c[1] for c in chunks])[order],
+                            np.concatenate([c[2] for c in chunks])[order])
+        return cls(series)
+
+    def axes(self, machine: MachineConfig, step_ns: int = 1_000_000):
+        """(t_ns grid, axis positions (n, axes), axis velocities (n, axes), measured-axis mask):
+        on the span every actuator with telemetry covers; an axis is measured when every
+        actuator it depends on was recorded."""
+        names = list(machine.actuator_names)
+        present = [name in self.series and len(self.series[name][0]) > 1 for name in names]
+        if not any(present):
+            return np.zeros(0, np.int64), np.zeros((0, len(machine.axis_names))), None, np.zeros(0, bool)
+        start = max(self.series[n][0][0] for n, p in zip(names, present) if p)
+        end = min(self.series[n][0][-1] for n, p in zip(names, present) if p)
+        grid = np.arange(start, end, step_ns, dtype=np.int64)
+        q = np.zeros((len(grid), len(names)))
+        qd = np.zeros_like(q)
+        for i, (name, here) in enumerate(zip(names, present)):
+            if here:
+                t, pos, vel = self.series[name]
+                q[:, i] = np.interp(grid, t, pos)
+                qd[:, i] = np.interp(grid, t, vel)
+        inverse = np.linalg.pinv(np.asarray(machine.kinematic_params.matrix))   # axes x actuators
+        measured = np.all((np.abs(inverse) < 1e-12) | np.asarray(present)[None, :], axis=1)
+        return grid, q @ inverse.T, qd @ inverse.T, measured
+
+
+def commanded(chunks, machine: MachineConfig):
+    """(t_ns, axis positions) of what the drivers were last told: chunks in sequence order, each
+    replace_from_start chunk superseding the samples from its start on."""
+    times, positions = np.zeros(0, np.int64), np.zeros((0, len(machine.axis_names)))
+    inverse = np.linalg.pinv(np.asarray(machine.kinematic_params.matrix))
+    for message in sorted(chunks, key=lambda m: m.sequence):
+        k = len(message.actuator_names)
+        q = np.asarray(message.positions, float).reshape(-1, k)
+        start = stamp_ns(message.start_time)
+        t = start + np.round(np.arange(len(q)) * message.sample_interval_s * 1e9).astype(np.int64)
+        if message.replace_from_start:
+            keep = times < start
+            times, positions = times[keep], positions[keep]
+        times = np.concatenate([times, t])
+        positions = np.vstack([positions, q @ inverse.T])
+    return times, positions
+
+
+def planned_segments(trajectories) -> np.ndarray:
+    """(n, 2, 3) xyz segments of the planned path."""
+    segments = []
+    for message in trajectories:
+        if not len(message.feed_limit):
+            continue
+        vertices = np.asarray(message.points, float).reshape(-1, len(message.axis_names))[:, :3]
+        segments.append(np.stack([vertices[:-1], vertices[1:]], axis=1))
+    return np.concatenate(segments) if segments else np.zeros((0, 2, 3))
+
+
+def distance_to_path(points: np.ndarray, segments: np.ndarray, block: int = 256) -> np.ndarray:
+    """Each point's distance to the nearest segment."""
+    if not len(segments) or not len(points):
+        return np.full(len(points), np.nan)
+    a, b = segments[:, 0], segments[:, 1]
+    ab = b - a
+    length2 = np.maximum(np.sum(ab * ab, axis=1), 1e-30)
+    out = np.empty(len(points))
+    for i in range(0, len(points), block):
+        p = points[i:i + block, None, :]
+        s = np.clip(np.sum((p - a) * ab, axis=2) / length2, 0.0, 1.0)
+        nearest = a + s[..., None] * ab
+        out[i:i + block] = np.min(np.linalg.norm(p - nearest, axis=2), axis=1)
+    return out
+
+
+def first_reaction(fault_ns: int, faults, statuses, chunks) -> tuple[int | None, str]:
+    """(ROS time, what) of the first reaction recorded after the fault.
+    faults: (receive ns, DiagnosticStatus); statuses: JobStatus messages; chunks: SetpointChunks."""
+    candidates = []
+    for received, status in faults:
+        if received >= fault_ns and status.level == 2:
+            candidates.append((received, f"/motors/faults {status.name}: {status.message}"))
+    for status in statuses:
+        t = stamp_ns(status.header.stamp)
+        if t >= fault_ns and status.state in STOP_STATES:
+            candidates.append((t, f"/job/status state {status.state}: {status.reason}"))
+    for chunk in chunks:
+        t = stamp_ns(chunk.header.stamp)
+        if t >= fault_ns and chunk.replace_from_start:
+            candidates.append((t, "halt on the path (replace_from_start)"))
+    return min(candidates) if candidates else (None, "nothing recorded")
+
+
+def rest_time(grid: np.ndarray, velocities: np.ndarray, measured: np.ndarray, machine: MachineConfig,
+              from_ns: int, until_ns: int | None = None) -> int | None:
+    """The first time >= from_ns after which every measured axis stays below REST_SPEED_M_S
+    (until until_ns or the end of the telemetry)."""
+    if not len(grid) or not np.any(measured):
+        return None
+    names = list(machine.axis_names)
+    xyz = [i for i in range(3) if measured[i]]
+    others = [i for i in range(3, len(names)) if measured[i]]
+    speed = np.zeros(len(grid))
+    if xyz:
+        speed = np.linalg.norm(velocities[:, xyz], axis=1)
+    if others:
+        speed = np.maximum(speed, np.max(np.abs(velocities[:, others]), axis=1))
+    width = max(1, int(round(SPEED_SMOOTHING_S * 1e9 / max(1, grid[1] - grid[0]))) if len(grid) > 1 else 1)
+    speed = np.convolve(speed, np.ones(width) / width, mode="same")
+    window = (grid >= from_ns) & (grid <= (until_ns if until_ns is not None else grid[-1]))
+    if not np.any(window):
+        return None
+    moving = np.flatnonzero(window & (speed >= REST_SPEED_M_S))
+    if not len(moving):
+        return int(grid[window][0])
+    last = moving[-1]
+    if last + 1 >= len(grid) or (until_ns is not None and grid[last + 1] > until_ns):
+        return None   # still moving when the telemetry (or the window) ends
+    return int(grid[last + 1])
+
+
+def evidence(machine: MachineConfig, fault_ns: int, messages: dict, resume_ns: int | None = None) -> StopEvidence:
+    """messages: topic group -> list: 'telemetry' (MotorState), 'setpoints' (SetpointChunk),
+    'trajectory' (TargetTrajectory), 'status' (JobStatus), 'faults' ((receive ns, DiagnosticStatus))."""
+    statuses = messages["status"]
+    chunks = messages["setpoints"]
+    detected_ns, detected_by = first_reaction(fault_ns, messages["faults"], statuses, chunks)
+    grid, positions, velocities, measured = Telemetry.from_messages(messages["telemetry"]).axes(machine)
+    rest_ns = None if detected_ns is None else rest_time(grid, velocities, measured, machine, detected_ns, resume_ns)
+    deviation = z_drift = math.nan
+    if detected_ns is not None and len(grid):
+        xyz_measured = bool(np.all(measured[:3]))
+        stop = (grid >= detected_ns) & (grid <= (rest_ns if rest_ns is not None else grid[-1]))
+        if xyz_measured and np.any(stop):
+            deviation = float(np.max(distance_to_path(positions[stop, :3],
+                                                      planned_segments(messages["trajectory"])))) * 1e3
+        after = grid >= detected_ns
+        if measured[2] and np.any(after) and chunks:
+            t_cmd, cmd = commanded(chunks, machine)
+            z_cmd = np.interp(grid[after], t_cmd, cmd[:, 2])   # held at its ends
+            z_drift = float(np.max(np.abs(positions[after, 2] - z_cmd))) * 1e3
+    end_ns = next((stamp_ns(s.header.stamp) for s in statuses if s.state in ENDED_BADLY), None)
+    stale = 0
+    if end_ns is not None:
+        stale = sum(len(c.positions) // max(1, len(c.actuator_names)) for c in chunks
+                    if stamp_ns(c.header.stamp) > end_ns)
+    last = statuses[-1] if statuses else None
+    return StopEvidence(
+        detection_ms=math.nan if detected_ns is None else (detected_ns - fault_ns) * 1e-6,
+        detected_by=detected_by,
+        rest_ms=math.nan if rest_ns is None or detected_ns is None else (rest_ns - detected_ns) * 1e-6,
+        deviation_mm=deviation, z_drift_mm=z_drift, stale_samples=stale,
+        measured_axes=tuple(n for n, m in zip(machine.axis_names, measured) if m),
+        final_state=-1 if last is None else int(last.state), job_fault="" if last is None else last.fault)
+
+
+def read_bag_groups(paths) -> dict:
+    """The message groups evidence() needs, from one or more bags (a restarted recorder's;
+    a message recorded in two bags counts once)."""
+    from recording.reader import BagReader
+    groups = {"telemetry": [], "setpoints": [], "trajectory": [], "status": [], "faults": []}
+    seen = set()
+    for path in paths:
+        with BagReader(path) as reader:
+            for item in reader.messages():
+                topic, message = item.topic, item.message
+                if topic.startswith("/motors/") and topic.endswith("/state"):
+                    key = (topic, message.sequence)
+                    group, value = "telemetry", message
+                elif topic == "/planner/setpoints":
+                    key, group, value = (topic, message.job_id, message.sequence), "setpoints", message
+                elif topic == "/job/trajectory":
+                    key, group, value = (topic, message.job_id, message.sequence), "trajectory", message
+                elif topic == "/job/status":
+                    key, group, value = (topic, item.timestamp_ns), "status", message
+                elif topic == "/motors/faults":
+                    key, group, value = (topic, item.timestamp_ns), "faults", (item.timestamp_ns, message)
+                else:
+                    continue
+                if key not in seen:
+                    seen.add(key)
+                    groups[group].append(value)
+    groups["status"].sort(key=lambda s: stamp_ns(s.header.stamp))
+    return groups
