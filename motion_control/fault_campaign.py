@@ -62,24 +62,28 @@ class Operator:
         from std_msgs.msg import Bool
         from std_srvs.srv import Trigger
         from motion_control.ros import qos
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")   # as the graph's nodes
         self.rclpy, self.request = rclpy, Trigger.Request
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node("fault_campaign_operator", context=self.context)
+        from rclpy.executors import SingleThreadedExecutor
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
         self.clients = {name: self.node.create_client(Trigger, name) for name in self.SERVICES}
         self.estop = self.node.create_publisher(Bool, "/emergency_stop", qos.LATCHED)
         self.bool = Bool
 
-    def ready(self, timeout_s: float) -> bool:
+    def ready(self, timeout_s: float, run: subprocess.Popen) -> bool:
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and run.poll() is None:
             if all(client.service_is_ready() for client in self.clients.values()):
                 return True
             self._spin(0.05)
         return False
 
     def _spin(self, timeout_s: float) -> None:
-        self.rclpy.spin_once(self.node, timeout_sec=timeout_s)
+        self.executor.spin_once(timeout_sec=timeout_s)
 
     def call(self, service: str, ctx: Context, mark: str) -> str:
         future = self.clients[service].call_async(self.request())
@@ -96,6 +100,7 @@ class Operator:
         self._spin(0.2)
 
     def close(self) -> None:
+        self.executor.shutdown()
         self.node.destroy_node()
         self.rclpy.try_shutdown(context=self.context)
 
@@ -136,8 +141,8 @@ class Fault:
     graph_dies: bool = False         # run itself is gone: nothing records a stop; orphans and the bag count
 
 
-BRIDGE_DEADLINE_S = 0.1     # the planner's bridge_deadline_s
-PLANNER_DEADLINE_S = 0.3    # the ingest's planner_deadline_s
+BRIDGE_DEADLINE_S = 0.25    # the planner's bridge_deadline_s
+PLANNER_DEADLINE_S = 0.5    # the ingest's planner_deadline_s
 INGEST_DEADLINE_S = 1.5     # the planner's ingest_deadline_s
 
 
@@ -284,7 +289,7 @@ def run_fault(fault_name: str, run_dir: str, domain_id: int, machine: str = "cor
         nodes = {name: pid for pid in _children(run.pid) if (name := _node_name(pid))}
         operator = Operator(domain_id)
         started = time.monotonic()
-        if not operator.ready(START_S):
+        if not operator.ready(START_S, run):
             return FaultResult(fault_name, machine, None, 0, False, run.poll(), run_dir,
                                note="the ingest's job services did not appear")
         time.sleep(max(0.0, at_s - (time.monotonic() - started)))
@@ -334,8 +339,8 @@ def shortfalls(result: FaultResult) -> list[str]:
     if result.evidence is None:
         return problems + ["no evidence"]
     ev, fault = result.evidence, FAULTS.get(result.fault)
-    if ev.stale_samples:
-        problems.append(f"{ev.stale_samples} stale setpoint samples")
+    if ev.stale_executed:
+        problems.append(f"{ev.stale_executed} stale setpoint samples executed")
     if fault is not None and fault.job_goes_on and ev.final_state != job_states.DONE:
         problems.append(f"the job did not go on to its end (state {ev.final_state})")
     stops = fault is not None and not fault.job_goes_on and not fault.graph_dies
@@ -351,8 +356,8 @@ def shortfalls(result: FaultResult) -> list[str]:
 
 TABLE_COLUMNS = [("fault", "{:<24}"), ("detection_ms", "{:>9.1f}"), ("detection_after_miss_ms", "{:>9.1f}"), ("rest_ms", "{:>8.1f}"),
                  ("deviation_mm", "{:>9.3f}"), ("z_drift_mm", "{:>8.3f}"), ("orphans", "{:>7}"),
-                 ("stale_samples", "{:>6}"), ("bag_ok", "{!s:>6}"), ("final_state", "{:>5}")]
-HEADER = f"{'fault':<24} {'detect ms':>9} {'(miss) ms':>9} {'rest ms':>8} {'dev mm':>9} {'z mm':>8} {'orphans':>7} {'stale':>6} {'bag':>6} {'state':>5}"
+                 ("stale_samples", "{:>6}"), ("stale_executed", "{:>5}"), ("bag_ok", "{!s:>6}"), ("final_state", "{:>5}")]
+HEADER = f"{'fault':<24} {'detect ms':>9} {'(miss) ms':>9} {'rest ms':>8} {'dev mm':>9} {'z mm':>8} {'orphans':>7} {'stale':>6} {'exec':>5} {'bag':>6} {'state':>5}"
 
 
 def format_row(row: dict) -> str:
@@ -360,8 +365,8 @@ def format_row(row: dict) -> str:
     for key, fmt in TABLE_COLUMNS:
         value = row.get(key)
         if value is None:
-            width = int("".join(ch for ch in fmt if ch.isdigit()) or 1)
-            cells.append(f"{'n/a':>{width}}" if key != "fault" else f"{'?':<24}")
+            width = int(fmt.strip("{}:<>!sf").split(".")[0] or 1)
+            cells.append(f"{'n/a':>{width}}")
         else:
             cells.append(fmt.format(value))
     return " ".join(cells)

@@ -14,7 +14,10 @@ runs on wall time), so a fault injected by another process at time.time_ns() lin
   observer positions) to the planned polyline (/job/trajectory), from detection to rest.
 - Z without a command: the largest |z measured - z commanded| after detection, the commanded
   z being the last setpoint stream (halts replace what they supersede), held after its end.
-- Stale setpoints: samples of chunks published after the job was FAILED or CANCELLED.
+- Stale setpoints: samples of chunks published after the job was FAILED or CANCELLED (in flight
+  when the planner learnt it), and of those the ones a driver executed: its interpolated
+  setpoint (MotorState.maxl_position) met the stale sample at its due time while it moved
+  away from where the driver came to rest.
 """
 from __future__ import annotations
 
@@ -39,7 +42,8 @@ class StopEvidence:
     rest_ms: float             # detection -> at rest; nan when the telemetry does not show it
     deviation_mm: float        # largest distance from the planned path from detection to rest
     z_drift_mm: float          # largest |z - z commanded| after detection
-    stale_samples: int
+    stale_samples: int         # of chunks published after the job was FAILED or CANCELLED
+    stale_executed: int        # of those, samples a driver followed (its setpoint met them, moving)
     measured_axes: tuple[str, ...]
     final_state: int           # the job's last recorded JobStatus.state (-1: none)
     job_fault: str             # JobStatus.fault of the last status
@@ -67,14 +71,15 @@ class Telemetry:
                 continue
             # The batch's stamp is when its last sample was received: earlier samples by driver time.
             t_ns = stamp_ns(message.header.stamp) - (times[-1] - times) * 1000
+            maxl = getattr(message, "maxl_position", message.obsv_position)
             parts.setdefault(message.actuator_name, []).append(
-                (t_ns, np.asarray(message.obsv_position, float), np.asarray(message.obsv_velocity, float)))
+                (t_ns, np.asarray(message.obsv_position, float), np.asarray(message.obsv_velocity, float),
+                 np.asarray(maxl, float)))
         series = {}
         for name, chunks in parts.items():
             t = np.concatenate([c[0] for c in chunks])
             order = np.argsort(t, kind="stable")
-            series[name] = (t[order], np.concatenate([c[1] for c in chunks])[order],
-                            np.concatenate([c[2] for c in chunks])[order])
+            series[name] = tuple([t[order]] + [np.concatenate([c[i] for c in chunks])[order] for i in (1, 2, 3)])
         return cls(series)
 
     def axes(self, machine: MachineConfig, step_ns: int = 1_000_000):
@@ -92,7 +97,7 @@ class Telemetry:
         qd = np.zeros_like(q)
         for i, (name, here) in enumerate(zip(names, present)):
             if here:
-                t, pos, vel = self.series[name]
+                t, pos, vel, _ = self.series[name]
                 q[:, i] = np.interp(grid, t, pos)
                 qd[:, i] = np.interp(grid, t, vel)
         inverse = np.linalg.pinv(np.asarray(machine.kinematic_params.matrix))   # axes x actuators
@@ -197,7 +202,8 @@ def evidence(machine: MachineConfig, fault_ns: int, messages: dict, resume_ns: i
     statuses = messages["status"]
     chunks = messages["setpoints"]
     detected_ns, detected_by = first_reaction(fault_ns, messages["faults"], statuses, chunks)
-    grid, positions, velocities, measured = Telemetry.from_messages(messages["telemetry"]).axes(machine)
+    telemetry = Telemetry.from_messages(messages["telemetry"])
+    grid, positions, velocities, measured = telemetry.axes(machine)
     rest_ns = None if detected_ns is None else rest_time(grid, velocities, measured, machine, detected_ns, resume_ns)
     deviation = z_drift = math.nan
     if detected_ns is not None and len(grid):
@@ -212,18 +218,41 @@ def evidence(machine: MachineConfig, fault_ns: int, messages: dict, resume_ns: i
             z_cmd = np.interp(grid[after], t_cmd, cmd[:, 2])   # held at its ends
             z_drift = float(np.max(np.abs(positions[after, 2] - z_cmd))) * 1e3
     end_ns = next((stamp_ns(s.header.stamp) for s in statuses if s.state in ENDED_BADLY), None)
-    stale = 0
-    if end_ns is not None:
-        stale = sum(len(c.positions) // max(1, len(c.actuator_names)) for c in chunks
-                    if stamp_ns(c.header.stamp) > end_ns)
+    stale_chunks = [] if end_ns is None else [c for c in chunks if stamp_ns(c.header.stamp) > end_ns]
+    stale = sum(len(c.positions) // max(1, len(c.actuator_names)) for c in stale_chunks)
     last = statuses[-1] if statuses else None
     return StopEvidence(
         detection_ms=math.nan if detected_ns is None else (detected_ns - fault_ns) * 1e-6,
         detected_by=detected_by,
         rest_ms=math.nan if rest_ns is None or detected_ns is None else (rest_ns - detected_ns) * 1e-6,
         deviation_mm=deviation, z_drift_mm=z_drift, stale_samples=stale,
+        stale_executed=executed_samples(stale_chunks, telemetry),
         measured_axes=tuple(n for n, m in zip(machine.axis_names, measured) if m),
         final_state=-1 if last is None else int(last.state), job_fault="" if last is None else last.fault)
+
+
+FOLLOWED_RAD = 1e-4     # the driver's setpoint met the sample
+MOVED_RAD = 1e-3        # and the sample is away from where the driver ended
+
+
+def executed_samples(stale_chunks, telemetry: Telemetry) -> int:
+    """Stale samples some driver followed: at the sample's due time its interpolated setpoint
+    equals the sample, and the sample is not simply the position it rests at."""
+    executed = 0
+    for message in stale_chunks:
+        names = list(message.actuator_names)
+        q = np.asarray(message.positions, float).reshape(-1, len(names))
+        t = stamp_ns(message.start_time) + np.round(np.arange(len(q)) * message.sample_interval_s * 1e9)
+        followed = np.zeros(len(q), bool)
+        for i, name in enumerate(names):
+            if name not in telemetry.series:
+                continue
+            t_m, _, _, maxl = telemetry.series[name]
+            inside = (t >= t_m[0]) & (t <= t_m[-1])
+            setpoint = np.interp(t, t_m, maxl)
+            followed |= inside & (np.abs(setpoint - q[:, i]) < FOLLOWED_RAD) & (np.abs(q[:, i] - maxl[-1]) > MOVED_RAD)
+        executed += int(np.sum(followed))
+    return executed
 
 
 def read_bag_groups(paths) -> dict:

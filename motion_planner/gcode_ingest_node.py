@@ -43,6 +43,7 @@ from motion_planner.trajectory_messages import to_message
 from motor_driver_bridge.liveness import Deadlines
 
 PLANNER = "planner"   # the watched /planner/status stream
+WATCH_STALL_S = 0.05  # the pump runs every 10 ms; a longer gap: this node stalled, skip that check
 
 SPECS = [
     ParamSpec("machine", "corexy_printer", "machine name (config/machines) or machine YAML path"),
@@ -59,8 +60,9 @@ SPECS = [
     ParamSpec("didt_scale", 1.0, "fraction of available dI/dt the planner may use", within(0.0, 1.0)),
     ParamSpec("path_feed_m_s", 0.05, "feed for jobs that arrive as nav_msgs/Path, m/s", above(0.0)),
     ParamSpec("status_period_s", 0.5, "JobStatus and diagnostics period while running, s", above(0.0)),
-    ParamSpec("planner_deadline_s", 0.3, "while a job is active, /planner/status silent this long fails it "
-              "(the planner publishes every 0.1 s), s", above(0.0)),
+    ParamSpec("planner_deadline_s", 0.5, "while a job is active, /planner/status silent this long fails it "
+              "(the planner publishes every 0.1 s; on a loaded 2-core machine it stalls 0.3 s at times), s",
+              above(0.0)),
     ParamSpec("stop_timeout_s", 3.0, "a stop the planner has not confirmed by then fails the job, s",
               above(0.0)),
 ]
@@ -91,6 +93,7 @@ class GcodeIngestNode(Node):
         self.acked_sequence = -1
         self.last_status_time = 0.0
         self.liveness = Deadlines()
+        self.last_watch_s = time.monotonic()
         self.create_timer(0.01, self._pump)
         self._publish_status()
         if self.values["job"]:
@@ -295,10 +298,15 @@ class GcodeIngestNode(Node):
 
     def _watch_planner(self) -> None:
         """The planner, once it has reported on the active job, must go on reporting."""
+        now = time.monotonic()
+        stalled = now - self.last_watch_s > WATCH_STALL_S
+        self.last_watch_s = now
         if self.status.state not in job_states.ACTIVE:
             self.liveness.forget(PLANNER)
             return
-        for miss in self.liveness.check(time.monotonic()):
+        if stalled:
+            return   # this node was not looking: the planner's reports may still be queued
+        for miss in self.liveness.check(now):
             self._fail(f"{miss.name} silent for {miss.silent_s * 1e3:.0f} ms (deadline "
                        f"{miss.deadline_s * 1e3:.0f} ms): it cannot halt on the path; the drivers halt",
                        fault=PLANNER)

@@ -59,8 +59,9 @@ COMMON_SPECS = (
     ParamSpec("status_period_s", 0.1, "PlannerStatus and diagnostics period, s", above(0.0)),
     ParamSpec("stop_time_s", 0.15, "a stop on the path (halt, pause, cancel, fault) takes this long, s",
               above(0.0)),
-    ParamSpec("bridge_deadline_s", 0.1, "while a job streams, a driver bridge silent on /joint_states this "
-              "long is a fault with its name (it publishes every 10-14 ms), s", above(0.0)),
+    ParamSpec("bridge_deadline_s", 0.25, "while a job streams, a driver bridge silent on /joint_states this "
+              "long is a fault with its name (it publishes every 10-30 ms; the drivers' own watchdog is "
+              "0.25 s), s", above(0.0)),
     ParamSpec("ingest_deadline_s", 1.5, "while a job streams, the ingest silent on /job/status this long "
               "halts the job on its path (it publishes every 0.5 s), s", above(0.0)),
     ParamSpec("halt_latency_s", 0.03, "a stop replaces the setpoints from this long after the request "
@@ -70,6 +71,10 @@ COMMON_SPECS = (
 STOPPED_STATES = {JobStatus.FAILED, JobStatus.CANCELLED}
 ACTIVE_STATES = {JobStatus.RUNNING, JobStatus.PAUSED, JobStatus.STOPPING}
 INGEST = "gcode_ingest"   # the watched /job/status stream
+# The watch runs every RELEASE_PERIOD_S; a longer gap means this node itself stalled (its
+# executor busy, the machine loaded): the streams' messages may be queued, not missing, so
+# that check is skipped and the next one, a period later, judges.
+WATCH_STALL_S = 0.05
 RELEASE_PERIOD_S = 0.01  # the timer that releases due chunks and publishes status
 WARMING_UP, READY = "warming up", "ready"  # diagnostics messages the run layer waits for
 
@@ -121,6 +126,7 @@ class PlannerNode(Node):
         self.model_refusal = ""
         self.create_subscription(ModelParams, "/model/params", self._on_model, qos.LATCHED)
         self.liveness = Deadlines()
+        self.last_watch_s = time.monotonic()
         self.fault_publisher = self.create_publisher(DiagnosticStatus, "/motors/faults", qos.STATUS)
         self.create_subscription(JointState, "/joint_states", self._on_joint_state, qos.STATUS)
         self.lock = threading.Lock()
@@ -230,6 +236,8 @@ class PlannerNode(Node):
         """While a job streams, the bridges and the ingest are watched (their clocks start when
         the stream does); a miss halts the job on its path."""
         now = time.monotonic()
+        stalled = now - self.last_watch_s > WATCH_STALL_S
+        self.last_watch_s = now
         with self.lock:
             streaming = (self.schedule is not None and self.job_start is not None and not self.error
                          and self.job_state in ACTIVE_STATES)
@@ -240,6 +248,8 @@ class PlannerNode(Node):
                 self.liveness.forget(name)
             elif not self.liveness.watching(name):
                 self.liveness.watch(name, deadline, now)
+        if stalled:
+            return   # this node was not looking: what it missed may still be queued for it
         for miss in self.liveness.check(now):
             self._on_silent(miss)
 

@@ -113,6 +113,17 @@ def test_detection_rest_deviation_and_z_of_a_stop_on_the_path(machine):
 def test_setpoints_published_after_the_failure_are_stale(machine):
     found = evidence(machine, FAULT, groups(machine, FAULT + NS, stale_chunk=True))
     assert found.stale_samples == 50
+    assert found.stale_executed == 0     # due after the telemetry: nobody can have followed them
+
+
+def test_a_stale_sample_is_executed_only_when_a_driver_followed_it_away_from_rest(machine):
+    data = groups(machine, FAULT + NS)
+    resting = chunk(machine, 1, DETECTED + 400_000_000, 50, DETECTED + 300_000_000)   # at rest already
+    data["setpoints"].append(resting)
+    assert evidence(machine, FAULT, data).stale_executed == 0
+    moving = chunk(machine, 2, T0 + NS // 2, 50, DETECTED + 300_000_000)   # the path, followed back then
+    data["setpoints"].append(moving)
+    assert evidence(machine, FAULT, data).stale_executed == 50
 
 
 def test_z_falling_without_a_command_is_its_drift(machine):
