@@ -8,7 +8,8 @@
     telemetry_rate_hz: 1000.0 # MotorState samples per second
     telemetry_batch: 14       # samples per TELEMETRY frame (the most a frame holds: fewer frames)
     setpoint_interval_s: 0.001   # must equal the planner's sample_interval_s
-    lead_s: 0.1               # a chunk arriving later than this before it is due is a fault
+    lead_s: 0.05              # a chunk arriving later than this before it is due is a fault (a halt on the
+                              # path replaces from halt_latency_s = 0.08 s after the request: it must pass)
     start_tolerance_rad: 0.2  # a job starting farther than this from the motor's position is refused
     current_bandwidth_hz: 1000.0
     position_bandwidth_hz: 40.0

@@ -5,6 +5,7 @@ optimizing_planner:
     chunk_duration_s: 0.05    # time covered by one /planner/setpoints message
     lead_s: 1.0               # a chunk goes out this long before its first sample is due
     replan_period_s: 0.1      # the receding horizon is re-solved at 10 Hz (seed 5.6.2), in a worker thread
+    halt_latency_s: 0.08      # a halt replaces the setpoints from this long on: more than the bridges' lead_s (0.05)
     status_period_s: 0.1
     horizon_m: 0.0            # path per horizon; 0: the machine's limits.optimizer_horizon_m (printer 0.5, mill 0.3)
     n_points: 1536            # grid points per horizon: a fixed shape, so one compile at start-up

@@ -3,8 +3,9 @@ trapezoid_planner:
     machine: corexy_printer
     sample_interval_s: 0.001  # setpoint sample interval (drivers interpolate between samples)
     chunk_duration_s: 0.05    # time covered by one /planner/setpoints message
-    lead_s: 1.0               # a chunk goes out this long before its first sample is due (bridges need >= 0.1;
+    lead_s: 1.0               # a chunk goes out this long before its first sample is due (bridges need >= 0.05;
                               # the rest is slack for a busy computer)
     replan_period_s: 0.01     # planning cycle (a worker thread); at most lead_s / 2
+    halt_latency_s: 0.08      # a halt replaces the setpoints from this long on: more than the bridges' lead_s (0.05)
     buffer_blocks: 64         # look-ahead planner buffer (GRBL: 16-36; more costs nothing here)
     status_period_s: 0.1
