@@ -30,7 +30,10 @@ from machine_models.config import MachineConfig
 from motion_planner import job_states
 
 REST_SPEED_M_S = 1e-3
-SPEED_SMOOTHING_S = 0.005       # the observer's velocity is noisy sample to sample
+ENDED_EARLY_NS = 500_000_000    # telemetry that ends this long before the rest is a silent bridge's
+# Speed from the observer's positions over this window: its velocity estimate is noisy by
+# 1-2 mm/s at rest (the 14-bit encoder's steps), its position by about 1 um.
+SPEED_WINDOW_S = 0.01
 STOP_STATES = {job_states.FAILED, job_states.PAUSED, job_states.STOPPING, job_states.CANCELLED}
 ENDED_BADLY = {job_states.FAILED, job_states.CANCELLED}   # their setpoints are stale afterwards
 
@@ -87,7 +90,12 @@ class Telemetry:
         on the span every actuator with telemetry covers; an axis is measured when every
         actuator it depends on was recorded."""
         names = list(machine.actuator_names)
-        present = [name in self.series and len(self.series[name][0]) > 1 for name in names]
+        recorded = [name in self.series and len(self.series[name][0]) > 1 for name in names]
+        if not any(recorded):
+            present = recorded
+        else:   # an actuator whose telemetry ended long before the others' (its bridge died) is left out
+            last = max(self.series[n][0][-1] for n, r in zip(names, recorded) if r)
+            present = [r and self.series[n][0][-1] >= last - ENDED_EARLY_NS for n, r in zip(names, recorded)]
         if not any(present):
             return np.zeros(0, np.int64), np.zeros((0, len(machine.axis_names))), None, np.zeros(0, bool)
         start = max(self.series[n][0][0] for n, p in zip(names, present) if p)
@@ -168,12 +176,22 @@ def first_reaction(fault_ns: int, faults, statuses, chunks) -> tuple[int | None,
     return min(candidates) if candidates else (None, "nothing recorded")
 
 
-def rest_time(grid: np.ndarray, velocities: np.ndarray, measured: np.ndarray, machine: MachineConfig,
+def speeds_from_positions(grid: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Axis velocities (n, axes) as central differences over SPEED_WINDOW_S."""
+    if len(grid) < 3:
+        return np.zeros_like(positions)
+    half = max(1, int(round(SPEED_WINDOW_S * 1e9 / 2 / (grid[1] - grid[0]))))
+    padded = np.concatenate([np.repeat(positions[:1], half, 0), positions, np.repeat(positions[-1:], half, 0)])
+    return (padded[2 * half:] - padded[:-2 * half]) / (2 * half * (grid[1] - grid[0]) * 1e-9)
+
+
+def rest_time(grid: np.ndarray, positions: np.ndarray, measured: np.ndarray, machine: MachineConfig,
               from_ns: int, until_ns: int | None = None) -> int | None:
     """The first time >= from_ns after which every measured axis stays below REST_SPEED_M_S
     (until until_ns or the end of the telemetry)."""
     if not len(grid) or not np.any(measured):
         return None
+    velocities = speeds_from_positions(grid, positions)
     names = list(machine.axis_names)
     xyz = [i for i in range(3) if measured[i]]
     others = [i for i in range(3, len(names)) if measured[i]]
@@ -182,8 +200,6 @@ def rest_time(grid: np.ndarray, velocities: np.ndarray, measured: np.ndarray, ma
         speed = np.linalg.norm(velocities[:, xyz], axis=1)
     if others:
         speed = np.maximum(speed, np.max(np.abs(velocities[:, others]), axis=1))
-    width = max(1, int(round(SPEED_SMOOTHING_S * 1e9 / max(1, grid[1] - grid[0]))) if len(grid) > 1 else 1)
-    speed = np.convolve(speed, np.ones(width) / width, mode="same")
     window = (grid >= from_ns) & (grid <= (until_ns if until_ns is not None else grid[-1]))
     if not np.any(window):
         return None
@@ -204,7 +220,7 @@ def evidence(machine: MachineConfig, fault_ns: int, messages: dict, resume_ns: i
     detected_ns, detected_by = first_reaction(fault_ns, messages["faults"], statuses, chunks)
     telemetry = Telemetry.from_messages(messages["telemetry"])
     grid, positions, velocities, measured = telemetry.axes(machine)
-    rest_ns = None if detected_ns is None else rest_time(grid, velocities, measured, machine, detected_ns, resume_ns)
+    rest_ns = None if detected_ns is None else rest_time(grid, positions, measured, machine, detected_ns, resume_ns)
     deviation = z_drift = math.nan
     if detected_ns is not None and len(grid):
         xyz_measured = bool(np.all(measured[:3]))
