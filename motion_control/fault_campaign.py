@@ -141,7 +141,7 @@ class Fault:
     graph_dies: bool = False         # run itself is gone: nothing records a stop; orphans and the bag count
 
 
-BRIDGE_DEADLINE_S = 0.25    # the planner's bridge_deadline_s
+BRIDGE_DEADLINE_S = 0.5     # the planner's bridge_deadline_s
 PLANNER_DEADLINE_S = 0.5    # the ingest's planner_deadline_s
 INGEST_DEADLINE_S = 1.5     # the planner's ingest_deadline_s
 
@@ -277,8 +277,10 @@ def run_fault(fault_name: str, run_dir: str, domain_id: int, machine: str = "cor
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONUNBUFFERED="1")
     log = open(os.path.join(os.path.dirname(run_dir) or ".", os.path.basename(run_dir) + ".stderr"), "w")
+    # SIGHUP as a terminal's run gets it: not ignored, even when the campaign runs under nohup.
     run = subprocess.Popen([sys.executable, "-m", "motion_control.cli", "run", "--machine", machine, "--out", run_dir],
-                           env=env, stdout=subprocess.PIPE, stderr=log, text=True)
+                           env=env, stdout=subprocess.PIPE, stderr=log, text=True,
+                           preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_DFL))
     lines = _Lines(run.stdout)
     nodes: dict[str, int] = {}
     operator = None
