@@ -28,7 +28,8 @@ def check(result) -> None:
 def test_fault_on_the_printer(tmp_path, fault):
     result = run_fault(fault, str(tmp_path / "run"), fresh_domain_id(), "corexy_printer")
     check(result)
-    if not FAULTS[fault].job_goes_on and not FAULTS[fault].graph_dies:
+    # The job's state is the ingest's: with the ingest dead it stays as it was (the planner halts).
+    if not FAULTS[fault].job_goes_on and not FAULTS[fault].graph_dies and fault != "ingest killed":
         assert result.evidence.final_state in (job_states.FAILED, job_states.CANCELLED)
 
 

@@ -15,7 +15,7 @@
     position_bandwidth_hz: 40.0
     current_decoupling: true  # d-q decoupling and back-EMF feedforward in the current loop (CONFIGURE control_flags)
     watchdog_timeout_s: 1.0   # generous: the graph and the simulated machine share a busy computer
-    planner_deadline_s: 0.5   # /planner/status silent this long while streaming: halt (the planner stalls 0.3 s at times here)
+    planner_deadline_s: 1.0   # /planner/status silent this long while streaming: halt (generous: the planner stalls 0.5 s at times here)
     hold_time_s: 0.5
     heartbeat_interval_s: 0.2
     retransmit_timeout_s: 0.03

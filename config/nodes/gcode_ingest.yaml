@@ -10,3 +10,4 @@ gcode_ingest:
     didt_scale: 1.0
     path_feed_m_s: 0.05       # feed for jobs arriving as nav_msgs/Path on /job/path
     status_period_s: 0.5
+    planner_deadline_s: 1.0   # /planner/status silent this long fails the job (generous: the planner stalls 0.5 s at times here)
