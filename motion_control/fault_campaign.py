@@ -28,7 +28,7 @@ START_S = 240.0          # to the job's first motion: the simulator may compile 
 END_S = 120.0            # after the fault, for run to end (a job that goes on runs to its end)
 GONE_WITHIN_S = 1.0      # issue 9 section 2: no node outlives run by more than this
 PAUSE_S = 1.0            # pause then resume: held this long
-SIGSTOP_S = 1.0          # the planner stopped this long, then SIGCONT
+SIGSTOP_S = 2.0          # the planner stopped this long (past its 1 s deadline), then SIGCONT
 
 
 @dataclass
