@@ -13,6 +13,7 @@ MM_M = 0.001
 G_CODES = {
     0: ("motion", 0), 10: ("motion", 1), 20: ("motion", 2), 30: ("motion", 3), 800: ("motion", None),
     **{key * 10: ("motion", key) for key in (73, 81, 82, 83, 85, 89)},   # canned cycles (cycles.py)
+    330: ("motion", 33), 331: ("motion", 331),                            # G33, G33.1 (spindle.py)
     50: ("motion", 5), 51: ("motion", 51),                                 # splines (splines.py)
     170: ("plane", 17), 180: ("plane", 18), 190: ("plane", 19),
     200: ("units", INCH_M), 210: ("units", MM_M),
@@ -44,8 +45,6 @@ SKIPPED_GROUPS = ("spindle_mode",)
 UNSUPPORTED_G = {
     52: "NURBS (G5.2) are unsupported",
     70: "lathe diameter mode (G7) is unsupported", 80: "lathe radius mode (G8) is unsupported",
-    330: "spindle-synchronised motion (G33) is unsupported",
-    331: "rigid tapping (G33.1) is unsupported",
     **{key: "probing (G38) is unsupported" for key in (382, 383, 384, 385)},
     740: "left-hand tapping (G74) is unsupported", 760: "lathe threading (G76) is unsupported",
     840: "tapping (G84) is unsupported", 841: "tapping (G84.1) is unsupported",
@@ -71,6 +70,8 @@ UNSUPPORTED_G_REPRAP = {
     **{key * 10: "canned cycles are unsupported in RepRap files" for key in (73, 81, 82, 83, 85, 89)},
     930: "inverse-time feed (G93) is unsupported in RepRap files",
     **{key: "cutter radius compensation is unsupported in RepRap files" for key in (410, 420, 411, 421)},
+    330: "G33 (delta calibration in Marlin) probes: unsupported in RepRap files",
+    331: "G33.1 is not a RepRap code",
     50: "splines (G5) are unsupported in RepRap files", 51: "splines (G5.1) are unsupported in RepRap files",
 }
 HOMING_REFUSED = {

@@ -56,6 +56,8 @@ from motion_planner.ingest.arcs import (CENTRE_WORDS, MAX_SEGMENTS, OFF_PLANE_WO
 from motion_planner.ingest.buffer import INF, MoveBuffer
 from motion_planner.ingest.cutter_comp import CompError, CutterComp
 from motion_planner.ingest.cycles import CYCLES, CycleError, hole_moves
+from motion_planner.ingest.spindle import (RIGID_TAP, SYNCHRONISED, Spindle, SpindleError,
+                                           return_scale, tap_moves)
 from motion_planner.ingest.errors import ErrorLog, GcodeError
 from motion_planner.ingest.machine_view import MachineView
 from motion_planner.ingest.moves import MoveBatch
@@ -121,6 +123,8 @@ class GcodeInterpreter:
         self.selected_tool, self.tool = 0, 0   # T, and what M6 (or M61 Q) put in the spindle: #5400
         self.retracted = False
         self.comp: CutterComp | None = None    # G41/G42 on (cutter_comp.py)
+        self.spindle = Spindle()               # S and M3/M4/M5, for G33/G33.1 (spindle.py)
+        self.synchronised_warned: set[str] = set()   # G33, G33.1 once warned about
         self.saved_modes: tuple | None = None     # M70
         self.autosave: tuple | None = None        # M73: the state a subroutine's return restores
         self.pauses: list[tuple[int, str]] = []   # (line, code) of M0/M1/M600/M601
@@ -379,6 +383,8 @@ class GcodeInterpreter:
                 if any(letter in block.p for letter in CENTRE_WORDS[self.plane]) and "R" not in block.p:
                     return explicit[1]   # a full circle: I/J/K and no end point (LinuxCNC)
                 self._error(lineno, explicit[2], f"{explicit[2].text} without axis words (its end point)")
+            elif explicit and explicit[1] in SYNCHRONISED:
+                self._error(lineno, explicit[2], f"{explicit[2].text} needs at least one axis word")
             return None
         motion = explicit[1] if explicit else self.motion
         if motion is None:
@@ -395,7 +401,9 @@ class GcodeInterpreter:
         spline = motion in SPLINES or explicit in SPLINES
         cubic = motion == 5 or explicit == 5
         g10, g64 = non_modal == "g10", block.has_code(640)
-        users = {"I": arc or spline, "J": arc or spline, "K": arc, "R": arc or cycle or g10,
+        synchronised = motion in SYNCHRONISED or explicit in SYNCHRONISED
+        tap = motion == RIGID_TAP or explicit == RIGID_TAP
+        users = {"I": arc or spline or tap, "J": arc or spline, "K": arc or synchronised, "R": arc or cycle or g10,
                  "P": arc or non_modal == "dwell" or g64 or g10 or cycle or cubic,
                  "Q": g64 or cycle or cubic or any(key == 610 for key, _ in block.m),   # M61 Q: tool number
                  "H": block.has_code(430), "L": g10 or cycle or block.has_code(411) or block.has_code(421),
@@ -403,6 +411,13 @@ class GcodeInterpreter:
         for letter, used in users.items():
             if letter in block.p and not used:
                 self._error(lineno, block.p[letter], f"{letter} word with nothing on the line to use it")
+        if motion in SYNCHRONISED:   # LinuxCNC: K on every such line, F never
+            code = block.g["motion"][2].text if "motion" in block.g else f"G{'33.1' if tap else '33'}"
+            if "K" not in block.p:
+                self._error(lineno, block.g["motion"][2] if "motion" in block.g else block.axis_words()[0],
+                            f"{code} needs K (distance per spindle revolution)")
+            if "F" in block.p:
+                self._error(lineno, block.p["F"], f"F with {code}: the feed follows from K and the spindle speed S")
         if non_modal == "dwell" and not self.reprap and "P" not in block.p:
             self._error(lineno, block.g["non_modal"][2], "G4 needs P (seconds)")
         if non_modal == "offset" and not block.axis_words():
@@ -457,9 +472,13 @@ class GcodeInterpreter:
         if mode is not None:
             self.inverse_time = mode[1]
         self._set_feed(block, lineno)
+        if "S" in block.p and not self.reprap:
+            self.spindle.set_speed(block.p["S"].value)
         for key, word in block.m:
             if key in codes.M_E_MODE:
                 self.e_absolute = codes.M_E_MODE[key]
+            elif key in (30, 40, 50) and not self.reprap:
+                self.spindle.set_direction(key)
             elif key in codes.M_MODAL_STATE and not self.reprap:
                 self._modal_state(key, word, lineno)
         for group, (key, value, word) in block.g.items():
@@ -749,9 +768,11 @@ class GcodeInterpreter:
         axis_words = block.axis_words()
         word = explicit[2] if explicit else min(axis_words, key=lambda w: w.column)
         if self.comp is not None and (self.motion in CYCLES or self.motion in SPLINES
+                                      or self.motion in SYNCHRONISED
                                       or block.group_value("non_modal") == "machine"):
             what = ("canned cycles" if self.motion in CYCLES else "splines (G5, G5.1)"
-                    if self.motion in SPLINES else "G53")
+                    if self.motion in SPLINES else "G33 and G33.1" if self.motion in SYNCHRONISED
+                    else "G53")
             self._error(lineno, word, f"{what} cannot run with cutter compensation on (G40 first)")
             self._advance(self._target(block), lineno)
             return
@@ -760,6 +781,9 @@ class GcodeInterpreter:
             return
         if self.motion in SPLINES:
             self._spline(block, word, lineno)
+            return
+        if self.motion in SYNCHRONISED:
+            self._synchronised(block, word, lineno)
             return
         target = self._target(block, block.group_value("non_modal") == "machine")
         if self.motion in (0, 1):
@@ -923,6 +947,49 @@ class GcodeInterpreter:
             point = target if k == count else [x, y, z0 + (target[2] - z0) * fraction,
                                                e0 + (target[3] - e0) * fraction]
             self._to(point, False, block, word, lineno)
+
+    def _synchronised(self, block: Block, word: Word, lineno: int) -> None:
+        """G33 (a feed move) or G33.1 (in, rest, out, rest) at the nominal feed S * K (spindle.py)."""
+        name = "G33.1" if self.motion == RIGID_TAP else "G33"
+        target = self._target(block)
+        try:
+            if self.inverse_time:
+                # The feed follows from K and S, which inverse time cannot express (LinuxCNC's
+                # G93 asks for F on every feed move, and G33 forbids F).
+                raise SpindleError(f"{name} cannot run in inverse time (G93): set G94")
+            feed = self.spindle.feed_m_s(name, block.p["K"].value * self.unit)
+        except SpindleError as error:
+            self._error(lineno, word, str(error))
+            if self.motion != RIGID_TAP:
+                self._advance(target, lineno)
+            return
+        self._warn_synchronised(name, word, lineno, feed)
+        if self.motion != RIGID_TAP:
+            self._feed_to(target, feed, word, lineno)
+            return
+        i_word = block.p["I"].value if "I" in block.p else None
+        for point, move_feed, rest in tap_moves(self.pos, target, feed, return_scale(i_word)):
+            self._feed_to(point, move_feed, word, lineno)
+            if rest:   # the spindle stops and reverses here
+                self._stop(0.0, lineno)
+
+    def _warn_synchronised(self, name: str, word: Word, lineno: int, feed: float) -> None:
+        """The first G33 and G33.1 of a job: a warning in the check summary, naming the line."""
+        if name not in self.synchronised_warned:
+            self.synchronised_warned.add(name)
+            self.warnings.append(GcodeError(
+                self.log.file, lineno, word.column, word.text,
+                f"{name} runs as a feed move at the nominal spindle speed (here "
+                f"{feed * 60000.0:.6g} mm/min): no spindle encoder, the planner cannot slave to "
+                "the real spindle"))
+
+    def _feed_to(self, point, feed: float, word: Word, lineno: int) -> None:
+        axis = self.view.outside(point[0], point[1], point[2])
+        if axis >= 0:
+            self._outside_error(point, axis, word, lineno)
+        if list(point) != self.pos:
+            self.append((point[0], point[1], point[2], point[3], feed, 0.0, lineno, 0.0))
+            self.pos = list(point)
 
     def _with(self, axis: int, value: float) -> list[float]:
         point = list(self.pos)
