@@ -150,3 +150,10 @@ M2
     assert np.allclose(batch.feed[sync][1::2], math.sqrt(2) * 20 * INCH / 60)
     assert batch.xyz_length()[sync].sum() == pytest.approx(3 * (0.6 + math.hypot(0.1, 0.1)) * INCH)
     assert np.allclose(batch.end[-1, :3], [0.5 * INCH, 0, 0.1 * INCH])
+
+
+def test_the_warning_inside_a_loop_says_which_pass(tmp_path):
+    text = "G21\nS500 M3\n#1 = 0\no7 while [#1 LT 2]\nG33 Z[-1 - #1] K1\n#1 = [#1 + 1]\no7 endwhile\n"
+    result = check(tmp_path, text, name="job.ngc")
+    assert result.ok and len(result.warnings) == 1
+    assert result.warnings[0].line == 5 and "pass 1 of o7" in result.warnings[0].message

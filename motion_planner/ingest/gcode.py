@@ -4,7 +4,8 @@ Supported: G0 (rapid: feed inf), G1, G2/G3 (I/J/K centre or R radius, R < 0 the 
 circles, with no axis words too, P turns, helices; linearised by arcs.py), G4 dwell, G17/G18/G19,
 G20/G21, G90/G91, G90.1/G91.1, G93/G94, G92 (with E), G92.1/G92.2, G54-G59.3 with G10 L2/L20
 and G53 (offsets.py), G28/G30 with G28.1/G30.1 (LinuxCNC files), canned cycles G73 G81 G82 G83
-G85 G89 with G98/G99 and L repeats (cycles.py), G5/G5.1 splines (splines.py), M70-M73 (LinuxCNC files),
+G85 G89 with G98/G99 and L repeats (cycles.py), G5/G5.1 splines (splines.py), G33/G33.1 at the
+nominal spindle feed (spindle.py), M70-M73 (LinuxCNC files),
 cutter radius compensation G40/G41/G42/G41.1/G42.1 in G17 (cutter_comp.py), firmware retraction
 G10/G11 (RepRap files, lengths and speeds from the machine), M82/M83, F (modal, program units
 per minute), E (the 4th column, metres of filament), N line numbers and `*` checksums (words.py),
@@ -975,13 +976,16 @@ class GcodeInterpreter:
 
     def _warn_synchronised(self, name: str, word: Word, lineno: int, feed: float) -> None:
         """The first G33 and G33.1 of a job: a warning in the check summary, naming the line."""
-        if name not in self.synchronised_warned:
-            self.synchronised_warned.add(name)
-            self.warnings.append(GcodeError(
-                self.log.file, lineno, word.column, word.text,
-                f"{name} runs as a feed move at the nominal spindle speed (here "
-                f"{feed * 60000.0:.6g} mm/min): no spindle encoder, the planner cannot slave to "
-                "the real spindle"))
+        if name in self.synchronised_warned or self.log.muted:
+            return
+        self.synchronised_warned.add(name)
+        moves = "feed moves in and out" if name == "G33.1" else "a feed move"
+        where = self.log.context() if self.log.context is not None else ""
+        self.warnings.append(GcodeError(
+            self.log.file, lineno, word.column, word.text,
+            f"{name} (spindle-synchronised) runs as {moves} at the nominal spindle speed, "
+            f"S{self.spindle.speed_rpm:g} rpm: {feed * 60000.0:.6g} mm/min; with no spindle encoder "
+            f"the planner cannot slave to the real spindle{where}"))
 
     def _feed_to(self, point, feed: float, word: Word, lineno: int) -> None:
         axis = self.view.outside(point[0], point[1], point[2])
