@@ -1,11 +1,16 @@
 """G33 (spindle-synchronised motion) and G33.1 (rigid tapping) in LinuxCNC files: straight feed
 moves at the nominal feed S * K, warned about in the check summary, refused where LinuxCNC
 refuses them. Feeds, lengths and end points are worked out by hand in the comments."""
+import dataclasses
 import math
+import os
 
 import numpy as np
 import pytest
-from test_ingest_support import MM, check, located, moves, only_error
+from test_ingest_support import MM, REPO, check, located, machine, moves, only_error
+
+from machine_models.tool_table import read_tool_table
+from motion_planner import ingest
 
 INCH = 0.0254
 
@@ -157,3 +162,19 @@ def test_the_warning_inside_a_loop_says_which_pass(tmp_path):
     result = check(tmp_path, text, name="job.ngc")
     assert result.ok and len(result.warnings) == 1
     assert result.warnings[0].line == 5 and "pass 1 of o7" in result.warnings[0].message
+
+
+NC_FILES = os.environ.get("LINUXCNC_NC_FILES")   # a directory of LinuxCNC's nc_files/ (see the report)
+
+
+@pytest.mark.skipif(not NC_FILES, reason="set LINUXCNC_NC_FILES to LinuxCNC's nc_files/ directory")
+@pytest.mark.parametrize("name, warned", [("threading.ngc", [(36, "G33")]), ("mmount.ngc", [(314, "G33.1")])])
+def test_linuxcnc_threading_and_tapping_programs_check_clean(name, warned):
+    # as benchmarks/bench_ingest.py --corpus checks them: a 20 m cube mill with their tool table
+    mill = machine("cartesian_mill")
+    tools = read_tool_table(str(REPO / "benchmarks" / "nc_files_tools.tbl"), "inch")
+    big = dataclasses.replace(mill, workspace_min_m=np.full(3, -10.0), workspace_max_m=np.full(3, 10.0),
+                              gcode=dataclasses.replace(mill.gcode, tool_diameters_m=tools))
+    result = ingest.validate_job(os.path.join(NC_FILES, name), big)
+    assert result.ok, [str(e) for e in result.errors]
+    assert [(w.line, w.word.upper()) for w in result.warnings] == warned
