@@ -178,3 +178,9 @@ def test_linuxcnc_threading_and_tapping_programs_check_clean(name, warned):
     result = ingest.validate_job(os.path.join(NC_FILES, name), big)
     assert result.ok, [str(e) for e in result.errors]
     assert [(w.line, w.word.upper()) for w in result.warnings] == warned
+
+
+def test_a_g33_1_refused_under_cutter_compensation_stays_where_it_started(tmp_path):
+    result = check(tmp_path, "G21\nS500 M3\nG41.1 D2\nG1 X5 F100\nG33.1 Z-5 K1\nG40\nG0 X20\n", name="job.ngc")
+    assert result.error_count == 1
+    assert result.end_position_m[2] == pytest.approx(0.0)

@@ -413,12 +413,12 @@ class GcodeInterpreter:
             if letter in block.p and not used:
                 self._error(lineno, block.p[letter], f"{letter} word with nothing on the line to use it")
         if motion in SYNCHRONISED:   # LinuxCNC: K on every such line, F never
-            code = block.g["motion"][2].text if "motion" in block.g else f"G{'33.1' if tap else '33'}"
+            name = "G33.1" if tap else "G33"
             if "K" not in block.p:
-                self._error(lineno, block.g["motion"][2] if "motion" in block.g else block.axis_words()[0],
-                            f"{code} needs K (distance per spindle revolution)")
+                where = block.g["motion"][2] if "motion" in block.g else block.axis_words()[0]
+                self._error(lineno, where, f"{name} needs K (distance per spindle revolution)")
             if "F" in block.p:
-                self._error(lineno, block.p["F"], f"F with {code}: the feed follows from K and the spindle speed S")
+                self._error(lineno, block.p["F"], f"F with {name}: the feed follows from K and the spindle speed S")
         if non_modal == "dwell" and not self.reprap and "P" not in block.p:
             self._error(lineno, block.g["non_modal"][2], "G4 needs P (seconds)")
         if non_modal == "offset" and not block.axis_words():
@@ -775,7 +775,8 @@ class GcodeInterpreter:
                     if self.motion in SPLINES else "G33 and G33.1" if self.motion in SYNCHRONISED
                     else "G53")
             self._error(lineno, word, f"{what} cannot run with cutter compensation on (G40 first)")
-            self._advance(self._target(block), lineno)
+            if self.motion != RIGID_TAP:   # G33.1 ends where it started
+                self._advance(self._target(block), lineno)
             return
         if self.motion in CYCLES:
             self._cycle(block, word, lineno)
@@ -969,10 +970,9 @@ class GcodeInterpreter:
             self._feed_to(target, feed, word, lineno)
             return
         i_word = block.p["I"].value if "I" in block.p else None
-        for point, move_feed, rest in tap_moves(self.pos, target, feed, return_scale(i_word)):
+        for point, move_feed in tap_moves(self.pos, target, feed, return_scale(i_word)):
             self._feed_to(point, move_feed, word, lineno)
-            if rest:   # the spindle stops and reverses here
-                self._stop(0.0, lineno)
+            self._stop(0.0, lineno)   # at rest while the spindle stops and reverses
 
     def _warn_synchronised(self, name: str, word: Word, lineno: int, feed: float) -> None:
         """The first G33 and G33.1 of a job: a warning in the check summary, naming the line."""

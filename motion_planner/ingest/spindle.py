@@ -54,6 +54,7 @@ def return_scale(i_word: float | None) -> float:
     return 1.0 if i_word is None else max(1.0, i_word)
 
 
-def tap_moves(start, end, feed_m_s: float, scale: float) -> list[tuple[list[float], float, bool]]:
-    """The moves of one G33.1: (end point, feed m/s, then come to rest), machine metres."""
-    return [(list(end), feed_m_s, True), (list(start), feed_m_s * scale, True)]
+def tap_moves(start, end, feed_m_s: float, scale: float) -> list[tuple[list[float], float]]:
+    """The two moves of one G33.1, (end point, feed m/s) in machine metres; the machine comes
+    to rest after each while the spindle reverses."""
+    return [(list(end), feed_m_s), (list(start), feed_m_s * scale)]
