@@ -4,7 +4,8 @@ Supported: G0 (rapid: feed inf), G1, G2/G3 (I/J/K centre or R radius, R < 0 the 
 circles, with no axis words too, P turns, helices; linearised by arcs.py), G4 dwell, G17/G18/G19,
 G20/G21, G90/G91, G90.1/G91.1, G93/G94, G92 (with E), G92.1/G92.2, G54-G59.3 with G10 L2/L20
 and G53 (offsets.py), G28/G30 with G28.1/G30.1 (LinuxCNC files), canned cycles G73 G81 G82 G83
-G85 G89 with G98/G99 and L repeats (cycles.py), G5/G5.1 splines (splines.py), M70-M73 (LinuxCNC files),
+G85 G89 with G98/G99 and L repeats (cycles.py), G5/G5.1 splines (splines.py), G33/G33.1 at the
+nominal spindle feed (spindle.py), M70-M73 (LinuxCNC files),
 cutter radius compensation G40/G41/G42/G41.1/G42.1 in G17/G18 (cutter_comp.py), firmware retraction
 G10/G11 (RepRap files, lengths and speeds from the machine), M82/M83, F (modal, program units
 per minute), E (the 4th column, metres of filament), N line numbers and `*` checksums (words.py),
@@ -56,6 +57,8 @@ from motion_planner.ingest.arcs import (CENTRE_WORDS, MAX_SEGMENTS, OFF_PLANE_WO
 from motion_planner.ingest.buffer import INF, MoveBuffer
 from motion_planner.ingest.cutter_comp import CompError, CutterComp
 from motion_planner.ingest.cycles import CYCLES, CycleError, hole_moves
+from motion_planner.ingest.spindle import (RIGID_TAP, SYNCHRONISED, Spindle, SpindleError,
+                                           return_scale, tap_moves)
 from motion_planner.ingest.errors import ErrorLog, GcodeError
 from motion_planner.ingest.machine_view import MachineView
 from motion_planner.ingest.moves import MoveBatch
@@ -121,6 +124,8 @@ class GcodeInterpreter:
         self.selected_tool, self.tool = 0, 0   # T, and what M6 (or M61 Q) put in the spindle: #5400
         self.retracted = False
         self.comp: CutterComp | None = None    # G41/G42 on (cutter_comp.py)
+        self.spindle = Spindle()               # S and M3/M4/M5, for G33/G33.1 (spindle.py)
+        self.synchronised_warned: set[str] = set()   # G33, G33.1 once warned about
         self.saved_modes: tuple | None = None     # M70
         self.autosave: tuple | None = None        # M73: the state a subroutine's return restores
         self.pauses: list[tuple[int, str]] = []   # (line, code) of M0/M1/M600/M601
@@ -379,6 +384,8 @@ class GcodeInterpreter:
                 if any(letter in block.p for letter in CENTRE_WORDS[self.plane]) and "R" not in block.p:
                     return explicit[1]   # a full circle: I/J/K and no end point (LinuxCNC)
                 self._error(lineno, explicit[2], f"{explicit[2].text} without axis words (its end point)")
+            elif explicit and explicit[1] in SYNCHRONISED:
+                self._error(lineno, explicit[2], f"{explicit[2].text} needs at least one axis word")
             return None
         motion = explicit[1] if explicit else self.motion
         if motion is None:
@@ -395,7 +402,9 @@ class GcodeInterpreter:
         spline = motion in SPLINES or explicit in SPLINES
         cubic = motion == 5 or explicit == 5
         g10, g64 = non_modal == "g10", block.has_code(640)
-        users = {"I": arc or spline, "J": arc or spline, "K": arc, "R": arc or cycle or g10,
+        synchronised = motion in SYNCHRONISED or explicit in SYNCHRONISED
+        tap = motion == RIGID_TAP or explicit == RIGID_TAP
+        users = {"I": arc or spline or tap, "J": arc or spline, "K": arc or synchronised, "R": arc or cycle or g10,
                  "P": arc or non_modal == "dwell" or g64 or g10 or cycle or cubic,
                  "Q": g64 or cycle or cubic or any(key == 610 for key, _ in block.m),   # M61 Q: tool number
                  "H": block.has_code(430), "L": g10 or cycle or block.has_code(411) or block.has_code(421),
@@ -403,6 +412,13 @@ class GcodeInterpreter:
         for letter, used in users.items():
             if letter in block.p and not used:
                 self._error(lineno, block.p[letter], f"{letter} word with nothing on the line to use it")
+        if motion in SYNCHRONISED:   # LinuxCNC: K on every such line, F never
+            name = "G33.1" if tap else "G33"
+            if "K" not in block.p:
+                where = block.g["motion"][2] if "motion" in block.g else block.axis_words()[0]
+                self._error(lineno, where, f"{name} needs K (distance per spindle revolution)")
+            if "F" in block.p:
+                self._error(lineno, block.p["F"], f"F with {name}: the feed follows from K and the spindle speed S")
         if non_modal == "dwell" and not self.reprap and "P" not in block.p:
             self._error(lineno, block.g["non_modal"][2], "G4 needs P (seconds)")
         if non_modal == "offset" and not block.axis_words():
@@ -457,9 +473,13 @@ class GcodeInterpreter:
         if mode is not None:
             self.inverse_time = mode[1]
         self._set_feed(block, lineno)
+        if "S" in block.p and not self.reprap:
+            self.spindle.set_speed(block.p["S"].value)
         for key, word in block.m:
             if key in codes.M_E_MODE:
                 self.e_absolute = codes.M_E_MODE[key]
+            elif key in (30, 40, 50) and not self.reprap:
+                self.spindle.set_direction(key)
             elif key in codes.M_MODAL_STATE and not self.reprap:
                 self._modal_state(key, word, lineno)
         for group, (key, value, word) in block.g.items():
@@ -749,17 +769,23 @@ class GcodeInterpreter:
         axis_words = block.axis_words()
         word = explicit[2] if explicit else min(axis_words, key=lambda w: w.column)
         if self.comp is not None and (self.motion in CYCLES or self.motion in SPLINES
+                                      or self.motion in SYNCHRONISED
                                       or block.group_value("non_modal") == "machine"):
             what = ("canned cycles" if self.motion in CYCLES else "splines (G5, G5.1)"
-                    if self.motion in SPLINES else "G53")
+                    if self.motion in SPLINES else "G33 and G33.1" if self.motion in SYNCHRONISED
+                    else "G53")
             self._error(lineno, word, f"{what} cannot run with cutter compensation on (G40 first)")
-            self._advance(self._target(block), lineno)
+            if self.motion != RIGID_TAP:   # G33.1 ends where it started
+                self._advance(self._target(block), lineno)
             return
         if self.motion in CYCLES:
             self._cycle(block, word, lineno)
             return
         if self.motion in SPLINES:
             self._spline(block, word, lineno)
+            return
+        if self.motion in SYNCHRONISED:
+            self._synchronised(block, word, lineno)
             return
         target = self._target(block, block.group_value("non_modal") == "machine")
         if self.motion in (0, 1):
@@ -923,6 +949,51 @@ class GcodeInterpreter:
             point = target if k == count else [x, y, z0 + (target[2] - z0) * fraction,
                                                e0 + (target[3] - e0) * fraction]
             self._to(point, False, block, word, lineno)
+
+    def _synchronised(self, block: Block, word: Word, lineno: int) -> None:
+        """G33 (a feed move) or G33.1 (in, rest, out, rest) at the nominal feed S * K (spindle.py)."""
+        name = "G33.1" if self.motion == RIGID_TAP else "G33"
+        target = self._target(block)
+        try:
+            if self.inverse_time:
+                # The feed follows from K and S, which inverse time cannot express (LinuxCNC's
+                # G93 asks for F on every feed move, and G33 forbids F).
+                raise SpindleError(f"{name} cannot run in inverse time (G93): set G94")
+            feed = self.spindle.feed_m_s(name, block.p["K"].value * self.unit)
+        except SpindleError as error:
+            self._error(lineno, word, str(error))
+            if self.motion != RIGID_TAP:
+                self._advance(target, lineno)
+            return
+        self._warn_synchronised(name, word, lineno, feed)
+        if self.motion != RIGID_TAP:
+            self._feed_to(target, feed, word, lineno)
+            return
+        i_word = block.p["I"].value if "I" in block.p else None
+        for point, move_feed in tap_moves(self.pos, target, feed, return_scale(i_word)):
+            self._feed_to(point, move_feed, word, lineno)
+            self._stop(0.0, lineno)   # at rest while the spindle stops and reverses
+
+    def _warn_synchronised(self, name: str, word: Word, lineno: int, feed: float) -> None:
+        """The first G33 and G33.1 of a job: a warning in the check summary, naming the line."""
+        if name in self.synchronised_warned or self.log.muted:
+            return
+        self.synchronised_warned.add(name)
+        moves = "feed moves in and out" if name == "G33.1" else "a feed move"
+        where = self.log.context() if self.log.context is not None else ""
+        self.warnings.append(GcodeError(
+            self.log.file, lineno, word.column, word.text,
+            f"{name} (spindle-synchronised) runs as {moves} at the nominal spindle speed, "
+            f"S{self.spindle.speed_rpm:g} rpm: {feed * 60000.0:.6g} mm/min; with no spindle encoder "
+            f"the planner cannot slave to the real spindle{where}"))
+
+    def _feed_to(self, point, feed: float, word: Word, lineno: int) -> None:
+        axis = self.view.outside(point[0], point[1], point[2])
+        if axis >= 0:
+            self._outside_error(point, axis, word, lineno)
+        if list(point) != self.pos:
+            self.append((point[0], point[1], point[2], point[3], feed, 0.0, lineno, 0.0))
+            self.pos = list(point)
 
     def _with(self, axis: int, value: float) -> list[float]:
         point = list(self.pos)
