@@ -222,7 +222,9 @@ def test_a_motor_fault_fails_the_running_job_with_the_reason(tmp_path):
             faults.publish(motor_fault(job_id))
             ros.spin_until(lambda: statuses[-1].state == JobStatus.FAILED, "the job failed")
             assert statuses[-1].job_id == job_id
-            assert statuses[-1].reason == "motor a: link lost"
+            # No planner here to confirm the stop on the path: the ingest fails it after its timeout.
+            assert statuses[-1].reason.startswith("motor a: link lost")
+            assert statuses[-1].fault == "a"
             assert all(s.state != JobStatus.FAILED for s in statuses[:-1])
     finally:
         assert stop_process(process) == 0

@@ -9,6 +9,8 @@ itself is killed, when the recorder dies with it) is not asserted; benchmarks/be
 prints the same table for every fault."""
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from motion_control.fault_campaign import FAULTS, run_fault, shortfalls
@@ -24,6 +26,10 @@ def check(result) -> None:
     assert not problems, f"{result.fault}: {'; '.join(problems)} ({result.row()})"
 
 
+# The whole printer campaign is 14 full runs of the graph (about 15 min on 2 cores): it runs with
+# MOTION_CONTROL_SLOW_TESTS=1 and in benchmarks/bench_faults.py; `make test` runs the mill's three.
+@pytest.mark.skipif(not os.environ.get("MOTION_CONTROL_SLOW_TESTS"),
+                    reason="the printer's fault campaign: set MOTION_CONTROL_SLOW_TESTS=1")
 @pytest.mark.parametrize("fault", list(FAULTS))
 def test_fault_on_the_printer(tmp_path, fault):
     result = run_fault(fault, str(tmp_path / "run"), fresh_domain_id(), "corexy_printer")
