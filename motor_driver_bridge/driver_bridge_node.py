@@ -134,6 +134,7 @@ class DriverBridgeNode(Node):
         self.bridge = DriverBridge(self._settings(), configure_for(self.machine, self.motor, self._tuning()),
                                    self._port)
         self.liveness = Deadlines()
+        self.planner_job_id = ""      # the job the planner's last PlannerStatus was about
         self.state_publisher = self.create_publisher(MotorState, f"/motors/{self.motor}/state", qos.TELEMETRY)
         self.joint_publisher = self.create_publisher(JointState, "/joint_states", 10)
         self.fault_publisher = self.create_publisher(DiagnosticStatus, FAULTS_TOPIC, qos.STATUS)
@@ -226,11 +227,14 @@ class DriverBridgeNode(Node):
 
     def _on_planner_status(self, message: PlannerStatus) -> None:
         self.liveness.heard(PLANNER, time.monotonic())
+        self.planner_job_id = message.job_id
 
     def _watch_planner(self, now: float) -> None:
-        """The planner is watched while a job streams: silent, it is a fault for that job."""
+        """The planner is watched while a job it reports on streams: silent, it is a fault for
+        that job. A stream no planner reports on (a characterisation run streams its own) is
+        watched by its sender."""
         stream = self.bridge.stream
-        streaming = stream is not None and not stream.ended
+        streaming = stream is not None and not stream.ended and stream.job_id == self.planner_job_id
         if streaming and not self.liveness.watching(PLANNER):
             self.liveness.watch(PLANNER, self.values["planner_deadline_s"], now)
         elif not streaming:
