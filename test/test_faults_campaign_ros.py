@@ -26,10 +26,13 @@ def check(result) -> None:
     assert not problems, f"{result.fault}: {'; '.join(problems)} ({result.row()})"
 
 
-# The whole printer campaign is 14 full runs of the graph (about 15 min on 2 cores): it runs with
-# MOTION_CONTROL_SLOW_TESTS=1 and in benchmarks/bench_faults.py; `make test` runs the mill's three.
-@pytest.mark.skipif(not os.environ.get("MOTION_CONTROL_SLOW_TESTS"),
-                    reason="the printer's fault campaign: set MOTION_CONTROL_SLOW_TESTS=1")
+# The campaign is 17 full runs of the graph (about 20 min on 2 cores) whose timing targets depend
+# on the machine's load: it runs with MOTION_CONTROL_SLOW_TESTS=1 and in benchmarks/bench_faults.py.
+SLOW = pytest.mark.skipif(not os.environ.get("MOTION_CONTROL_SLOW_TESTS"),
+                          reason="the fault campaign: set MOTION_CONTROL_SLOW_TESTS=1")
+
+
+@SLOW
 @pytest.mark.parametrize("fault", list(FAULTS))
 def test_fault_on_the_printer(tmp_path, fault):
     result = run_fault(fault, str(tmp_path / "run"), fresh_domain_id(), "corexy_printer")
@@ -39,6 +42,7 @@ def test_fault_on_the_printer(tmp_path, fault):
         assert result.evidence.final_state in (job_states.FAILED, job_states.CANCELLED)
 
 
+@SLOW
 @pytest.mark.parametrize("fault", MILL_FAULTS)
 def test_fault_on_the_mill(tmp_path, fault):
     check(run_fault(fault, str(tmp_path / "run"), fresh_domain_id(), "cartesian_mill"))
