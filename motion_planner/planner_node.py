@@ -183,7 +183,9 @@ class PlannerNode(Node):
                 self.control = StreamControl(self.values["sample_interval_s"], self.values["stop_time_s"],
                                              self.values["halt_latency_s"])
                 self.sequence = 0
-                self.job_state = JobStatus.RUNNING   # its streaming is why the ingest sent it
+                # Watched only once the ingest reports on the job: a planner driven without an
+                # ingest (a test, a replay) has nobody to miss.
+                self.job_state = JobStatus.IDLE
                 self.offered_version = planner.model_version
                 self.get_logger().info(f"job {self.job_id}: planning ({self.planner_name})")
             if self.error or self.schedule is None:
