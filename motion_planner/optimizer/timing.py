@@ -17,7 +17,6 @@ them. A stretch's first point is the previous one's last: a dwell there is taken
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -25,9 +24,8 @@ import numpy as np
 
 from machine_models.config import MachineConfig
 from motion_planner.optimizer.path import MIN_PIECE_M, BlendedPath
-from motion_planner.trapezoid.limits import to_actuators
+from motion_planner.sample_clock import SampledPlan
 from motion_planner.trapezoid.records import Records
-from motion_planner.setpoint_schedule import SampleChunk
 
 # A stretch must start at the speed the previous one ended with, to this (m/s).
 SPEED_MATCH_M_S = 1e-9
@@ -52,25 +50,13 @@ class PathPoint(NamedTuple):
     accel: float   # m/s^2
 
 
-class PathSampler:
+class PathSampler(SampledPlan):
     def __init__(self, machine: MachineConfig, path: BlendedPath, interval_s: float = 0.001):
-        if not interval_s > 0.0:
-            raise ValueError(f"interval_s must be > 0, got {interval_s}")
-        self.machine = machine
+        super().__init__(machine, interval_s)
         self.path = path
-        self.interval_s = float(interval_s)
         self._segments = _no_segments()
-        self._time_end = 0.0
         self._s_end = 0.0
         self._v_end = 0.0
-        self._next = 0                   # index of the next sample
-        self._last: int | None = None    # index of the final sample, once the job end is known
-        self._started = False
-
-    @property
-    def planned_time_s(self) -> float:
-        """Job time covered by the stretches received so far."""
-        return self._time_end
 
     @property
     def planned_s(self) -> float:
@@ -78,19 +64,9 @@ class PathSampler:
         return self._s_end
 
     @property
-    def next_time_s(self) -> float | None:
-        """Time of the next sample to take; None until the first stretch (or the job end)."""
-        return self._next * self.interval_s if self._started else None
-
-    @property
     def next_sample_s(self) -> float:
         """Path parameter of the next sample to take: the path before it may be dropped."""
         return self.point_at(self._next * self.interval_s).s
-
-    @property
-    def done(self) -> bool:
-        """The job end was received and every sample has been taken."""
-        return self._last is not None and self._next > self._last
 
     def add(self, s, v, end_of_job: bool = False) -> None:
         """A committed stretch: path parameters s (k + 1 points, the first where the previous
@@ -113,28 +89,7 @@ class PathSampler:
         """The job ends where the last stretch ended (at rest)."""
         if self._v_end > SPEED_MATCH_M_S:
             raise ValueError(f"the job must end at rest, the last stretch ends at {float(self._v_end):.9g} m/s")
-        self._started = True
-        if self._last is None:
-            self._last = max(0, math.ceil(self._time_end / self.interval_s - 1e-9))
-
-    def available(self) -> int:
-        """Samples that can be taken now."""
-        last = self._last if self._last is not None else self._last_before_end()
-        return max(0, last - self._next + 1)
-
-    def take(self, max_samples: int) -> SampleChunk | None:
-        """Up to max_samples next samples, or None when none can be computed yet."""
-        n = min(int(max_samples), self.available())
-        if n <= 0:
-            return None
-        times = (self._next + np.arange(n)) * self.interval_s
-        axis_pos, axis_vel, axis_acc, line = self._evaluate(times)
-        actuator = to_actuators(self.machine, np.concatenate([axis_pos, axis_vel, axis_acc]))
-        positions, velocities, accelerations = np.split(actuator, 3)
-        chunk = SampleChunk(float(times[0]), self.interval_s, positions, velocities, accelerations,
-                            axis_pos, line, end_of_job=self._last == self._next + n - 1)
-        self._next += n
-        return chunk
+        self._end_job()
 
     def point_at(self, time_s: float) -> PathPoint:
         """Path parameter, speed and acceleration planned for job time time_s (what a stop
@@ -273,17 +228,6 @@ class PathSampler:
         if index.max() > 0:  # segments behind every future sample go
             self._segments = segments.slice(int(index.max()))
         return state.position, velocity, accel, line
-
-    def _last_before_end(self) -> int:
-        """Index of the last sample strictly before the end of the received stretches: a sample
-        at the end itself belongs to the next stretch, still unknown."""
-        k = math.ceil(self._time_end / self.interval_s) - 1
-        while k >= 0 and k * self.interval_s >= self._time_end:
-            k -= 1
-        while (k + 1) * self.interval_s < self._time_end:
-            k += 1
-        return k
-
 
 def _no_segments() -> Segments:
     zero = np.zeros(0)

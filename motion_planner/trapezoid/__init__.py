@@ -18,7 +18,8 @@ from typing import Mapping
 from machine_models.config import MachineConfig
 from motion_planner.trapezoid.lookahead import TrapezoidPlanner, plan_moves
 from motion_planner.trapezoid.profile import Blocks
-from motion_planner.trapezoid.sampler import SampleChunk, SetpointSampler, sample_blocks
+from motion_planner.setpoint_schedule import SampleChunk
+from motion_planner.trapezoid.sampler import SetpointSampler, sample_blocks
 from motion_planner.trapezoid.settings import PlannerSettings
 
 __all__ = ["Blocks", "PlannerSettings", "SampleChunk", "SetpointSampler", "TrapezoidPlanner",
