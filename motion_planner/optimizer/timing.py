@@ -98,30 +98,6 @@ class PathSampler(SampledPlan):
         s, v, a, _ = self._path_values(np.array([float(time_s)]))
         return PathPoint(float(time_s), float(s[0]), float(v[0]), float(a[0]))
 
-    def cut(self, time_s: float) -> PathPoint:
-        """Forget the plan after job time time_s, so that a stop or a new plan can follow from
-        there: returns the point where the next stretch must start. The time must not be before
-        the next sample to take; a dwell is not cut short (the cut moves to its end)."""
-        if self._last is not None:
-            raise RuntimeError("cut() after the end of the job")
-        time_s = float(time_s)
-        if time_s < self._next * self.interval_s - 1e-12:
-            raise ValueError(f"cannot cut at {time_s:.9g} s: samples up to "
-                             f"{(self._next - 1) * self.interval_s:.9g} s were taken")
-        if time_s >= self._time_end or not len(self._segments):
-            return self.point_at(self._time_end)
-        s, v, a, index = self._path_values(np.array([time_s]))
-        segments, i = self._segments, int(index[0])
-        if segments.dwell[i]:
-            time_s = float(segments.t_begin[i] + segments.duration[i])
-            s, v = segments.s_end[i:i + 1], np.zeros(1)
-        segments = segments.slice(0, i + 1)
-        segments.duration[i] = time_s - segments.t_begin[i]
-        segments.s_end[i] = s[0]
-        self._segments = segments
-        self._time_end, self._s_end, self._v_end = time_s, float(s[0]), float(v[0])
-        return self.point_at(time_s)
-
     # ---- internals ------------------------------------------------------------------------
 
     def _check(self, s: np.ndarray, v: np.ndarray, end_of_job: bool) -> None:
