@@ -168,16 +168,21 @@ def cost(theta, horizon: Horizon, v0, plant: Plant, margin, knobs: SolverKnobs, 
 def hard_use(v, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
     """(peak current use, peak dI/dt use) of speeds v against margin x scale x the hard dq bounds."""
     currents = step_currents(v, horizon, plant, knobs)
-    scale = margin * horizon.current_scale
-    peaks = []
+    ends = _end_use(currents, plant, margin * horizon.current_scale)
+    rate, lower, upper, mask = current_rates(currents, plant, horizon, margin)
+    rate_use = jnp.max(jnp.where(mask, current_use(rate, lower, upper), 0.0))
+    return jnp.max(jnp.where(currents.mask, ends, 0.0)), rate_use
+
+
+def _end_use(currents: StepCurrents, plant: Plant, scale):
+    """(n - 1,) worst current use at either end of every step, any actuator, against scale x
+    the hard dq bounds (scale per point: margin x current_scale)."""
+    worst = jnp.zeros(currents.dt.shape)
     for required, rotor, point_scale in ((currents.start, currents.rotor_start, scale[:-1]),
                                          (currents.end, currents.rotor_end, scale[1:])):
         lower, upper = dq_current_bounds(plant.motors, rotor, margin=point_scale[:, None])
-        use = current_use(required, lower, upper)
-        peaks.append(jnp.max(jnp.where(currents.mask[:, None], use, 0.0)))
-    rate, lower, upper, mask = current_rates(currents, plant, horizon, margin)
-    rate_use = jnp.max(jnp.where(mask, current_use(rate, lower, upper), 0.0))
-    return jnp.maximum(peaks[0], peaks[1]), rate_use
+        worst = jnp.maximum(worst, jnp.max(current_use(required, lower, upper), axis=1))
+    return worst
 
 
 @jax.jit
@@ -188,11 +193,7 @@ def step_use(v, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
     moves (the middle is where a step that is feasible at both ends is most often not)."""
     currents = step_currents(v, horizon, plant, knobs)
     scale = margin * horizon.current_scale
-    worst = jnp.zeros(currents.dt.shape)
-    for required, rotor, point_scale in ((currents.start, currents.rotor_start, scale[:-1]),
-                                         (currents.end, currents.rotor_end, scale[1:])):
-        lower, upper = dq_current_bounds(plant.motors, rotor, margin=point_scale[:, None])
-        worst = jnp.maximum(worst, jnp.max(current_use(required, lower, upper), axis=1))
+    worst = _end_use(currents, plant, scale)
     # The middle of every step: speed where half the step's v^2 change is done, geometry halfway.
     v_mid = jnp.sqrt(0.5 * (v[:-1] ** 2 + v[1:] ** 2))
     accel = jnp.where(currents.mask, (v[1:] - v[:-1]) / jnp.where(currents.mask, currents.dt, 1.0), 0.0)
