@@ -38,7 +38,8 @@ def _nodes(context):
         own = write_parameters_file(extra, os.path.join(folder, f"{spec.name}.yaml"))
         parameters = [*spec.params_files, own]
         actions.append(Node(package="motion_control", executable=spec.executable, name=spec.name,
-                            parameters=parameters, output="screen"))
+                            parameters=parameters, output="screen",
+                            prefix=f"nice -n {spec.nice}" if spec.nice else None))
     return actions
 
 

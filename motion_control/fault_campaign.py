@@ -141,7 +141,7 @@ class Fault:
     graph_dies: bool = False         # run itself is gone: nothing records a stop; orphans and the bag count
 
 
-BRIDGE_DEADLINE_S = 0.5     # the planner's bridge_deadline_s
+BRIDGE_DEADLINE_S = 1.0     # the planner's bridge_deadline_s
 PLANNER_DEADLINE_S = 1.0    # the ingest's planner_deadline_s in config/nodes/gcode_ingest.yaml
 INGEST_DEADLINE_S = 1.5     # the planner's ingest_deadline_s
 

@@ -46,6 +46,7 @@ class NodeSpec:
     name: str
     params_files: list[str] = field(default_factory=list)  # absolute paths
     parameters: dict = field(default_factory=dict)
+    nice: int = 0   # added to the process's niceness (0-19): host-side work yields to the drivers' side
 
 
 class TypedLoader(yaml.SafeLoader):
@@ -146,8 +147,11 @@ def _spec(entry: dict, substitutions: dict, where: str) -> NodeSpec:
     parameters = entry.get("parameters") or {}
     if not isinstance(parameters, dict):
         raise GraphError(f"{where} ({name}): parameters must be a mapping")
+    nice = entry.get("nice", 0)
+    if isinstance(nice, bool) or not isinstance(nice, int) or not 0 <= nice <= 19:
+        raise GraphError(f"{where} ({name}): nice must be an integer from 0 to 19, got {nice!r}")
     return NodeSpec(executable, name, files,
-                    {key: _substitute(value, substitutions, where) for key, value in parameters.items()})
+                    {key: _substitute(value, substitutions, where) for key, value in parameters.items()}, nice)
 
 
 def entry_point_module(executable: str) -> str:
@@ -212,6 +216,15 @@ def die_with_parent() -> None:
     _prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
 
 
+def child_setup(nice: int):
+    """What runs in a node's child process before exec."""
+    def setup() -> None:
+        die_with_parent()
+        if nice:
+            os.nice(nice)
+    return setup
+
+
 class RunningGraph:
     """The graph's processes; logs go to log_dir/<node>.log."""
 
@@ -226,7 +239,7 @@ class RunningGraph:
         the graph in order; the parent-death signal covers a `run` that cannot."""
         log = open(os.path.join(self.log_dir, f"{log_name or spec.name}.log"), "wb")
         process = subprocess.Popen(node_command(spec), stdout=log, stderr=subprocess.STDOUT,
-                                   env=self.env, start_new_session=True, preexec_fn=die_with_parent)
+                                   env=self.env, start_new_session=True, preexec_fn=child_setup(spec.nice))
         log.close()
         self.processes.append((spec, process))
         return process

@@ -16,7 +16,7 @@ import time
 from dataclasses import dataclass, field
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from motion_control_msgs.msg import JobStatus
 from motion_control_msgs.srv import LoadJob
 from rclpy.signals import SignalHandlerOptions
@@ -32,6 +32,7 @@ RESPONSE_MATCH_S = 1.0
 HALT_TIMEOUT_S = 5.0      # a halt on the path the ingest has not confirmed by then: stop the graph anyway
 SETTLE_S = 1.0            # after the end, for the recorder to take the last messages
 RECORDER = "bag_recorder"
+BRIDGE_PREFIX = "driver_bridge_"
 ACTIVE_STATES = (JobStatus.RUNNING, JobStatus.PAUSED, JobStatus.STOPPING)
 RECORDER_RESTARTS = 5
 
@@ -77,6 +78,7 @@ class RunSession:
         self.node = rclpy.create_node("motion_control_run")
         self.node.create_subscription(JobStatus, "/job/status", self._on_status, qos.LATCHED)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, qos.MATCHING_DEPTH)
+        self.fault_publisher = self.node.create_publisher(DiagnosticStatus, "/motors/faults", qos.STATUS)
         return self
 
     def __exit__(self, *exc):
@@ -128,10 +130,21 @@ class RunSession:
             if not active:
                 return False
             self.node_lost = now
+            self._report_exit(name, code)
             print(f"node {name} exited with code {code}: waiting for the job to stop on its path",
                   file=sys.stderr, flush=True)
         active = self.status is not None and self.status.state in ACTIVE_STATES
         return active and now - self.node_lost < HALT_TIMEOUT_S
+
+    def _report_exit(self, name: str, code: int) -> None:
+        """A node that exits is a fault the moment run sees it (within one supervision pass),
+        not only when the others' liveness deadlines run out: the ingest fails the job and the
+        planner halts it on its path. A silent node (stopped, not exited) is left to those deadlines."""
+        subject = name[len(BRIDGE_PREFIX):] if name.startswith(BRIDGE_PREFIX) else name
+        fault = DiagnosticStatus(level=DiagnosticStatus.ERROR, name=subject, hardware_id=name,
+                                 message=f"{name} exited with code {code}")
+        fault.values = [KeyValue(key="job_id", value=self.status.job_id), KeyValue(key="node", value="run")]
+        self.fault_publisher.publish(fault)
 
     def _restart_recorder(self, code: int) -> None:
         """The job goes on; the recording goes on in the next folder beside the first."""

@@ -222,7 +222,8 @@ class GcodeIngestNode(Node):
             return
         job_id = next((item.value for item in message.values if item.key == "job_id"), "")
         if job_id in ("", self.status.job_id):
-            self.stop_job("fault", f"motor {message.name}: {message.message}", fault=message.name)
+            subject = f"motor {message.name}" if message.name in self.machine.actuator_names else message.name
+            self.stop_job("fault", f"{subject}: {message.message}", fault=message.name)
 
     def _on_emergency_stop(self, message: Bool) -> None:
         self.emergency_stop = bool(message.data)

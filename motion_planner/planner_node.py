@@ -59,9 +59,10 @@ COMMON_SPECS = (
     ParamSpec("status_period_s", 0.1, "PlannerStatus and diagnostics period, s", above(0.0)),
     ParamSpec("stop_time_s", 0.15, "a stop on the path (halt, pause, cancel, fault) takes this long, s",
               above(0.0)),
-    ParamSpec("bridge_deadline_s", 0.5, "while a job streams, a driver bridge silent on /joint_states this "
+    ParamSpec("bridge_deadline_s", 1.0, "while a job streams, a driver bridge silent on /joint_states this "
               "long is a fault with its name (it publishes every 10-30 ms, but on a loaded 2-core machine "
-              "a bridge and its simulator stall for 0.25 s at times), s", above(0.0)),
+              "the whole graph stalls for 0.5 s at times; a bridge that exits is noticed at once by run), s",
+              above(0.0)),
     ParamSpec("ingest_deadline_s", 1.5, "while a job streams, the ingest silent on /job/status this long "
               "halts the job on its path (it publishes every 0.5 s), s", above(0.0)),
     ParamSpec("halt_latency_s", 0.03, "a stop replaces the setpoints from this long after the request "

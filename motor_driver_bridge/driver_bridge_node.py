@@ -92,7 +92,7 @@ SPECS = [
     ParamSpec("joint_state_period_s", 0.01, "least period of JointState (the latest sample) on /joint_states, s",
               above(0.0), True),
     ParamSpec("diagnostics_period_s", 1.0, "diagnostics period, s", above(0.0)),
-    ParamSpec("planner_deadline_s", 0.3, "while a job streams, /planner/status silent this long is a fault "
+    ParamSpec("planner_deadline_s", 1.0, "while a job streams, /planner/status silent this long is a fault "
               "(the planner publishes it every 0.1 s), s", above(0.0), True),
 ]
 

@@ -1,14 +1,20 @@
 """The graph description: it follows the machine, chooses the planner by name, and keeps its
 parameters typed from the YAML through to the node (rcl's own parsing of -p and params files)."""
+import glob
 import os
+import subprocess
+import sys
 
 import pytest
 import rclpy
+import yaml
 from rclpy.signals import SignalHandlerOptions
 
 from machine_models.config import load_machine
-from motion_control.graph import (PLANNER_EXECUTABLES, GraphError, default_graph, load_graph, node_command,
-                                  parameter_argument, planner_executable, typed_yaml, write_parameters_file)
+from motion_control.graph import (PLANNER_EXECUTABLES, GraphError, child_setup, default_graph,
+                                  load_graph, node_command, parameter_argument, planner_executable, typed_yaml,
+                                  write_parameters_file)
+from motion_control.paths import config_dir
 
 YAML11_WORDS = ["y", "n", "on", "off", "yes", "no", "Y", "N", "ON", "Off"]
 
@@ -133,3 +139,45 @@ def test_bad_graph_is_refused(tmp_path):
     path.write_text("graph:\n  nodes:\n    - executable: driver_bridge\n      per_actuator: true\n")
     with pytest.raises(GraphError, match="unique.*driver_bridge"):
         load_graph(str(path), ("a", "b"))
+
+
+def test_the_drivers_side_runs_at_normal_priority_and_host_side_work_yields_to_it():
+    specs = {s.executable: s for s in load_graph(default_graph(), load_machine("corexy_printer").actuator_names,
+                                                 "optimizer")}
+    assert specs["driver_bridge"].nice == 0 and specs["sim_machine"].nice == 0
+    assert min(specs[name].nice for name in ("optimizing_planner", "gcode_ingest", "bag_recorder")) > 0
+
+
+def test_a_node_process_gets_its_niceness():
+    process = subprocess.Popen([sys.executable, "-c", "import os; print(os.nice(0))"], stdout=subprocess.PIPE,
+                               text=True, preexec_fn=child_setup(7))
+    assert int(process.communicate(timeout=30)[0]) == min(19, os.nice(0) + 7)
+
+
+@pytest.mark.parametrize("nice", ["5", -1, 20, 2.5, True])
+def test_a_bad_niceness_is_refused_with_the_reason(tmp_path, nice):
+    path = tmp_path / "g.yaml"
+    path.write_text(f"graph:\n  nodes:\n    - executable: gcode_ingest\n      nice: {nice!r}\n")
+    with pytest.raises(GraphError, match="nice must be an integer from 0 to 19"):
+        load_graph(str(path))
+
+
+class UniqueKeyLoader(yaml.SafeLoader):
+    """Refuses a mapping that names a key twice (PyYAML keeps the last one silently)."""
+
+    def construct_mapping(self, node, deep=False):
+        keys = [self.construct_object(key, deep=deep) for key, _ in node.value]
+        twice = sorted({str(k) for k in keys if keys.count(k) > 1})
+        if twice:
+            raise yaml.constructor.ConstructorError(None, None, f"{', '.join(twice)} given twice", node.start_mark)
+        return super().construct_mapping(node, deep=deep)
+
+
+def test_no_config_file_gives_a_key_twice():
+    """A key given twice in a YAML file keeps only its last value, whatever the comment on the
+    first one says (driver_bridge.yaml once had planner_deadline_s twice: 1.0, then 0.3)."""
+    files = sorted(glob.glob(os.path.join(config_dir(), "**", "*.yaml"), recursive=True))
+    assert files
+    for file in files:
+        with open(file, encoding="utf-8") as stream:
+            yaml.load(stream, Loader=UniqueKeyLoader)

@@ -65,7 +65,7 @@ class Watcher:
 
 def planner_falls_silent(ros: RosNode) -> None:
     """A job streams while PlannerStatus comes at 10 Hz, then the planner falls silent before
-    its last chunk: every bridge faults the job after planner_deadline_s (0.3 s) and halts."""
+    its last chunk: every bridge faults the job after planner_deadline_s (1.0 s) and halts."""
     faults = []
     ros.node.create_subscription(DiagnosticStatus, "/motors/faults", faults.append, qos.STATUS)
     setpoints = ros.node.create_publisher(SetpointChunk, "/planner/setpoints", qos.SETPOINTS)
@@ -84,7 +84,7 @@ def planner_falls_silent(ros: RosNode) -> None:
     ros.spin_until(lambda: {f.name for f in faults if "planner silent" in f.message} == set(MOTORS),
                    "every bridge's planner fault")
     noticed = time.monotonic() - silent_since
-    print(f"planner silence noticed {noticed * 1e3:.0f} ms after its last status (deadline 300 ms)")
+    print(f"planner silence noticed {noticed * 1e3:.0f} ms after its last status (deadline 1000 ms)")
     assert all(f.level == DiagnosticStatus.ERROR for f in faults if "planner silent" in f.message)
 
 

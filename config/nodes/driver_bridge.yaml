@@ -15,7 +15,6 @@
     position_bandwidth_hz: 40.0
     current_decoupling: true  # d-q decoupling and back-EMF feedforward in the current loop (CONFIGURE control_flags)
     watchdog_timeout_s: 1.0   # generous: the graph and the simulated machine share a busy computer
-    planner_deadline_s: 1.0   # /planner/status silent this long while streaming: halt (generous: the planner stalls 0.5 s at times here)
     hold_time_s: 0.5
     heartbeat_interval_s: 0.2
     retransmit_timeout_s: 0.03
@@ -24,4 +23,5 @@
     state_period_s: 0.05      # MotorState period (each a batch of every sample since the last)
     joint_state_period_s: 0.01   # least JointState period (the latest sample; telemetry frames come every 14 ms)
     diagnostics_period_s: 1.0
-    planner_deadline_s: 0.3   # while a job streams, /planner/status (10 Hz) silent this long is a fault
+    planner_deadline_s: 1.0   # while a job streams, /planner/status (10 Hz) silent this long is a fault (generous:
+                              # on a loaded 2-core machine the whole graph stalls for 0.5 s at times)
