@@ -13,7 +13,7 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
-from machine_models import kinematics
+from machine_models import kinematic_matrix
 from machine_models.params import AxisParams, KinematicParams, MotorParams
 from machine_models.tool_table import UNIT_M, ToolTableError, read_tool_table
 
@@ -302,7 +302,7 @@ def _demo_job(parameters: Mapping[str, Any]) -> str:
 def machine_from_parameters(parameters: Mapping[str, Any], source: str = "") -> MachineConfig:
     """Validate flattened `machine.*` parameters into a MachineConfig (raises ConfigError)."""
     read = _Reader(parameters)
-    kind = read.string("kinematics", kinematics.KINDS)
+    kind = read.string("kinematics", kinematic_matrix.KINDS)
     axis_names = read.names("axis_names")
     actuator_names = read.names("actuator_names")
     if tuple(axis_names[:3]) != ("x", "y", "z"):
@@ -313,7 +313,7 @@ def machine_from_parameters(parameters: Mapping[str, Any], source: str = "") -> 
         raise ConfigError(f"{PREFIX}rads_per_m: must be non-zero, got {rads_per_m.tolist()}")
     matrix_values = read.raw("kinematics_matrix") if kind == "linear" else None
     try:
-        matrix = kinematics.build_matrix(kind, rads_per_m, n_axes, matrix_values)
+        matrix = kinematic_matrix.build_matrix(kind, rads_per_m, n_axes, matrix_values)
     except ValueError as error:
         raise ConfigError(f"{PREFIX}kinematics: {error}") from None
 

@@ -1,7 +1,8 @@
 """Kinematics of linear machines, written once as pure JAX functions of KinematicParams.
 
 Every machine here is linear: actuator angles theta (rad) = M @ x (m), with M built from the
-configured kinematics and rads_per_m. Velocities and accelerations map through the same M.
+configured kinematics and rads_per_m (machine_models/kinematic_matrix.py, numpy only, so that
+reading a machine's configuration does not load JAX). Velocities and accelerations map through the same M.
 Forces do NOT: by the power balance Q . dtheta = F . dx, actuator torques are Q = J^T F with
 J = dx/dtheta = M^-1 (the seed's eq. 5.4/5.5 push forces through f_IK itself, which is wrong:
 on a 32 mm/rev belt it would give Q = F * 2 pi / 0.032 instead of Q = F * 0.032 / (2 pi)).
@@ -9,39 +10,8 @@ on a 32 mm/rev belt it would give Q = F * 2 pi / 0.032 instead of Q = F * 0.032 
 from __future__ import annotations
 
 import jax.numpy as jnp
-import numpy as np
 
 from machine_models.params import KinematicParams
-
-KINDS = ("corexy", "cartesian", "linear")
-
-
-def build_matrix(kind: str, rads_per_m: np.ndarray, n_axes: int, matrix_values=None) -> np.ndarray:
-    """The (n_actuators, n_axes) matrix M of actuator = M @ axis.
-
-    corexy (seed 5.3.2): a = (x - y) r_a, b = (x + y) r_b, then one actuator per further axis.
-    cartesian: one actuator per axis. linear: M given row-major in matrix_values.
-    """
-    n_act = len(rads_per_m)
-    if kind == "linear":
-        values = np.asarray(matrix_values, dtype=float)
-        if values.size != n_act * n_axes:
-            raise ValueError(f"kinematics_matrix must hold {n_act} x {n_axes} values, got {values.size}")
-        matrix = values.reshape(n_act, n_axes)
-    else:
-        if n_act != n_axes:
-            raise ValueError(f"{kind} needs one actuator per axis ({n_axes}), got {n_act}")
-        mix = np.eye(n_axes)
-        if kind == "corexy":
-            mix[0, :2] = (1.0, -1.0)
-            mix[1, :2] = (1.0, 1.0)
-        matrix = rads_per_m[:, None] * mix
-    if n_act == n_axes and abs(np.linalg.det(matrix)) < 1e-12:
-        raise ValueError("kinematics matrix is singular: the machine cannot reach every direction")
-    if np.linalg.matrix_rank(matrix) < n_axes:
-        raise ValueError("kinematics matrix has rank below the number of axes")
-    return matrix
-
 
 def inverse_kinematics(params: KinematicParams, axis_positions):
     """Axis positions (..., n_axes) in m -> actuator angles (..., n_actuators) in rad.
