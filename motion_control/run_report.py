@@ -75,6 +75,10 @@ def trapezoid_job_time(job: str, machine, homing: str) -> float | None:
     return round(float(blocks.duration.sum()), 3)
 
 
+def _since(moment_ns: int | None, started_ns: int) -> float | None:
+    return None if moment_ns is None else round((moment_ns - started_ns) * 1e-9, 3)
+
+
 def write_report(run_dir: str, bags: list[str], machine, args, outcome, started_ns: int) -> dict | None:
     setpoints = recorded(bags, SETPOINTS)
     if not setpoints:
@@ -91,6 +95,8 @@ def write_report(run_dir: str, bags: list[str], machine, args, outcome, started_
                    job=args.job, job_id=outcome.job_id, outcome=outcome.message, done=outcome.done,
                    interrupted=outcome.interrupted, wall_time_s=round(outcome.wall_time_s, 3),
                    startup_s=round((series.start_ns - started_ns) * 1e-9, 3),
+                   startup_ready_s=_since(outcome.ready_ns, started_ns),
+                   startup_loaded_s=_since(outcome.loaded_ns, started_ns),
                    stale_setpoint_samples=samples - len(series.time_s))
     if args.planner != "trapezoid":
         summary["trapezoid_job_time_s"] = trapezoid_job_time(args.job, machine, args.homing)

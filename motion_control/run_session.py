@@ -57,6 +57,8 @@ class Outcome:
     failed_at_ns: int | None = None          # ROS time the job FAILED (its setpoints after it are stale)
     bags: list[str] = field(default_factory=list)
     crashed_bags: list[str] = field(default_factory=list)   # cut short: to recover
+    ready_ns: int | None = None      # wall time every node was connected and ready (start-up's parts)
+    loaded_ns: int | None = None     # wall time the ingest accepted the job
 
 
 class RunSession:
@@ -72,6 +74,8 @@ class RunSession:
         self.recorder: NodeSpec | None = None
         self.reported_failure = False
         self.node_lost: float | None = None   # when a node exited while the job was active
+        self.ready_ns: int | None = None
+        self.loaded_ns: int | None = None
 
     def __enter__(self):
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -188,7 +192,9 @@ class RunSession:
             if not self._spin_until(lambda: self._connected(expected, bridges, planners), READY_TIMEOUT_S):
                 return self._outcome(False, f"the graph did not connect within {READY_TIMEOUT_S:.0f} s"
                                      f"{self._not_ready(bridges | planners)}", job_id, started)
+            self.ready_ns = time.time_ns()
             job_id = self._load(job_path)
+            self.loaded_ns = time.time_ns()
             print(f"job {job_id} running", flush=True)
             finished = self._spin_until(lambda: self._ended(job_id), timeout_s)
             self._spin_until(lambda: False, SETTLE_S)
@@ -229,7 +235,7 @@ class RunSession:
         if codes.get(RECORDER, 0) not in (0, None) and self.bags and self.bags[-1] not in crashed:
             crashed.append(self.bags[-1])
         return Outcome(done, message, job_id, wall, codes, failed_at_ns=failed_at, bags=list(self.bags),
-                       crashed_bags=crashed, **flags)
+                       crashed_bags=crashed, ready_ns=self.ready_ns, loaded_ns=self.loaded_ns, **flags)
 
     def _load(self, job_path: str) -> str:
         client = self.node.create_client(LoadJob, "/gcode_ingest/load_job")

@@ -128,7 +128,11 @@ def format_summary(summary: dict) -> str:
         f"setpoints       {summary['setpoint_samples']} samples in {summary['setpoint_chunks']} chunks",
     ]
     if summary.get("startup_s") is not None:
-        lines.append(f"start-up        {summary['startup_s']:.1f} s (run start to the first setpoint executed)")
+        parts = [f"{what} after {summary[key]:.1f} s" for key, what in
+                 (("startup_ready_s", "nodes ready"), ("startup_loaded_s", "job loaded"))
+                 if summary.get(key) is not None]
+        lines.append(f"start-up        {summary['startup_s']:.1f} s (run start to the first setpoint executed"
+                     + "".join(f"; {part}" for part in parts) + ")")
     if summary.get("stale_setpoint_samples"):
         lines.append(f"after failure   {summary['stale_setpoint_samples']} setpoint samples due after the "
                      f"failure left out of every figure")

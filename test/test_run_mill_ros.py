@@ -33,7 +33,7 @@ def test_the_mill_runs_its_demo_job_end_to_end(tmp_path, planner):
     assert set(summary["tracking_error_max_m"]) == {"x", "y", "z"}
     assert max(summary["tracking_error_max_m"].values()) < 0.5e-3
     assert summary["faults"] == []
-    assert summary["startup_s"] > 0
+    assert 0 < summary["startup_ready_s"] < summary["startup_loaded_s"] < summary["startup_s"]
     with BagReader(out / "bag") as reader:
         topics = reader.topics()
         for motor in ("x", "y", "z"):
