@@ -14,10 +14,10 @@ import numpy as np
 
 from machine_models import kinematics
 from machine_models.config import MachineConfig
-from machine_models.motor import current_bounds
+from machine_models.motor import dq_current_bounds
 from motion_control.run_summary import SetpointSeries
 
-GRID_FIELDS = ("obsv_position", "obsv_velocity", "cur_cmd")
+GRID_FIELDS = ("obsv_position", "obsv_velocity", "cur_cmd", "cur_d")
 LINK_KEYS = ("crc_errors", "rejected_frames", "drops", "retransmissions", "duplicates", "deadline_misses",
              "heartbeats_missed", "telemetry_lost", "latency_mean_ms", "latency_max_ms", "connections", "faults")
 
@@ -85,10 +85,18 @@ def tracking_errors(series: SetpointSeries, grids, machine: MachineConfig) -> tu
     return rms, worst
 
 
+AT_LIMIT_FRACTION = 0.99   # a sample whose command is within 1% of what is available sits at the limit
+
+
 def current_peaks(series: SetpointSeries, grids, machine: MachineConfig) -> dict[str, dict]:
     """Per motor: the peak current the position loop asked for (cur_cmd), what the nominal motor
-    can deliver in that direction at the measured speed (current_bounds), and the worst ratio."""
-    lower, upper = (np.asarray(b) for b in current_bounds(machine.motors, np.nan_to_num(grids["obsv_velocity"])))
+    can deliver in that direction at the measured speed, the worst ratio, and how many samples
+    sat at the limit. Available current is the exact steady dq winding bound the drivers obey
+    (dq_current_bounds, with the measured d current), not the seed's (V - ke w)/Z, which is
+    optimistic when braking at speed."""
+    speed = np.nan_to_num(grids["obsv_velocity"])
+    current_d = np.nan_to_num(grids["cur_d"])
+    lower, upper = (np.asarray(b) for b in dq_current_bounds(machine.motors, speed, current_d))
     required = grids["cur_cmd"]
     available = np.where(required >= 0, upper, -lower)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -101,7 +109,9 @@ def current_peaks(series: SetpointSeries, grids, machine: MachineConfig) -> dict
         rows = np.flatnonzero(valid)
         peak = rows[np.argmax(np.abs(required[rows, k]))]
         peaks[motor] = {"required_a": float(abs(required[peak, k])), "available_a": float(available[peak, k]),
-                        "ratio_max": _finite_or_none(float(np.max(ratio[rows, k])))}
+                        "ratio_max": _finite_or_none(float(np.max(ratio[rows, k]))),
+                        "samples_at_limit": int(np.count_nonzero(ratio[rows, k] >= AT_LIMIT_FRACTION)),
+                        "samples": int(rows.size)}
     return peaks
 
 
@@ -152,7 +162,9 @@ def format_motor_summary(summary: dict) -> list[str]:
             for axis in summary["tracking_error_rms_m"]))
     if summary.get("motor_current_peak"):
         lines.append("current peak    " + "  ".join(
-            f"{m}: {p['required_a']:.2f} of {p['available_a']:.2f} A" for m, p in summary["motor_current_peak"].items()))
+            f"{m}: {p['required_a']:.2f} of {p['available_a']:.2f} A"
+            + (f", {p['samples_at_limit']} samples at the limit" if p.get("samples_at_limit") else "")
+            for m, p in summary["motor_current_peak"].items()))
     if summary.get("link_stats"):
         lines.append("link            " + "  ".join(
             f"{m}: {s.get('crc_errors', 0):.0f} crc, {s.get('drops', 0):.0f} drops, "

@@ -9,7 +9,7 @@ import pytest
 
 from machine_models import kinematics
 from machine_models.config import load_machine
-from machine_models.motor import current_bounds
+from machine_models.motor import current_bounds, dq_current_bounds
 from motion_control.graph import NodeSpec
 from motion_control.run_drivers import parse_ports, wire_drivers
 from motion_control.run_motors import format_motor_summary, motor_summary
@@ -35,7 +35,8 @@ def states(series_, k: int, error: float, cur_cmd, speed) -> list:
     for first in range(0, n, 50):
         part = slice(first, first + 50)
         batches.append(SimpleNamespace(timestamp_us=stamps[part], obsv_position=series_.positions[part, k] + error,
-                                       obsv_velocity=speed[part], cur_cmd=cur_cmd[part]))
+                                       obsv_velocity=speed[part], cur_cmd=cur_cmd[part],
+                                       cur_d=np.zeros_like(speed[part])))
     return batches
 
 
@@ -76,15 +77,20 @@ def test_telemetry_on_time_shows_no_error_and_a_shifted_clock_does():
     assert shifted["tracking_error_max_m"]["x"] > 1e-6      # each sample compared with the next one's setpoint
 
 
-def test_peak_current_is_compared_with_what_the_motor_has_at_that_speed():
+def test_peak_current_is_compared_with_the_exact_dq_bound_at_that_speed_and_samples_at_it_counted():
+    speed = np.full(500, 50.0)
+    lower, upper = dq_current_bounds(MACHINE.motors, np.full(4, 50.0))
     cur_cmd = np.zeros(500)
     cur_cmd[123] = -1.7
-    speed = np.full(500, 50.0)
+    cur_cmd[200:203] = float(upper[0])          # three samples at what the winding can hold
     peaks = summary_of([0.0] * 4, cur_cmd, speed)["motor_current_peak"]
-    lower, _ = current_bounds(MACHINE.motors, np.full(4, 50.0))
-    assert peaks["a"]["required_a"] == pytest.approx(1.7, rel=1e-6)
-    assert peaks["a"]["available_a"] == pytest.approx(-float(lower[0]), rel=1e-6)
-    assert peaks["a"]["ratio_max"] == pytest.approx(1.7 / -float(lower[0]), rel=1e-6)
+    assert peaks["a"]["required_a"] == pytest.approx(max(1.7, float(upper[0])), rel=1e-6)
+    assert peaks["a"]["ratio_max"] == pytest.approx(max(1.7 / -float(lower[0]), 1.0), rel=1e-6)
+    assert peaks["a"]["samples_at_limit"] == 3 + (1.7 >= 0.99 * -float(lower[0]))
+    assert peaks["a"]["samples"] == 500
+    # The seed's amplitude bound is optimistic braking at speed: the exact one allows less.
+    seed_lower, _ = current_bounds(MACHINE.motors, np.full(4, 50.0))
+    assert -float(lower[0]) <= -float(seed_lower[0]) + 1e-9
 
 
 def test_link_figures_and_faults_are_listed_and_printed():
