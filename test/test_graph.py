@@ -141,11 +141,11 @@ def test_bad_graph_is_refused(tmp_path):
         load_graph(str(path), ("a", "b"))
 
 
-def test_the_drivers_side_runs_at_normal_priority_and_host_side_work_yields_to_it():
+def test_only_the_recorder_yields_the_cpu_to_the_nodes_that_watch_each_other():
     specs = {s.executable: s for s in load_graph(default_graph(), load_machine("corexy_printer").actuator_names,
                                                  "optimizer")}
-    assert specs["driver_bridge"].nice == 0 and specs["sim_machine"].nice == 0
-    assert min(specs[name].nice for name in ("optimizing_planner", "gcode_ingest", "bag_recorder")) > 0
+    assert specs["bag_recorder"].nice > 0
+    assert all(spec.nice == 0 for name, spec in specs.items() if name != "bag_recorder")
 
 
 def test_a_node_process_gets_its_niceness():

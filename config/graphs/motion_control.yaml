@@ -7,10 +7,11 @@
 # booleans: `motor: y` is the string "y"). `motion-control run` adds the machine, the job and the
 # bag path, and the drivers: the simulated machine (--driver sim, the default) or serial ports
 # (--driver serial --port a=/dev/ttyACM0,...; then sim_machine is not started).
-# `nice` (0-19) lowers a node's CPU priority: the drivers' side (the bridges, and the simulated
-# machine standing in for hardware) must never wait for the planner's solves, the ingest or the
-# recorder, which all work ahead of time (the planner by lead_s). On a real machine give the
-# bridges real-time priority as well (chrt -f, or the launch file's prefix).
+# `nice` (0-19) lowers a node's CPU priority. Only the recorder's: it works from queues and may
+# lag, and a restarted recorder's start-up (seconds of CPU) must not starve the nodes that watch
+# each other. The planner is not lowered: on a loaded machine a lowered planner starved its own
+# status timer past the deadlines. On a real machine give the bridges real-time priority
+# (chrt -f, or the launch file's prefix).
 graph:
   name: motion_control
   nodes:
@@ -29,8 +30,6 @@ graph:
     - executable: "{planner}"
       name: "{planner}"
       params_files: ["nodes/{planner}.yaml"]
-      nice: 5
     - executable: gcode_ingest
       name: gcode_ingest
       params_files: [nodes/gcode_ingest.yaml]
-      nice: 5
