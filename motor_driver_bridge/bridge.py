@@ -27,6 +27,7 @@ import math
 import time
 from collections import deque
 from concurrent.futures import Future
+import dataclasses
 from dataclasses import dataclass
 from typing import Callable
 
@@ -142,6 +143,7 @@ class DriverBridge:
         self.estopped = False                   # an emergency stop since the last reset
         self._known_faults = 0                  # driver fault bits reported already (until ready)
         self.refused_chunks = 0                 # chunks of stopped or aborted jobs not streamed
+        self.late_replacements = 0              # replacing chunks that lost their late first samples
         self.min_lead_s = math.inf
         self.position: float | None = None      # the rotor's latest observed position, rad
         self._current_until: float | None = None   # host time a direct current command ends
@@ -390,11 +392,11 @@ class DriverBridge:
             self.refused_chunks += 1
             return
         now = self.clock()
-        problem = self._chunk_problem(chunk, now, clock_offset_s)
         if self.link is not None:
             self._handle_events(now)       # a fault the link found already aborts this job
             if chunk.job_id in self._aborted:
                 return
+        chunk = self._on_time_part(chunk, now, clock_offset_s)
         problem = self._chunk_problem(chunk, now, clock_offset_s)
         if problem:
             self._fault(problem, now, job=chunk.job_id)
@@ -413,6 +415,28 @@ class DriverBridge:
         stream.next_index = index + len(chunk.positions)
         stream.next_sequence = chunk.sequence + 1
         stream.ended = chunk.end_of_job
+
+    def _on_time_part(self, chunk: Chunk, now: float, clock_offset_s: float) -> Chunk:
+        """A replacement (a stop on the path, re-timed by the planner) that arrives later than
+        min_lead_s before it is due loses its first samples, those the driver may already be
+        executing: the stop then starts that much later, from samples of the same stop profile,
+        instead of the whole job faulting into an uncoordinated driver halt. The step this leaves
+        is the profile's own deceleration over the dropped time (about 1 um and 0.06 m/s after 30 ms
+        of a 0.15 s stop from 0.3 m/s). A plain chunk that is late stays a fault: the planner is behind."""
+        if not chunk.replace or self.stream is None or self.stream.job_id != chunk.job_id:
+            return chunk
+        short_s = self.settings.min_lead_s - (chunk.start_time_s - clock_offset_s - now)
+        if short_s <= 0.0:
+            return chunk
+        drop = math.ceil(short_s / chunk.interval_s - 1e-9)
+        if drop >= len(chunk.positions):
+            return chunk                   # all of it too late: the lead check faults it
+        self.late_replacements += 1
+        LOG.warning("%s: replacing chunk %d of job %s arrived %.1f ms late: its first %d samples dropped",
+                    self.settings.motor, chunk.sequence, chunk.job_id, short_s * 1e3, drop)
+        return dataclasses.replace(chunk, start_time_s=chunk.start_time_s + drop * chunk.interval_s,
+                                   positions=chunk.positions[drop:], velocities=chunk.velocities[drop:],
+                                   accelerations=chunk.accelerations[drop:])
 
     def _chunk_problem(self, chunk: Chunk, now: float, clock_offset_s: float) -> str | None:
         """Why this chunk cannot continue the stream, None when it can (a new job's first
@@ -629,7 +653,8 @@ class DriverBridge:
             buffer_fill=stats.buffer_fill, buffer_capacity=stats.buffer_capacity,
             driver_state=State(stats.driver_state).name, driver_faults=fault_names(stats.driver_faults),
             stream_job=self.stream.job_id if self.stream else "", min_lead_ms=self.min_lead_s * 1e3,
-            service=self.service_state(), estopped=self.estopped, refused_chunks=self.refused_chunks)
+            service=self.service_state(), estopped=self.estopped, refused_chunks=self.refused_chunks,
+            late_replacements=self.late_replacements)
         offset = self.clock_offset_ns()
         if offset is not None:
             figures["clock_offset_ns"] = offset

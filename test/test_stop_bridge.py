@@ -293,6 +293,51 @@ def test_a_replacement_stops_a_move_within_250_ms_with_a_second_buffered(machine
     assert abs(watch.z[-1] * Z_RAD_PER_M - positions[-1]) < 0.01      # it stopped where the replacement ends
 
 
+def test_a_replacement_that_arrives_late_loses_its_first_samples_not_the_job(machine, z_line):
+    """A halt re-timed 20 ms ahead (the planner or the computer was slow) is inside the bridge's
+    min_lead_s: its first samples are dropped and the rest replaces, the stop goes on, no fault."""
+    _, driver = z_line
+    watch = Watch(machine, driver)
+    columns = z_move(seconds=3.0, distance_m=0.02)
+    sent = []
+
+    def replace_at(k):
+        if k != 30:
+            return False
+        stream_start = driver.bridge.stream.start_time_s
+        first = int(np.ceil((time.monotonic() + 0.02 - stream_start) / INTERVAL_S))     # 20 ms ahead: late
+        p0, v0 = columns[0][first], columns[1][first]
+        decel = v0 / 0.15
+        t = np.arange(1, 151) * INTERVAL_S
+        positions = np.concatenate([[p0], p0 + v0 * t - 0.5 * decel * t * t])
+        velocities = np.concatenate([[v0], v0 - decel * t])
+        accelerations = np.full(len(positions), -decel)
+        accelerations[-1] = 0.0
+        sent.append((first, positions))
+        driver.bridge.stream_chunk(Chunk("job", 30, stream_start + first * INTERVAL_S, INTERVAL_S, positions,
+                                         velocities, accelerations, replace=True, end_of_job=True))
+        return True
+
+    stream(watch, columns, during=replace_at)
+    first, positions = sent[0]
+    watch.until(lambda: driver.bridge.stream is None, "the end of the replaced stream")
+    watch.poll_for(0.3)
+    assert driver.faults() == []
+    assert driver.bridge.late_replacements == 1
+    with machine.lock:
+        blocks = list(machine.driver("z").received)
+    held, replaced_from = np.zeros(0), None
+    for start, block_positions in blocks:
+        if start < len(held) and replaced_from is None:
+            replaced_from = start                                   # the block that replaces
+        held = np.concatenate([held[:start], block_positions])
+    dropped = replaced_from - first
+    print(f"\nlate replacement: its first {dropped} samples dropped")
+    assert 1 <= dropped < len(positions)
+    assert np.array_equal(held, np.concatenate([columns[0][:replaced_from], positions[dropped:]]))
+    assert abs(watch.z[-1] * Z_RAD_PER_M - positions[-1]) < 0.01
+
+
 def test_a_braked_z_is_disabled_when_the_bridge_closes_and_its_brake_holds_it(machine, tmp_path):
     from machine_models.config import machine_from_parameters
     machine.reboot()
