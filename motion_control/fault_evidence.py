@@ -44,7 +44,7 @@ class StopEvidence:
     detected_by: str
     rest_ms: float             # detection -> at rest; nan when the telemetry does not show it
     deviation_mm: float        # largest distance from the planned path from detection to rest
-    z_drift_mm: float          # largest |z - z commanded| after detection
+    z_drift_mm: float          # after detection, the farthest z went outside what it was commanded
     stale_samples: int         # of chunks published after the job was FAILED or CANCELLED
     stale_executed: int        # of those, samples a driver followed (its setpoint met them, moving)
     measured_axes: tuple[str, ...]
@@ -129,6 +129,14 @@ def commanded(chunks, machine: MachineConfig):
         times = np.concatenate([times, t])
         positions = np.vstack([positions, q @ inverse.T])
     return times, positions
+
+
+def uncommanded_travel(z: np.ndarray, z_cmd: np.ndarray) -> float:
+    """How far z went outside every position commanded to it so far (m): a bed that falls
+    leaves that range, a driver that holds (its later commands never executed, because it
+    faulted) stays inside it, and so does one that follows its commands."""
+    highest, lowest = np.maximum.accumulate(z_cmd), np.minimum.accumulate(z_cmd)
+    return float(np.max(np.maximum(z - highest, lowest - z).clip(min=0.0)))
 
 
 def planned_segments(trajectories) -> np.ndarray:
@@ -232,7 +240,7 @@ def evidence(machine: MachineConfig, fault_ns: int, messages: dict, resume_ns: i
         if measured[2] and np.any(after) and chunks:
             t_cmd, cmd = commanded(chunks, machine)
             z_cmd = np.interp(grid[after], t_cmd, cmd[:, 2])   # held at its ends
-            z_drift = float(np.max(np.abs(positions[after, 2] - z_cmd))) * 1e3
+            z_drift = uncommanded_travel(positions[after, 2], z_cmd) * 1e3
     end_ns = next((stamp_ns(s.header.stamp) for s in statuses if s.state in ENDED_BADLY), None)
     stale_chunks = [] if end_ns is None else [c for c in chunks if stamp_ns(c.header.stamp) > end_ns]
     stale = sum(len(c.positions) // max(1, len(c.actuator_names)) for c in stale_chunks)

@@ -144,11 +144,20 @@ class RunSession:
         """A node that exits is a fault the moment run sees it (within one supervision pass),
         not only when the others' liveness deadlines run out: the ingest fails the job and the
         planner halts it on its path. A silent node (stopped, not exited) is left to those deadlines."""
-        subject = name[len(BRIDGE_PREFIX):] if name.startswith(BRIDGE_PREFIX) else name
+        subject = self._fault_subject(name)
         fault = DiagnosticStatus(level=DiagnosticStatus.ERROR, name=subject, hardware_id=name,
                                  message=f"{name} exited with code {code}")
         fault.values = [KeyValue(key="job_id", value=self.status.job_id), KeyValue(key="node", value="run")]
         self.fault_publisher.publish(fault)
+
+    def _fault_subject(self, name: str) -> str:
+        """Who a node's exit fault names, as the others' own faults do: a bridge's motor, the
+        planner (whichever runs: the ingest fails the job at once), else the node (the planner
+        halts on the path when that is the ingest)."""
+        executable = next((spec.executable for spec, _ in self.graph.processes if spec.name == name), "")
+        if name.startswith(BRIDGE_PREFIX):
+            return name[len(BRIDGE_PREFIX):]
+        return "planner" if executable.endswith("_planner") else name
 
     def _restart_recorder(self, code: int) -> None:
         """The job goes on; the recording goes on in the next folder beside the first."""

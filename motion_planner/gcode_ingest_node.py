@@ -221,7 +221,11 @@ class GcodeIngestNode(Node):
         if message.level != DiagnosticStatus.ERROR or self.status.state not in job_states.ACTIVE:
             return
         job_id = next((item.value for item in message.values if item.key == "job_id"), "")
-        if job_id in ("", self.status.job_id):
+        if job_id not in ("", self.status.job_id):
+            return
+        if message.name == PLANNER:   # the planner exited (the run layer says so): as its silence
+            self._fail(f"{message.message}: it cannot halt on the path; the drivers halt", fault=PLANNER)
+        else:
             subject = f"motor {message.name}" if message.name in self.machine.actuator_names else message.name
             self.stop_job("fault", f"{subject}: {message.message}", fault=message.name)
 

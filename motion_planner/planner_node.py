@@ -129,6 +129,7 @@ class PlannerNode(Node):
         self.liveness = Deadlines()
         self.last_watch_s = time.monotonic()
         self.fault_publisher = self.create_publisher(DiagnosticStatus, "/motors/faults", qos.STATUS)
+        self.create_subscription(DiagnosticStatus, "/motors/faults", self._on_fault, qos.STATUS)
         self.create_subscription(JointState, "/joint_states", self._on_joint_state, qos.STATUS)
         self.lock = threading.Lock()
         self.job_id = ""
@@ -256,18 +257,34 @@ class PlannerNode(Node):
         for miss in self.liveness.check(now):
             self._on_silent(miss)
 
-    def _on_silent(self, miss) -> None:
-        what = (f"{miss.name} silent for {miss.silent_s * 1e3:.0f} ms "
-                f"(deadline {miss.deadline_s * 1e3:.0f} ms)")
+    def _on_fault(self, message: DiagnosticStatus) -> None:
+        """The ingest's exit, reported by the run layer: nobody could end the job, so it is
+        halted on its path at once (its silence would be noticed only after ingest_deadline_s)."""
+        if message.level == DiagnosticStatus.ERROR and message.name == INGEST:
+            with self.lock:
+                watched = self.job_state in ACTIVE_STATES
+            if watched:
+                self._halt_on_path(message.message)
+
+    def _halt_on_path(self, what: str) -> str | None:
+        """Halt the streaming job on its path; its id, or None when nothing streams."""
         with self.lock:
             if self.schedule is None or self.job_start is None:
-                return
+                return None
             job_id, job_start = self.job_id, self.job_start
             now = self._job_time(job_start)
             outgoing = self.control.halt(now, end_job=True)
             for out in outgoing:
                 self.setpoint_publisher.publish(self._message(out, job_start))
         self.get_logger().error(f"job {job_id}: {what}: halt on the path at job time {now:.3f} s")
+        return job_id
+
+    def _on_silent(self, miss) -> None:
+        what = (f"{miss.name} silent for {miss.silent_s * 1e3:.0f} ms "
+                f"(deadline {miss.deadline_s * 1e3:.0f} ms)")
+        job_id = self._halt_on_path(what)
+        if job_id is None:
+            return
         if miss.name.startswith(BRIDGE_PREFIX):   # a bridge's fault, for the ingest to fail the job
             motor = miss.name[len(BRIDGE_PREFIX):]
             status = DiagnosticStatus(level=DiagnosticStatus.ERROR, name=motor, message=what,

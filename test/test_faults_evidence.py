@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from machine_models.config import load_machine
-from motion_control.fault_evidence import commanded, distance_to_path, evidence
+from motion_control.fault_evidence import commanded, distance_to_path, evidence, uncommanded_travel
 from motion_planner import job_states
 
 NS = 1_000_000_000
@@ -131,6 +131,21 @@ def test_z_falling_without_a_command_is_its_drift(machine):
         return -0.002 if t_ns > FAULT + NS // 2 else 0.0
     found = evidence(machine, FAULT, groups(machine, FAULT + NS, z_offset=drop))
     assert found.z_drift_mm == pytest.approx(2.0, abs=1e-6)
+
+
+def test_a_held_z_whose_commands_went_on_has_no_drift(machine):
+    """The drivers faulted before a 5 mm lift they had been sent: Z held, the commands moved on."""
+    data = groups(machine, FAULT + NS)
+    lift = chunk(machine, 1, DETECTED + 10_000_000, 500, T0, replace=True, z=Z_HEIGHT + 0.005)
+    data["setpoints"].append(lift)
+    assert evidence(machine, FAULT, data).z_drift_mm < 1e-6
+
+
+def test_uncommanded_travel_is_the_excursion_outside_the_commanded_range():
+    z_cmd = np.array([0.0, 0.001, 0.002, 0.002, 0.002])
+    assert uncommanded_travel(np.array([0.0, 0.0, 0.0, 0.0, 0.0]), z_cmd) == 0.0   # held short of the command
+    assert uncommanded_travel(np.array([0.0, 0.001, 0.002, 0.0025, 0.002]), z_cmd) == pytest.approx(0.0005)
+    assert uncommanded_travel(np.array([0.0, 0.0, -0.001, -0.003, -0.003]), z_cmd) == pytest.approx(0.003)
 
 
 def test_a_silent_actuator_leaves_the_axes_it_moves_unmeasured(machine):
