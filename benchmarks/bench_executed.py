@@ -77,7 +77,7 @@ HEADER = (f"{'machine':<8}{'job':<16}{'planner':<10}{'done':<6}{'job s':>9}{'tra
 
 
 def format_row(row: dict) -> str:
-    trap = row.get("trapezoid_plan_s", row.get("job_time_s") if row["planner"] == "trapezoid" else None)
+    trap = row.get("job_time_s") if row["planner"] == "trapezoid" else row.get("trapezoid_plan_s")
     at_limit = "-" if "samples" not in row else f"{row['samples_at_limit']}/{row['samples']}"
     return (f"{row['machine']:<8}{row['job']:<16}{row['planner']:<10}{'yes' if row['done'] else 'NO':<6}"
             f"{_figure(row.get('job_time_s')):>9}{_figure(trap):>13}{_figure(row.get('tracking_rms_m'), 1e3):>8}"
