@@ -122,6 +122,17 @@ def z_move(seconds: float = 3.0, distance_m: float = 0.01):
     return half * (1 - np.cos(w * t)), half * w * np.sin(w * t), half * w * w * np.cos(w * t)
 
 
+def stop_profile(columns, first: int, samples: int):
+    """A constant deceleration from the move's state at sample `first` to rest `samples` later."""
+    p0, v0 = columns[0][first], columns[1][first]
+    decel = v0 / (samples * INTERVAL_S)
+    t = np.arange(1, samples + 1) * INTERVAL_S
+    accelerations = np.full(samples + 1, -decel)
+    accelerations[-1] = 0.0
+    return (np.concatenate([[p0], p0 + v0 * t - 0.5 * decel * t * t]), np.concatenate([[v0], v0 - decel * t]),
+            accelerations)
+
+
 def stream(watch: Watch, columns, job: str = "job", chunks: int | None = None, during=None) -> float:
     """Stream chunks LEAD_S before they are due (the run's planner lead); chunks: stop after
     that many (no end of job). during(k) runs before chunk k. Returns the stream's start time."""
@@ -260,13 +271,7 @@ def test_a_replacement_stops_a_move_within_250_ms_with_a_second_buffered(machine
         now = time.monotonic()
         stream_start = driver.bridge.stream.start_time_s
         first = int(np.ceil((now + 0.12 - stream_start) / INTERVAL_S))          # 120 ms ahead: room to repair
-        p0, v0 = columns[0][first], columns[1][first]
-        decel = v0 / 0.08                                                        # at rest 80 ms later
-        t = np.arange(1, 81) * INTERVAL_S
-        positions = np.concatenate([[p0], p0 + v0 * t - 0.5 * decel * t * t])
-        velocities = np.concatenate([[v0], v0 - decel * t])
-        accelerations = np.full(len(positions), -decel)
-        accelerations[-1] = 0.0
+        positions, velocities, accelerations = stop_profile(columns, first, 80)   # at rest 80 ms later
         sent.append((now, first, positions))
         driver.bridge.stream_chunk(Chunk("job", 30, stream_start + first * INTERVAL_S, INTERVAL_S, positions[:50],
                                          velocities[:50], accelerations[:50], replace=True))
@@ -306,13 +311,7 @@ def test_a_replacement_that_arrives_late_loses_its_first_samples_not_the_job(mac
             return False
         stream_start = driver.bridge.stream.start_time_s
         first = int(np.ceil((time.monotonic() + 0.02 - stream_start) / INTERVAL_S))     # 20 ms ahead: late
-        p0, v0 = columns[0][first], columns[1][first]
-        decel = v0 / 0.15
-        t = np.arange(1, 151) * INTERVAL_S
-        positions = np.concatenate([[p0], p0 + v0 * t - 0.5 * decel * t * t])
-        velocities = np.concatenate([[v0], v0 - decel * t])
-        accelerations = np.full(len(positions), -decel)
-        accelerations[-1] = 0.0
+        positions, velocities, accelerations = stop_profile(columns, first, 150)
         sent.append((first, positions))
         driver.bridge.stream_chunk(Chunk("job", 30, stream_start + first * INTERVAL_S, INTERVAL_S, positions,
                                          velocities, accelerations, replace=True, end_of_job=True))
