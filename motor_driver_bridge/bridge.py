@@ -96,6 +96,9 @@ class FaultReport:
     driver_faults: int = 0
 
 
+RECENT_SAMPLES = 4096   # what a stream remembers of what it sent: more than the drivers buffer
+
+
 @dataclass
 class _Stream:
     job_id: str
@@ -105,6 +108,18 @@ class _Stream:
     next_index: int = 0
     next_sequence: int = 0
     ended: bool = False
+    recent: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))   # last samples sent, rad
+    recent_start: int = 0            # the stream index of recent[0]
+
+    def keep_sent(self, index: int, positions: np.ndarray) -> None:
+        """Remember what was sent from index on (a replacement drops what follows it)."""
+        kept = self.recent[:max(0, index - self.recent_start)]
+        self.recent = np.concatenate([kept, np.asarray(positions, dtype=float)])[-RECENT_SAMPLES:]
+        self.recent_start = index + len(positions) - len(self.recent)
+
+    def sent_at(self, index: int) -> float | None:
+        k = index - self.recent_start
+        return float(self.recent[k]) if 0 <= k < len(self.recent) else None
 
 
 def fault_names(bits: int) -> str:
@@ -412,6 +427,7 @@ class DriverBridge:
             if chunk.job_id not in self._aborted:
                 self._fault(f"chunk {chunk.sequence} not sent: {error}", now, job=chunk.job_id)
             return
+        stream.keep_sent(index, chunk.positions)
         stream.next_index = index + len(chunk.positions)
         stream.next_sequence = chunk.sequence + 1
         stream.ended = chunk.end_of_job
@@ -419,10 +435,12 @@ class DriverBridge:
     def _on_time_part(self, chunk: Chunk, now: float, clock_offset_s: float) -> Chunk:
         """A replacement (a stop on the path, re-timed by the planner) that arrives later than
         min_lead_s before it is due loses its first samples, those the driver may already be
-        executing: the stop then starts that much later, from samples of the same stop profile,
-        instead of the whole job faulting into an uncoordinated driver halt. The step this leaves
-        is the profile's own deceleration over the dropped time (about 1 um and 0.06 m/s after 30 ms
-        of a 0.15 s stop from 0.3 m/s). A plain chunk that is late stays a fault: the planner is behind."""
+        executing, instead of the whole job faulting into an uncoordinated driver halt: the stop
+        starts that much later on the same profile, shifted to continue from the position sent for
+        its new first sample. Unshifted, the seam would step by the profile's deceleration over the
+        dropped time (0.9 mm after 30 ms of a 0.15 s stop from 0.3 m/s); shifted, only the speed
+        steps (0.06 m/s there) and the stop ends that much farther along its tangent. A plain chunk
+        that is late stays a fault: the planner is behind."""
         if not chunk.replace or self.stream is None or self.stream.job_id != chunk.job_id:
             return chunk
         short_s = self.settings.min_lead_s - (chunk.start_time_s - clock_offset_s - now)
@@ -434,9 +452,11 @@ class DriverBridge:
         self.late_replacements += 1
         LOG.warning("%s: replacing chunk %d of job %s arrived %.1f ms late: its first %d samples dropped",
                     self.settings.motor, chunk.sequence, chunk.job_id, short_s * 1e3, drop)
-        return dataclasses.replace(chunk, start_time_s=chunk.start_time_s + drop * chunk.interval_s,
-                                   positions=chunk.positions[drop:], velocities=chunk.velocities[drop:],
-                                   accelerations=chunk.accelerations[drop:])
+        start_time_s = chunk.start_time_s + drop * chunk.interval_s
+        sent = self.stream.sent_at(round((start_time_s - self.stream.start_time_s) / chunk.interval_s))
+        shift = 0.0 if sent is None else sent - float(chunk.positions[drop])
+        return dataclasses.replace(chunk, start_time_s=start_time_s, positions=chunk.positions[drop:] + shift,
+                                   velocities=chunk.velocities[drop:], accelerations=chunk.accelerations[drop:])
 
     def _chunk_problem(self, chunk: Chunk, now: float, clock_offset_s: float) -> str | None:
         """Why this chunk cannot continue the stream, None when it can (a new job's first

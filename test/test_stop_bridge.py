@@ -333,8 +333,9 @@ def test_a_replacement_that_arrives_late_loses_its_first_samples_not_the_job(mac
     dropped = replaced_from - first
     print(f"\nlate replacement: its first {dropped} samples dropped")
     assert 1 <= dropped < len(positions)
-    assert np.array_equal(held, np.concatenate([columns[0][:replaced_from], positions[dropped:]]))
-    assert abs(watch.z[-1] * Z_RAD_PER_M - positions[-1]) < 0.01
+    shift = columns[0][replaced_from] - positions[dropped]       # continues from the position sent there
+    assert np.allclose(held, np.concatenate([columns[0][:replaced_from], positions[dropped:] + shift]))
+    assert abs(watch.z[-1] * Z_RAD_PER_M - (positions[-1] + shift)) < 0.01
 
 
 def test_a_braked_z_is_disabled_when_the_bridge_closes_and_its_brake_holds_it(machine, tmp_path):
