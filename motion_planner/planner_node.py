@@ -36,6 +36,7 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from motion_control_msgs.msg import JobStatus, ModelParams, PlannerStatus, SetpointChunk, TargetTrajectory
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from machine_models.config import load_machine, machine_problem
@@ -77,6 +78,7 @@ INGEST = "gcode_ingest"   # the watched /job/status stream
 # that check is skipped and the next one, a period later, judges.
 WATCH_STALL_S = 0.05
 RELEASE_PERIOD_S = 0.01  # the timer that releases due chunks and publishes status
+OWN_STALL_S = 0.5        # a release cycle this late: the node was stopped or starved
 WARMING_UP, READY = "warming up", "ready"  # diagnostics messages the run layer waits for
 
 
@@ -146,6 +148,8 @@ class PlannerNode(Node):
         self.solve_time_s = 0.0
         self.last_lead_s = 0.0
         self.last_status = 0.0
+        self.last_cycle = time.monotonic()
+        self.held_since_ns: int | None = None   # set after this node stalled (see _notice_own_stall)
         self._stop = threading.Event()
         self.worker = threading.Thread(target=self._work, name=f"{self.node_name}_planning", daemon=True)
         self.worker.start()
@@ -205,6 +209,8 @@ class PlannerNode(Node):
         was cancelled is not streamed any further."""
         if message.job_id != self.job_id:
             return
+        if self.held_since_ns is not None and Time.from_msg(message.header.stamp).nanoseconds >= self.held_since_ns:
+            self.held_since_ns = None     # what the ingest says now is known: release again
         self.liveness.heard(INGEST, time.monotonic())
         self.job_state = message.state
         with self.lock:
@@ -356,13 +362,26 @@ class PlannerNode(Node):
         self.get_logger().error(f"job {self.job_id}: {reason}")
 
     def _release_cycle(self) -> None:
+        self._notice_own_stall()
         with self.lock:
-            schedule = self.schedule if not self.error else None
+            schedule = self.schedule if not self.error and self.held_since_ns is None else None
         if schedule is not None:
             self._release_due_chunks(schedule)
         self._watch_liveness()
         if not self.error_reported or time.monotonic() - self.last_status >= self.values["status_period_s"]:
             self._publish_status()
+
+    def _notice_own_stall(self) -> None:
+        """After this node was stopped or starved for OWN_STALL_S (SIGSTOP, a frozen machine),
+        what it would release may belong to a job the ingest failed meanwhile: nothing is released
+        until a /job/status stamped after the stall has been read (the ingest sends one every
+        status period; halts go out regardless)."""
+        now = time.monotonic()
+        gap, self.last_cycle = now - self.last_cycle, now
+        if gap > OWN_STALL_S and self.schedule is not None:
+            self.held_since_ns = self.get_clock().now().nanoseconds
+            self.get_logger().warning(f"job {self.job_id}: this node stalled for {gap:.2f} s: releasing nothing "
+                                      f"until a fresh job status")
 
     def _job_time(self, job_start) -> float:
         return (self.get_clock().now() - job_start).nanoseconds * 1e-9
