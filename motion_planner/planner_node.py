@@ -220,7 +220,7 @@ class PlannerNode(Node):
             if message.state in (JobStatus.STOPPING, JobStatus.PAUSED):
                 outgoing = self.control.halt(now, end_job=message.state == JobStatus.STOPPING)
                 what = "halt" if message.state == JobStatus.STOPPING else "pause"
-            elif message.state == JobStatus.RUNNING and self.control.mode == PAUSED:
+            elif message.state == JobStatus.RUNNING and self.control.mode == PAUSED and not self.control.starved:
                 outgoing, what = self.control.resume(now), "resume"
             else:
                 return
@@ -316,7 +316,8 @@ class PlannerNode(Node):
             adopt = schedule is not None and version != self.offered_version
             if adopt:
                 self.offered_version = version
-        if schedule is None or error or self.control.mode != RUNNING:
+        control = self.control
+        if schedule is None or error or not (control.mode == RUNNING or control.starved):
             return   # nothing to plan for a halted job; a paused one plans again once resumed
         started = time.perf_counter()
         try:
@@ -362,14 +363,22 @@ class PlannerNode(Node):
                 job_start = self.job_start
                 control = self.control
                 now = self._job_time(job_start)
+                if control.mode == PAUSED and control.starved and schedule.ready:
+                    # the late path has arrived: start on the path again
+                    self.get_logger().warning(f"job {self.job_id}: the plan caught up, resume at job time {now:.3f} s")
+                    for out in control.resume(now):
+                        self.setpoint_publisher.publish(self._message(out, job_start))
                 if control.mode != RUNNING:   # paused: rest samples keep the stream alive
                     for out in control.hold_more(now, lead, schedule.chunk_samples):
                         self.setpoint_publisher.publish(self._message(out, job_start))
                     return
                 chunk = schedule.next_chunk(control.plan_time(now), lead)
-                if chunk is None:
+                if chunk is None:   # the plan fell behind, or rests at a pause point: no gap
+                    underrun = control.underrun(now, lead, schedule.chunk_samples)
+                    for out in underrun:
+                        self.setpoint_publisher.publish(self._message(out, job_start))
                     return
-                out = control.release(chunk)
+                out = control.release(chunk, now)
                 self.last_lead_s = out.start_s - now
                 self.setpoint_publisher.publish(self._message(out, job_start))
 

@@ -177,7 +177,13 @@ class StreamControl:
 
     Plan time is the schedule's job time; execution time = plan time + shift_s, and a pause
     grows the shift by however long the machine was held. Every time stays on the sample grid,
-    so a replacement starts exactly on a sample the drivers know."""
+    so a replacement starts exactly on a sample the drivers know.
+
+    Resting: the released plan has run out at rest (an underrun: the path did not arrive in
+    time; a program pause point, whose path the ingest holds back; a resume from a rest at the
+    end of what was released). The drivers get samples at rest, never a gap, and the plan's
+    next chunk, which starts at that rest, goes out as soon as it comes, replacing rest samples
+    sent beyond the earliest time the drivers can take it."""
 
     def __init__(self, interval_s: float, stop_time_s: float = 0.15, latency_s: float = 0.03):
         if not (stop_time_s > 0 and latency_s >= 0 and interval_s > 0):
@@ -190,18 +196,34 @@ class StreamControl:
         self.sent_until_s: float | None = None  # execution time past the newest sample sent
         self.end_s: float | None = None         # execution time past a halt's last sample
         self.rest: SampleChunk | None = None    # the sample a stop rests at
+        self.job_end_released = False   # the schedule's last chunk went out
+        self.resting = False            # RUNNING, held at the end of the released plan (see above)
+        self.starved = False            # PAUSED by an underrun while moving: resumes by itself
 
     def plan_time(self, execution_s: float) -> float:
+        if self.resting:   # the plan stands still at the end of what was released
+            return self.released.end_time_s
         return execution_s - self.shift_s
 
     def _grid(self, time_s: float) -> float:
         return math.ceil(time_s / self.interval_s - 1e-9) * self.interval_s
 
-    def release(self, chunk: SampleChunk) -> Outgoing:
-        """A chunk of the schedule's, going out as planned."""
+    def release(self, chunk: SampleChunk, execution_now_s: float | None = None) -> Outgoing:
+        """A chunk of the schedule's, going out as planned. After a rest it starts as early as
+        the drivers can take it (execution_now_s + latency_s), replacing the rest samples from
+        there."""
+        replace = False
+        if self.resting:
+            start = self.sent_until_s
+            if execution_now_s is not None:
+                start = min(start, self._grid(execution_now_s + self.latency_s))
+            replace = start < self.sent_until_s - 1e-9
+            self.shift_s = round((start - chunk.start_time_s) / self.interval_s) * self.interval_s
+            self.resting = False
         self.released.add(chunk)
+        self.job_end_released = chunk.end_of_job
         self.end_s = chunk.end_time_s + self.shift_s if chunk.end_of_job else None
-        return self._sent(Outgoing(chunk, chunk.start_time_s + self.shift_s, False))
+        return self._sent(Outgoing(chunk, chunk.start_time_s + self.shift_s, replace))
 
     def _sent(self, out: Outgoing) -> Outgoing:
         self.sent_until_s = out.start_s + out.chunk.interval_s * len(out.chunk)
@@ -214,9 +236,11 @@ class StreamControl:
             if end_job and self.mode == PAUSED:  # a paused job is cancelled: it rests already
                 self.mode = STOPPED
                 self.end_s = self.sent_until_s
+            self.starved = False   # a pause or a cancel owns the rest now: no resume by itself
             return []
-        self.mode = STOPPED if end_job else PAUSED
         start = self._grid(self.plan_time(execution_now_s + self.latency_s))
+        self.mode = STOPPED if end_job else PAUSED
+        self.resting = False
         tail = self.released.since(start)
         if tail is None:   # nothing released beyond: it rests at the end of what was sent
             end = self.released.end_time_s
@@ -232,9 +256,31 @@ class StreamControl:
         self.end_s = self.sent_until_s
         return [out]
 
+    def underrun(self, execution_now_s: float, lead_s: float, chunk_samples: int) -> list[Outgoing]:
+        """RUNNING with nothing to release: once the samples sent are about to run out (less than
+        latency_s and one chunk left), the drivers must not meet a gap. A plan that ends at rest
+        (the planners flush to rest when the path is late; a pause point is a stop row) is held
+        there (resting); one still moving (a planner that fell behind) stops on the path within
+        what was sent and resumes by itself once the schedule has samples again (starved)."""
+        if self.mode != RUNNING or self.sent_until_s is None or self.job_end_released:
+            return []
+        if not self.resting:
+            if self.sent_until_s - execution_now_s > self.latency_s + chunk_samples * self.interval_s:
+                return []
+            last = self.released.since(self.released.end_time_s - self.interval_s)
+            if _ends_at_rest(last, self.interval_s):
+                self.resting = True
+                self.rest = _last_sample(last)
+                self.rest_plan_s = last.start_time_s
+            else:
+                out = self.halt(execution_now_s, end_job=False)
+                self.starved = True
+                return out + self.hold_more(execution_now_s, lead_s, chunk_samples)
+        return self.hold_more(execution_now_s, lead_s, chunk_samples)
+
     def hold_more(self, execution_now_s: float, lead_s: float, chunk_samples: int) -> list[Outgoing]:
-        """While paused: samples at rest, so the stream stays alive and the drivers hold."""
-        if self.mode != PAUSED or self.sent_until_s is None or self.rest is None:
+        """While paused or resting: samples at rest, so the stream stays alive and the drivers hold."""
+        if not (self.mode == PAUSED or self.resting) or self.sent_until_s is None or self.rest is None:
             return []
         out = []
         while self.sent_until_s < execution_now_s + lead_s:
@@ -243,14 +289,15 @@ class StreamControl:
         return out
 
     def resume(self, execution_now_s: float) -> list[Outgoing]:
-        """Start on the path from where the pause rests; the plan then goes on as it was."""
+        """Start on the path from where the pause rests; the plan then goes on as it was. A pause
+        that rests at the end of what was released rests on (the plan's next chunk starts it)."""
         if self.mode != PAUSED:
             return []
-        self.mode = RUNNING
+        self.mode, self.starved = RUNNING, False
         start = self._grid(execution_now_s + self.latency_s)
         plan = self.released.since(self.rest_plan_s - self.interval_s / 2)
         if plan is None or len(plan) < 2:
-            self.shift_s = round((start - self.rest_plan_s) / self.interval_s) * self.interval_s
+            self.resting = True
             return []
         ramp = start_on_path(plan, self.stop_time_s)
         ramp_s = len(ramp) * self.interval_s
@@ -259,10 +306,23 @@ class StreamControl:
         rest = self.released.since(plan.start_time_s + ramp_s / 2 - self.interval_s / 2)
         self._sent(out[0])
         if rest is not None:
-            rest.end_of_job = self.end_s is not None
+            # Bug fixed here: this was marked the stream's end whenever a pause had happened
+            # (end_s is set by every halt), so the bridges refused every later chunk.
+            rest.end_of_job = self.job_end_released
             out.append(self._sent(Outgoing(rest, rest.start_time_s + self.shift_s, False)))
+        else:
+            ramp.end_of_job = self.job_end_released
+        if self.job_end_released:
+            self.end_s = self.sent_until_s
         return out
 
     def finished(self, execution_now_s: float) -> bool:
         """A halt's last sample is past due: the stop is executed."""
         return self.mode == STOPPED and self.end_s is not None and execution_now_s >= self.end_s
+
+
+def _ends_at_rest(last: SampleChunk, interval_s: float) -> bool:
+    """The released plan's last sample is at rest, or comes to rest within the next interval
+    (a plan decelerating to a stop there: its speed is about its deceleration times one interval)."""
+    velocity, acceleration = np.abs(last.velocities[-1]), np.abs(last.accelerations[-1])
+    return bool(np.all(velocity <= 2.0 * acceleration * interval_s + 1e-9))

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from motion_planner.ingest.moves import MoveBatch
-from motion_planner.job_stream import chunks, rechunk
+from motion_planner.job_stream import chunks
 from motion_planner.trajectory_messages import from_message, to_message
 
 
@@ -13,10 +13,10 @@ def polyline_batches(total, batch_size):
     return [moves.slice(i, i + batch_size) for i in range(0, total, batch_size)]
 
 
-def test_rechunk_keeps_every_move_in_order():
-    out = list(rechunk(polyline_batches(1000, 77), 200))
-    assert [len(c) for c in out] == [200] * 5
-    lines = np.concatenate([c.line for c in out])
+def test_chunks_keep_every_move_in_order():
+    out = list(chunks(polyline_batches(1000, 77), 200))
+    assert [len(c.moves) for c in out] == [200] * 5
+    lines = np.concatenate([c.moves.line for c in out])
     assert np.array_equal(lines, np.arange(1, 1001))
 
 

@@ -81,6 +81,8 @@ HOMING_REFUSED = {
 }
 
 M_STOP = {4000}                  # M400: come to rest
+M_FEED_OVERRIDE = 2200           # M220 S<percent> (Marlin, Klipper; RepRap files): the job's feed override
+MAX_FEED_OVERRIDE_PERCENT = 200.0   # the planners' range, as ~/set_feed_override's
 M_PAUSE = {0, 10, 6000, 6010}    # M0, M1, M600 (filament change), M601: pause points
 M_MODAL_STATE = {700, 710, 720, 730}   # LinuxCNC M70-M73 (M73 is progress in RepRap files)
 M_END = {20, 300}                # M2, M30

@@ -129,6 +129,8 @@ class GcodeInterpreter:
         self.saved_modes: tuple | None = None     # M70
         self.autosave: tuple | None = None        # M73: the state a subroutine's return restores
         self.pauses: list[tuple[int, str]] = []   # (line, code) of M0/M1/M600/M601
+        self.feed_overrides: list[tuple[int, float]] = []   # (line, factor) of M220 in RepRap files
+        self.saved_feed_override = 1.0   # M220 B saves the factor in force, M220 R restores it
         self.warned: Counter = Counter()
         self.warnings: list[GcodeError] = []      # the first place of each code warned about
         self.outside_count = 0
@@ -236,7 +238,7 @@ class GcodeInterpreter:
         key = codes.code_key(float(match.group(1)))
         # M61 Q (LinuxCNC) sets the tool in the spindle: the general path runs it
         if key in self.share_line or key in codes.M_PAUSE or key in codes.M_MODAL_STATE or key in codes.UNSUPPORTED_M or (
-                self.reprap and key in codes.UNSUPPORTED_M_REPRAP):
+                self.reprap and (key in codes.UNSUPPORTED_M_REPRAP or key == codes.M_FEED_OVERRIDE)):
             return False
         self._count_m(key)
         return True
@@ -482,6 +484,8 @@ class GcodeInterpreter:
                 self.spindle.set_direction(key)
             elif key in codes.M_MODAL_STATE and not self.reprap:
                 self._modal_state(key, word, lineno)
+            elif key == codes.M_FEED_OVERRIDE and self.reprap:
+                self._feed_override(word, lineno)
         for group, (key, value, word) in block.g.items():
             if group == "plane":
                 if self.comp is not None and value != self.plane:
@@ -634,6 +638,31 @@ class GcodeInterpreter:
         else:
             self.autosave = self.modes()   # ngc_program.py restores it when the subroutine returns
 
+    def _feed_override(self, word: Word, lineno: int) -> None:
+        """M220 S<percent> sets the job's feed override from here on (Marlin: B saves it, R
+        restores it; no argument only reports it, as firmware does). The planners apply it as
+        they apply the operator's ~/set_feed_override: 0-200 %, within every limit."""
+        current = self.feed_overrides[-1][1] if self.feed_overrides else 1.0
+        argument = word.rest.upper().replace(" ", "")
+        if argument in ("", "B"):
+            self.saved_feed_override = current
+            if argument == "":
+                self.skipped["M220"] += 1
+            return
+        if argument == "R":
+            self.feed_overrides.append((lineno, self.saved_feed_override))
+            return
+        match = re.fullmatch(r"S([+-]?(?:\d+\.?\d*|\.\d+))", argument)
+        if match is None:
+            self._error(lineno, word, f"M220 takes S<percent>, B or R, got {word.rest!r}")
+            return
+        percent = float(match.group(1))
+        if not 0.0 <= percent <= codes.MAX_FEED_OVERRIDE_PERCENT:
+            self._error(lineno, word, f"M220 S{percent:g}: the feed override is 0 to "
+                                      f"{codes.MAX_FEED_OVERRIDE_PERCENT:g} percent")
+            return
+        self.feed_overrides.append((lineno, percent / 100.0))
+
     def _count_words(self, block: Block, lineno: int) -> None:
         if "T" in block.p:
             self.selected_tool = int(block.p["T"].value)
@@ -648,7 +677,7 @@ class GcodeInterpreter:
             if key in codes.M_MODAL_STATE and not self.reprap:
                 continue
             if key not in codes.M_PAUSE and key not in codes.M_STOP and key not in codes.M_END \
-                    and key not in codes.M_E_MODE:
+                    and key not in codes.M_E_MODE and not (key == codes.M_FEED_OVERRIDE and self.reprap):
                 self._count_m(key)
         dwell_s = self.reprap and block.group_value("non_modal") == "dwell"
         for letter in ("S", "T"):

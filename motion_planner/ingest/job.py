@@ -49,6 +49,7 @@ class GcodeReader:
         it = self.interpreter
         return {"warned": dict(it.warned), "warnings": list(it.warnings),
                 "pauses": [{"line": line, "code": code} for line, code in it.pauses],
+                "feed_overrides": [{"line": line, "factor": factor} for line, factor in it.feed_overrides],
                 "messages": [{"line": line, "kind": kind, "text": text}
                              for line, kind, text in (self.program.messages if self.program else [])]}
 

@@ -26,6 +26,7 @@ class CheckResult:
     warnings: list[GcodeError] = field(default_factory=list)   # the first place of each warned code
     pauses: list[dict] = field(default_factory=list)   # {"line", "code"}: M0/M1/M600/M601 stop rows
     messages: list[dict] = field(default_factory=list)  # {"line", "kind", "text"}: (print,) (debug,) (msg,)
+    feed_overrides: list[dict] = field(default_factory=list)   # {"line", "factor"}: M220, in file order
 
     def to_json_dict(self) -> dict:
         return {
@@ -36,6 +37,7 @@ class CheckResult:
             "bounds_m": self.bounds_m, "ignored": dict(self.ignored), "skipped": dict(self.skipped),
             "warned": dict(self.warned), "warnings": [w.to_json_dict() for w in self.warnings],
             "pauses": list(self.pauses), "messages": list(self.messages),
+            "feed_overrides": list(self.feed_overrides),
         }
 
 

@@ -1,0 +1,168 @@
+"""Operating a job in the stream control (motion_planner.stopping.StreamControl), without ROS:
+pause -> hold -> resume runs to the job's end as the bridges' link accepts it, an underrun
+leaves rest samples instead of a gap, and a rest at the end of the released plan (a program
+pause point) pauses and resumes from where it is."""
+import numpy as np
+import pytest
+
+from motion_planner.setpoint_schedule import SampleChunk
+from motion_planner.stopping import PAUSED, RUNNING, StreamControl
+
+INTERVAL = 0.001
+SPEED = 0.2          # rad/s of both actuators while cruising
+DECEL = 20.0         # rad/s^2 into the rest at the plan's end
+
+
+def _line_chunk(start_s: float, n: int, end_of_job=False) -> SampleChunk:
+    t = start_s + np.arange(n) * INTERVAL
+    pos = np.stack([SPEED * t, -SPEED * t], 1)
+    vel = np.tile([SPEED, -SPEED], (n, 1))
+    return SampleChunk(start_s, INTERVAL, pos, vel, np.zeros_like(vel), pos.copy(),
+                       np.full(n, 3, np.uint32), end_of_job)
+
+
+def _decelerating_chunk(start_s: float) -> SampleChunk:
+    """From cruise at start_s to rest at start_s + SPEED / DECEL, the rest sample excluded (the
+    sampler keeps the sample at a plan's end for the next piece)."""
+    duration = SPEED / DECEL
+    n = round(duration / INTERVAL)
+    u = np.arange(n) * INTERVAL
+    s = SPEED * start_s + SPEED * u - 0.5 * DECEL * u ** 2
+    v = SPEED - DECEL * u
+    pos, vel = np.stack([s, -s], 1), np.stack([v, -v], 1)
+    acc = np.tile([-DECEL, DECEL], (n, 1))
+    return SampleChunk(start_s, INTERVAL, pos, vel, acc, pos.copy(), np.full(n, 4, np.uint32), False)
+
+
+def _accepted(outs):
+    """The bridges' rules (motor_driver_bridge/link.py): a plain chunk continues exactly where
+    the stream ends, a replacement starts within what was sent, nothing follows the stream's
+    end but a replacement (the stream still runs on the driver). Returns the executed samples (index -> position, velocity)."""
+    samples, sent_until, ended = {}, None, False
+    for out in outs:
+        k0 = round(out.start_s / INTERVAL)
+        assert not ended or out.replace, f"a chunk at sample {k0} after the stream's end"
+        if out.replace:
+            assert sent_until is not None and k0 <= sent_until, "a replacement outside what was sent"
+            samples = {k: v for k, v in samples.items() if k < k0}
+        elif sent_until is not None:
+            assert k0 == sent_until, f"chunk at sample {k0}, the stream continues at {sent_until}"
+        for i in range(len(out.chunk)):
+            samples[k0 + i] = (out.chunk.positions[i], out.chunk.velocities[i])
+        sent_until = k0 + len(out.chunk)
+        ended = out.chunk.end_of_job
+    keys = sorted(samples)
+    assert keys == list(range(keys[0], keys[-1] + 1)), "the executed stream has a gap"
+    return (np.array([samples[k][0] for k in keys]), np.array([samples[k][1] for k in keys]), ended)
+
+
+def _release_until(control, plan_until_s, outs, now=None):
+    t = control.released.end_time_s or 0.0
+    while t < plan_until_s - 1e-9:
+        n = min(50, round((plan_until_s - t) / INTERVAL))
+        outs.append(control.release(_line_chunk(t, n, end_of_job=t + n * INTERVAL >= plan_until_s - 1e-9
+                                                 and plan_until_s >= 3.0), now))
+        t = outs[-1].chunk.end_time_s
+
+
+def test_pause_hold_resume_runs_to_the_end_as_the_bridges_accept_it():
+    control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.08)
+    outs = []
+    _release_until(control, 1.5, outs)
+    outs += control.halt(0.5, end_job=False)
+    for now in np.arange(0.5, 3.0, 0.01):
+        outs += control.hold_more(now, lead_s=1.0, chunk_samples=50)
+    outs += control.resume(3.0)
+    assert not any(o.chunk.end_of_job for o in outs), "a resume must not end the stream"
+    # the plan goes on after what was released before the pause, shifted by the pause
+    t = control.released.end_time_s
+    while t < 3.0 - 1e-9:
+        outs.append(control.release(_line_chunk(t, 50, end_of_job=t + 0.05 >= 3.0 - 1e-9)))
+        t = outs[-1].chunk.end_time_s
+    positions, velocities, ended = _accepted(outs)
+    assert ended
+    assert np.abs(velocities).max() <= SPEED + 1e-9
+    step = np.abs(np.diff(positions, axis=0)).max()
+    assert step <= SPEED * INTERVAL * 1.01, "a jump in the executed stream"
+    assert positions[-1][0] == pytest.approx(SPEED * (3.0 - INTERVAL), abs=1e-9), "the whole plan ran"
+    assert np.all(velocities[round(0.8 / INTERVAL):round(3.0 / INTERVAL)] == 0.0), "held while paused"
+
+
+def test_a_pause_during_the_last_chunks_resumes_to_the_job_end():
+    control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.08)
+    outs = []
+    _release_until(control, 3.0, outs)          # the job's end is released already
+    outs += control.halt(2.5, end_job=False)
+    for now in np.arange(2.5, 4.0, 0.01):
+        outs += control.hold_more(now, lead_s=1.0, chunk_samples=50)
+    outs += control.resume(4.0)
+    positions, _, ended = _accepted(outs)
+    assert ended and positions[-1][0] == pytest.approx(SPEED * (3.0 - INTERVAL), abs=1e-9)
+
+
+def test_an_underrun_at_rest_holds_then_the_late_plan_goes_on_without_a_gap():
+    control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.08)
+    outs = []
+    _release_until(control, 1.0, outs)
+    outs.append(control.release(_decelerating_chunk(1.0)))    # the planner flushed to rest
+    rest_end = control.released.end_time_s
+    for now in np.arange(0.0, 2.0, 0.01):                    # the path arrives only at 2 s
+        outs += control.underrun(now, lead_s=1.0, chunk_samples=50)
+    assert control.resting and control.plan_time(2.0) == pytest.approx(rest_end)
+    late = _line_chunk(rest_end, 50)
+    late.positions -= late.positions[0] - outs[-1].chunk.positions[-1]   # it starts at the rest
+    outs.append(control.release(late, 2.0))
+    assert outs[-1].replace and outs[-1].start_s == pytest.approx(2.08)
+    positions, velocities, _ = _accepted(outs)
+    assert np.abs(np.diff(positions, axis=0)).max() <= SPEED * INTERVAL * 1.01
+    assert np.all(velocities[round(1.2 / INTERVAL):round(2.08 / INTERVAL)] == 0.0)
+    assert not control.resting and control.mode == RUNNING
+
+
+def test_an_underrun_while_moving_stops_on_the_path_and_resumes_by_itself():
+    control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.08)
+    outs = []
+    _release_until(control, 1.0, outs)
+    for now in np.arange(0.7, 1.5, 0.01):
+        outs += control.underrun(now, lead_s=1.0, chunk_samples=50)
+        outs += control.hold_more(now, lead_s=1.0, chunk_samples=50)
+    assert control.mode == PAUSED and control.starved
+    outs += control.resume(1.5)
+    outs.append(control.release(_line_chunk(1.0, 50)))
+    positions, velocities, _ = _accepted(outs)
+    assert np.abs(velocities).max() <= SPEED + 1e-9
+    assert np.abs(np.diff(positions, axis=0)).max() <= SPEED * INTERVAL * 1.01
+    assert positions[-1][0] == pytest.approx(SPEED * (1.05 - INTERVAL), abs=1e-9)
+
+
+def test_a_pause_point_rest_pauses_and_resumes_where_it_is():
+    """The ingest holds the path back after a pause point: the plan rests there (resting), the
+    job goes PAUSED, and after the resume the rest of the path starts from that rest."""
+    control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.08)
+    outs = []
+    _release_until(control, 1.0, outs)
+    outs.append(control.release(_decelerating_chunk(1.0)))
+    for now in np.arange(0.5, 1.5, 0.01):
+        outs += control.underrun(now, lead_s=1.0, chunk_samples=50)
+    assert control.resting
+    assert control.halt(1.5, end_job=False) == []              # PAUSED: it is at rest already
+    for now in np.arange(1.5, 5.0, 0.01):
+        outs += control.hold_more(now, lead_s=1.0, chunk_samples=50)
+    assert control.resume(5.0) == [] and control.resting and control.mode == RUNNING
+    after = _line_chunk(control.released.end_time_s, 50, end_of_job=True)
+    after.positions -= after.positions[0] - outs[-1].chunk.positions[-1]
+    outs.append(control.release(after, 5.0))
+    positions, velocities, ended = _accepted(outs)
+    assert ended and outs[-1].replace and outs[-1].start_s == pytest.approx(5.08)
+    assert np.abs(np.diff(positions, axis=0)).max() <= SPEED * INTERVAL * 1.01
+
+
+def test_cancel_while_resting_ends_at_the_rest():
+    control = StreamControl(INTERVAL)
+    outs = []
+    _release_until(control, 1.0, outs)
+    outs.append(control.release(_decelerating_chunk(1.0)))
+    for now in np.arange(0.9, 1.3, 0.01):
+        outs += control.underrun(now, lead_s=0.3, chunk_samples=50)
+    assert control.halt(1.3, end_job=True) == []
+    assert control.mode == "stopped" and control.finished(control.sent_until_s)
