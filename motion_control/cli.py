@@ -23,6 +23,12 @@ COMMANDS = {
               "emergency stop: every driver holds where it is at once, until a reset"),
     "reset": ("motor_driver_bridge.operator_cli", "main_reset",
               "acknowledge a fault or an emergency stop (--release-hold: let a held axis go)"),
+    "status": ("motion_control.job_cli", "main_status",
+               "the job's state, progress, feed override, pause reason and the bridges' states (--watch)"),
+    "pause": ("motion_control.job_cli", "main_pause", "feed hold: stop on the path and hold"),
+    "resume": ("motion_control.job_cli", "main_resume", "go on from a pause or a program pause point"),
+    "cancel": ("motion_control.job_cli", "main_cancel", "halt on the path, then end the job"),
+    "feed": ("motion_control.job_cli", "main_feed", "feed override PCT (0-200 %), within the machine's limits"),
 }
 
 

@@ -16,6 +16,13 @@ and watch the planner themselves as well).
 
 Flow control: at most `window_chunks` chunks beyond the newest one the planner reports taken in
 (PlannerStatus.last_trajectory_sequence), so the planner is never starved and never flooded.
+
+The program's own job control (motion_planner/program_points.py): at a pause point (M0, M600,
+M601; M1 with optional_stop) the ingest holds the rest of the path back; the planner comes to
+rest on the stop row and holds there; once it reports everything executed, the job is PAUSED
+with the reason ("M600 filament change at part.gcode:123") until ~/resume. An M220 factor
+becomes the job's feed override (JobStatus.feed_override, as ~/set_feed_override sets it) once
+the planner has taken in every chunk before it, and before the chunk it applies to goes out.
 """
 from __future__ import annotations
 
@@ -39,6 +46,7 @@ from motion_control.ros.parameters import ParamSpec, above, at_least, declare, o
 from motion_control.ros.spin import run
 from motion_planner import ingest, job_states
 from motion_planner.job_stream import chunks
+from motion_planner.program_points import ProgramPoints
 from motion_planner.trajectory_messages import to_message
 from motor_driver_bridge.liveness import Deadlines
 
@@ -63,6 +71,8 @@ SPECS = [
     ParamSpec("planner_deadline_s", 0.5, "while a job is active, /planner/status silent this long fails it "
               "(the planner publishes every 0.1 s; on a loaded 2-core machine it stalls 0.3 s at times), s",
               above(0.0)),
+    ParamSpec("optional_stop", True, "M1 (optional stop) pauses the job like M0 (LinuxCNC's optional stop "
+              "switch); false: the machine only comes to rest there"),
     ParamSpec("stop_timeout_s", 3.0, "a stop the planner has not confirmed by then fails the job, s",
               above(0.0)),
 ]
@@ -89,6 +99,9 @@ class GcodeIngestNode(Node):
         self.stopping_since = 0.0
         self.emergency_stop = False
         self.stream = None
+        self.points = None            # the job's pause points and M220 factors
+        self.next_chunk = None        # a chunk taken from the stream, not sent yet (an M220 waits)
+        self.held_back = None         # the pause point whose stop row ends what was sent
         self.sent_sequence = -1
         self.acked_sequence = -1
         self.last_status_time = 0.0
@@ -132,6 +145,8 @@ class GcodeIngestNode(Node):
         self.get_logger().info(f"job {job_id}: {path} valid, {result.move_count} moves, "
                                f"{result.path_length_m:.3f} m")
         moves = ingest.iter_moves(path, self.machine, self._options())
+        self.points = ProgramPoints.from_check(result.pauses, result.feed_overrides, os.path.basename(path),
+                                               self.values["optional_stop"])
         return self._loaded(moves, start)
 
     def load_points(self, positions: np.ndarray, source: str) -> JobStatus:
@@ -139,6 +154,7 @@ class GcodeIngestNode(Node):
             return self._refuse(busy)
         self.status = JobStatus(job_id=f"path-{int(time.time())}", source=source,
                                 feed_override=self.status.feed_override)
+        self.points = None
         try:
             moves = ingest.moves_from_points(positions, self.values["path_feed_m_s"], self.machine,
                                              self._options())
@@ -158,7 +174,8 @@ class GcodeIngestNode(Node):
         return self.status
 
     def _start(self) -> None:
-        self.stream = chunks(self.pending_moves, self.values["chunk_segments"])
+        self.stream = chunks(self.pending_moves, self.values["chunk_segments"], self.points)
+        self.next_chunk, self.held_back = None, None
         self.sent_sequence = -1
         self.acked_sequence = -1
         self.status.state = JobStatus.RUNNING
@@ -206,6 +223,11 @@ class GcodeIngestNode(Node):
             self.status.progress = min(1.0, message.executing_line / self.status.total_lines)
         if message.error:
             self._fail(f"planner: {message.error}", fault=message.planner or "planner")
+        elif self._at_pause_point(message):
+            self.status.state = job_states.next_state(self.status.state, "pause")
+            self.status.reason = self.held_back.reason
+            self.get_logger().warning(f"job {self.status.job_id} paused: {self.status.reason}; ~/resume goes on")
+            self._publish_status()
         elif message.job_finished and self.status.state == JobStatus.STOPPING:
             self._end_stop()
         elif message.job_finished and self.status.state == JobStatus.RUNNING:
@@ -213,6 +235,13 @@ class GcodeIngestNode(Node):
             self.status.progress = 1.0
             self.get_logger().info(f"job {self.status.job_id} done")
             self._publish_status()
+
+    def _at_pause_point(self, message: PlannerStatus) -> bool:
+        """The machine rests at the held-back pause point: the planner has taken in its chunk,
+        planned all of it and executed every setpoint it sent."""
+        return (self.held_back is not None and self.status.state == JobStatus.RUNNING
+                and message.last_trajectory_sequence >= self.sent_sequence and message.buffered_segments == 0
+                and message.setpoint_chunks > 0 and message.executed_time_s >= message.planned_time_s)
 
     def _on_motor_fault(self, message: DiagnosticStatus) -> None:
         """A driver bridge's fault (level ERROR) stops the job it hit, or the active job when it
@@ -244,6 +273,12 @@ class GcodeIngestNode(Node):
             self.status.state = job_states.next_state(self.status.state, event)
         except job_states.TransitionError as error:
             return False, str(error)
+        if event == "pause":
+            self.status.reason = "paused by the operator"
+        elif event == "resume":
+            if self.held_back is not None and self.status.reason == self.held_back.reason:
+                self.held_back = None    # past the pause point: the rest of the path goes out
+            self.status.reason = ""
         self.get_logger().info(f"job {self.status.job_id}: {event}")
         self._publish_status()
         return True, f"job {self.status.job_id} {job_states.NAMES[self.status.state]}"
@@ -314,16 +349,21 @@ class GcodeIngestNode(Node):
     def _send_window(self) -> None:
         if self.trajectory_publisher.get_subscription_count() == 0:
             return  # nobody listens yet: a chunk sent now would be lost (volatile QoS)
-        while self.sent_sequence < self.acked_sequence + self.values["window_chunks"]:
-            try:
-                chunk = next(self.stream)
-            except StopIteration:
-                self.stream = None
+        while self.held_back is None and self.sent_sequence < self.acked_sequence + self.values["window_chunks"]:
+            if self.next_chunk is None:
+                try:
+                    self.next_chunk = next(self.stream)
+                except StopIteration:
+                    self.stream = None
+                    return
+                except ingest.JobError as error:  # validated already; only a file changed under us
+                    self.status.errors = [str(e) for e in error.errors]
+                    self._fail("the job file changed while running")
+                    return
+            chunk = self.next_chunk
+            if chunk.feed_override is not None and not self._apply_program_override(chunk.feed_override):
                 return
-            except ingest.JobError as error:  # validated already; only a file changed under us
-                self.status.errors = [str(e) for e in error.errors]
-                self._fail("the job file changed while running")
-                return
+            self.next_chunk = None
             message = to_message(chunk.moves, self.status.job_id, chunk.sequence, chunk.end_of_job,
                                  self.machine.axis_names)
             message.header.stamp = self.get_clock().now().to_msg()
@@ -332,6 +372,21 @@ class GcodeIngestNode(Node):
             if chunk.end_of_job:
                 self.stream = None
                 return
+            if chunk.pause is not None:
+                self.held_back = chunk.pause   # the path after it waits for the pause and the resume
+
+    def _apply_program_override(self, factor: float) -> bool:
+        """An M220 factor becomes the job's feed override once the planner has taken in every
+        chunk before it (so none of those is planned with it); the status goes out now, the chunk
+        it applies to on the next pump (the planner then has it). True once applied."""
+        if abs(self.status.feed_override - factor) < 1e-6:
+            return True
+        if self.acked_sequence < self.sent_sequence:
+            return False
+        self.status.feed_override = factor
+        self.get_logger().info(f"job {self.status.job_id}: M220 feed override {factor * 100:.0f}%")
+        self._publish_status()
+        return False
 
     def _publish_status(self) -> None:
         self.last_status_time = time.monotonic()
