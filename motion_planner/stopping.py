@@ -185,10 +185,17 @@ class StreamControl:
     next chunk, which starts at that rest, goes out as soon as it comes, replacing rest samples
     sent beyond the earliest time the drivers can take it."""
 
-    def __init__(self, interval_s: float, stop_time_s: float = 0.15, latency_s: float = 0.03):
-        if not (stop_time_s > 0 and latency_s >= 0 and interval_s > 0):
-            raise ValueError("stop_time_s and interval_s must be > 0, latency_s >= 0")
+    def __init__(self, interval_s: float, stop_time_s: float = 0.15, latency_s: float = 0.03,
+                 pause_latency_s: float | None = None):
+        """latency_s: a halt (a fault, a cancel) replaces the samples from this long after the
+        request; pause_latency_s (default latency_s): a pause, a resume and a start after a rest,
+        which have no deadline, from this long on: more time for the replacement to reach the
+        drivers on a loaded machine."""
+        pause_latency_s = latency_s if pause_latency_s is None else pause_latency_s
+        if not (stop_time_s > 0 and latency_s >= 0 and pause_latency_s >= 0 and interval_s > 0):
+            raise ValueError("stop_time_s and interval_s must be > 0, latency_s and pause_latency_s >= 0")
         self.interval_s, self.stop_time_s, self.latency_s = interval_s, stop_time_s, latency_s
+        self.pause_latency_s = pause_latency_s
         self.shift_s = 0.0
         self.released = ReleasedSamples()
         self.mode = RUNNING
@@ -216,7 +223,7 @@ class StreamControl:
         if self.resting:
             start = self.sent_until_s
             if execution_now_s is not None:
-                start = min(start, self._grid(execution_now_s + self.latency_s))
+                start = min(start, self._grid(execution_now_s + self.pause_latency_s))
             replace = start < self.sent_until_s - 1e-9
             self.shift_s = round((start - chunk.start_time_s) / self.interval_s) * self.interval_s
             self.resting = False
@@ -238,7 +245,8 @@ class StreamControl:
                 self.end_s = self.sent_until_s
             self.starved = False   # a pause or a cancel owns the rest now: no resume by itself
             return []
-        start = self._grid(self.plan_time(execution_now_s + self.latency_s))
+        latency = self.latency_s if end_job else self.pause_latency_s
+        start = self._grid(self.plan_time(execution_now_s + latency))
         self.mode = STOPPED if end_job else PAUSED
         self.resting = False
         tail = self.released.since(start)
@@ -294,7 +302,7 @@ class StreamControl:
         if self.mode != PAUSED:
             return []
         self.mode, self.starved = RUNNING, False
-        start = self._grid(execution_now_s + self.latency_s)
+        start = self._grid(execution_now_s + self.pause_latency_s)
         plan = self.released.since(self.rest_plan_s - self.interval_s / 2)
         if plan is None or len(plan) < 2:
             self.resting = True
