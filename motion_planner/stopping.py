@@ -208,8 +208,8 @@ class StreamControl:
         self.starved = False            # PAUSED by an underrun while moving: resumes by itself
 
     def plan_time(self, execution_s: float) -> float:
-        if self.resting:   # the plan stands still at the end of what was released
-            return self.released.end_time_s
+        if self.resting:   # the plan stands still once it reaches the end of what was released
+            return min(execution_s - self.shift_s, self.released.end_time_s)
         return execution_s - self.shift_s
 
     def _grid(self, time_s: float) -> float:
@@ -220,10 +220,11 @@ class StreamControl:
         the drivers can take it (execution_now_s + latency_s), replacing the rest samples from
         there."""
         replace = False
-        if self.resting:
-            start = self.sent_until_s
+        if self.resting:   # on from the rest, or as planned if the machine has not reached it yet
+            start = chunk.start_time_s + self.shift_s
             if execution_now_s is not None:
-                start = min(start, self._grid(execution_now_s + self.pause_latency_s))
+                start = max(start, self._grid(execution_now_s + self.pause_latency_s))
+            start = min(start, self.sent_until_s)
             replace = start < self.sent_until_s - 1e-9
             self.shift_s = round((start - chunk.start_time_s) / self.interval_s) * self.interval_s
             self.resting = False
@@ -236,16 +237,17 @@ class StreamControl:
         self.sent_until_s = out.start_s + out.chunk.interval_s * len(out.chunk)
         return out
 
-    def halt(self, execution_now_s: float, end_job: bool) -> list[Outgoing]:
+    def halt(self, execution_now_s: float, end_job: bool, urgent: bool | None = None) -> list[Outgoing]:
         """Stop on the path as soon as the drivers can take it: the job ends there (end_job) or
-        holds there until resume(). Nothing to send when nothing moves after now."""
+        holds there until resume(). Nothing to send when nothing moves after now. urgent
+        (default: end_job) replaces from latency_s on, else from pause_latency_s on."""
         if self.mode != RUNNING:
             if end_job and self.mode == PAUSED:  # a paused job is cancelled: it rests already
                 self.mode = STOPPED
                 self.end_s = self.sent_until_s
             self.starved = False   # a pause or a cancel owns the rest now: no resume by itself
             return []
-        latency = self.latency_s if end_job else self.pause_latency_s
+        latency = self.latency_s if (end_job if urgent is None else urgent) else self.pause_latency_s
         start = self._grid(self.plan_time(execution_now_s + latency))
         self.mode = STOPPED if end_job else PAUSED
         self.resting = False
@@ -265,15 +267,15 @@ class StreamControl:
         return [out]
 
     def underrun(self, execution_now_s: float, lead_s: float, chunk_samples: int) -> list[Outgoing]:
-        """RUNNING with nothing to release: once the samples sent are about to run out (less than
-        latency_s and one chunk left), the drivers must not meet a gap. A plan that ends at rest
+        """RUNNING with nothing to release: once the samples sent run short (less than
+        pause_latency_s left), the drivers must not meet a gap. A plan that ends at rest
         (the planners flush to rest when the path is late; a pause point is a stop row) is held
         there (resting); one still moving (a planner that fell behind) stops on the path within
         what was sent and resumes by itself once the schedule has samples again (starved)."""
         if self.mode != RUNNING or self.sent_until_s is None or self.job_end_released:
             return []
         if not self.resting:
-            if self.sent_until_s - execution_now_s > self.latency_s + chunk_samples * self.interval_s:
+            if self.sent_until_s - execution_now_s > self.pause_latency_s:
                 return []
             last = self.released.since(self.released.end_time_s - self.interval_s)
             if _ends_at_rest(last, self.interval_s):
@@ -281,7 +283,7 @@ class StreamControl:
                 self.rest = _last_sample(last)
                 self.rest_plan_s = last.start_time_s
             else:
-                out = self.halt(execution_now_s, end_job=False)
+                out = self.halt(execution_now_s, end_job=False, urgent=True)
                 self.starved = True
                 return out + self.hold_more(execution_now_s, lead_s, chunk_samples)
         return self.hold_more(execution_now_s, lead_s, chunk_samples)

@@ -166,3 +166,24 @@ def test_cancel_while_resting_ends_at_the_rest():
         outs += control.underrun(now, lead_s=0.3, chunk_samples=50)
     assert control.halt(1.3, end_job=True) == []
     assert control.mode == "stopped" and control.finished(control.sent_until_s)
+
+
+def test_a_rest_begins_where_the_plan_ends_and_a_path_soon_after_goes_on_from_it():
+    """The hold is queued before the machine reaches the plan's end: the job's time goes on until
+    it gets there (the ingest judges a pause point by it); a chunk that comes meanwhile starts
+    pause_latency_s after it came, replacing the rest samples queued from there."""
+    control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.08, pause_latency_s=0.25)
+    outs = []
+    _release_until(control, 1.0, outs)
+    outs.append(control.release(_decelerating_chunk(1.0)))
+    rest_end = control.released.end_time_s
+    outs += control.underrun(rest_end - 0.2, lead_s=1.0, chunk_samples=50)
+    assert control.resting and outs[-1].start_s > rest_end
+    assert control.plan_time(rest_end - 0.2) == pytest.approx(rest_end - 0.2)
+    assert control.plan_time(rest_end + 0.5) == pytest.approx(rest_end)
+    soon = _line_chunk(rest_end, 50)
+    soon.positions -= soon.positions[0] - outs[-1].chunk.positions[-1]
+    outs.append(control.release(soon, rest_end - 0.15))
+    assert outs[-1].replace and outs[-1].start_s == pytest.approx(rest_end + 0.1)
+    assert control.shift_s == pytest.approx(0.1)
+    _accepted(outs)

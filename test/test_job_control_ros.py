@@ -30,9 +30,10 @@ START_S = 240.0       # to the job's start: the graph starts and the simulator c
 END_S = 180.0
 HOLD_S = 2.0          # held this long while paused
 TRACKING_MM = 0.5     # tracking error allowed over the whole run (the demo job: about 0.13 mm)
-# Executed step between two samples against the one the sample velocities give (trapezoid
-# rule): a jump of 25 um on the belts (rad: 196 rad/m) would show; a rest held a sample short
-# of a plan's end differs by its a dt^2 / 2, about 10 um.
+# Executed step between two samples beyond what the faster of their velocities covers in one
+# interval (a trapezoid turns a corner within a sample, so the step is compared with the larger
+# speed, not the mean): a jump of 25 um on the belts (196 rad/m) would show; a rest held a sample
+# short of a plan's end differs by its a dt^2 / 2, a few um.
 STEP_RAD = 5e-3
 FEED_MM_MIN = 6000.0
 PAUSE_JOB = """G21
@@ -134,8 +135,8 @@ def executed(run_dir) -> tuple:
 def check_continuous(series) -> None:
     steps = np.diff(series.time_s)
     assert np.allclose(steps, 0.001, atol=1e-7), f"a gap in the executed setpoints: {steps.max():.4f} s"
-    expected = 0.5 * (series.velocities[1:] + series.velocities[:-1]) * 0.001
-    jump = np.abs(np.diff(series.positions, axis=0) - expected).max()
+    reach = np.maximum(np.abs(series.velocities[1:]), np.abs(series.velocities[:-1])) * 0.001
+    jump = (np.abs(np.diff(series.positions, axis=0)) - reach).max()
     assert jump <= STEP_RAD, f"the executed setpoints jump by {jump * 1e3:.2f} mrad"
 
 
