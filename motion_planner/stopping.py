@@ -242,11 +242,14 @@ class StreamControl:
         holds there until resume(). Nothing to send when nothing moves after now. urgent
         (default: end_job) replaces from latency_s on, else from pause_latency_s on."""
         if self.mode != RUNNING:
+            self.starved = False   # a pause or a cancel owns the rest now: no resume by itself
             if end_job and self.mode == PAUSED:  # a paused job is cancelled: it rests already
                 self.mode = STOPPED
-                self.end_s = self.sent_until_s
-            self.starved = False   # a pause or a cancel owns the rest now: no resume by itself
+                return self._end_at_rest(execution_now_s)
             return []
+        if self.resting and end_job:
+            self.mode, self.resting = STOPPED, False
+            return self._end_at_rest(execution_now_s)
         latency = self.latency_s if (end_job if urgent is None else urgent) else self.pause_latency_s
         start = self._grid(self.plan_time(execution_now_s + latency))
         self.mode = STOPPED if end_job else PAUSED
@@ -263,6 +266,20 @@ class StreamControl:
         self.rest_plan_s = tail.start_time_s + 0.5 * (len(stop) - 1) * self.interval_s
         self.rest = _last_sample(stop)
         out = self._sent(Outgoing(stop, stop.start_time_s + self.shift_s, True))
+        self.end_s = self.sent_until_s
+        return [out]
+
+    def _end_at_rest(self, execution_now_s: float) -> list[Outgoing]:
+        """The stream of a job that rests ends there: one rest sample, flagged the job's end,
+        replaces the rest samples queued from latency_s on, so the drivers end the stream
+        where they hold instead of running out of samples."""
+        self.end_s = self.sent_until_s
+        if self.rest is None or self.sent_until_s is None:
+            return []
+        start = min(self._grid(execution_now_s + self.latency_s), self.sent_until_s)
+        last = hold(self.rest, start - self.shift_s, 1)
+        last.end_of_job = True
+        out = self._sent(Outgoing(last, start, True))
         self.end_s = self.sent_until_s
         return [out]
 

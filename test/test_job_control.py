@@ -164,7 +164,10 @@ def test_cancel_while_resting_ends_at_the_rest():
     outs.append(control.release(_decelerating_chunk(1.0)))
     for now in np.arange(0.9, 1.3, 0.01):
         outs += control.underrun(now, lead_s=0.3, chunk_samples=50)
-    assert control.halt(1.3, end_job=True) == []
+    end = control.halt(1.3, end_job=True)
+    assert len(end) == 1 and end[0].chunk.end_of_job and end[0].replace
+    positions, velocities, ended = _accepted(outs + end)
+    assert ended and np.all(velocities[-1] == 0.0) and np.allclose(positions[-1], outs[-1].chunk.positions[-1])
     assert control.mode == "stopped" and control.finished(control.sent_until_s)
 
 

@@ -159,5 +159,8 @@ def test_cancel_while_paused_ends_where_it_rests():
     control = StreamControl(INTERVAL)
     _stream(control, 1.0)
     control.halt(0.5, end_job=False)
-    assert control.halt(0.8, end_job=True) == []
-    assert control.mode == "stopped" and control.finished(control.sent_until_s)
+    control.hold_more(0.6, lead_s=0.3, chunk_samples=50)
+    end = control.halt(0.8, end_job=True)   # one rest sample ends the stream where it rests
+    assert len(end) == 1 and end[0].replace and end[0].chunk.end_of_job and len(end[0].chunk) == 1
+    assert end[0].start_s == pytest.approx(0.83) and np.all(end[0].chunk.velocities == 0.0)
+    assert control.mode == "stopped" and not control.finished(0.8) and control.finished(control.sent_until_s)
