@@ -24,4 +24,3 @@
     state_period_s: 0.05      # MotorState period (each a batch of every sample since the last)
     joint_state_period_s: 0.01   # least JointState period (the latest sample; telemetry frames come every 14 ms)
     diagnostics_period_s: 1.0
-    planner_deadline_s: 0.3   # while a job streams, /planner/status (10 Hz) silent this long is a fault
