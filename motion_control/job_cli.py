@@ -18,7 +18,7 @@ import time
 from motion_planner import job_states
 
 INGEST = "/gcode_ingest"
-WAIT_S = 10.0           # the latched status and the services show within this on a busy machine
+WAIT_S = 30.0           # the latched status and the services show within this on a busy machine (10 s was short)
 BRIDGE_WAIT_S = 2.5     # bridges publish /diagnostics every 1 s (and on a change): heard within this
 WATCH_PERIOD_S = 0.2
 
