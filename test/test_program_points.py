@@ -6,6 +6,7 @@ import pytest
 
 from machine_models.config import load_machine
 from motion_planner import ingest
+from motion_planner.ingest.check import as_text
 from motion_planner.job_stream import chunks
 from motion_planner.program_points import ProgramPoints
 
@@ -44,6 +45,9 @@ def test_m220_and_the_pause_points_are_in_the_check_summary(job):
                                      {"line": 13, "factor": 0.5}]
     assert [p["code"] for p in result.pauses] == ["M600", "M1", "M0"]
     assert result.to_json_dict()["feed_overrides"][0] == {"line": 3, "factor": 0.5}
+    text = as_text(result)
+    assert "pauses at line 6 (M600), 8 (M1), 15 (M0)" in text
+    assert "feed override (M220) at line 3 (50%), 11 (150%), 13 (50%)" in text
 
 
 @pytest.mark.parametrize("text, message", [("M220 S250", "0 to 200 percent"), ("M220 S-5", "0 to 200 percent"),

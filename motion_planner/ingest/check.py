@@ -48,6 +48,9 @@ def as_text(result: CheckResult) -> str:
     lines += [f"  warning: {warning}" for warning in result.warnings]
     if result.pauses:
         lines.append("  pauses at line " + ", ".join(f"{p['line']} ({p['code']})" for p in result.pauses))
+    if result.feed_overrides:
+        lines.append("  feed override (M220) at line " + ", ".join(
+            f"{o['line']} ({o['factor'] * 100:g}%)" for o in result.feed_overrides))
     lines += [f"  {m['kind']} (line {m['line']}): {m['text']}" for m in result.messages]
     return "\n".join(lines)
 
