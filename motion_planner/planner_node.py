@@ -222,6 +222,7 @@ class PlannerNode(Node):
             if self.schedule is None or self.job_start is None or self.error:
                 return
             now = self._job_time(self.job_start)
+            mode = self.control.mode
             if message.state in (JobStatus.STOPPING, JobStatus.PAUSED):
                 outgoing = self.control.halt(now, end_job=message.state == JobStatus.STOPPING)
                 what = "halt" if message.state == JobStatus.STOPPING else "pause"
@@ -229,6 +230,8 @@ class PlannerNode(Node):
                 outgoing, what = self.control.resume(now), "resume"
             else:
                 return
+            if self.control.mode == mode and not outgoing:
+                return   # the same state again (JobStatus comes every status period)
             self.get_logger().warning(f"job {self.job_id}: {what} on the path at job time {now:.3f} s "
                                       f"({message.reason or 'operator'})")
             for out in outgoing:
