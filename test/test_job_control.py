@@ -190,3 +190,75 @@ def test_a_rest_begins_where_the_plan_ends_and_a_path_soon_after_goes_on_from_it
     assert outs[-1].replace and outs[-1].start_s == pytest.approx(rest_end + 0.1)
     assert control.shift_s == pytest.approx(0.1)
     _accepted(outs)
+
+
+PAUSE_PROGRAM = """G21
+G90
+G0 X20 Y20 F6000
+G1 X80 Y20 F6000
+G1 X80 Y60
+M600
+G1 X20 Y60
+G1 X20 Y100
+"""
+
+
+def test_a_pause_point_rests_at_its_stop_row_and_the_job_goes_on_to_its_end(tmp_path):
+    """The trapezoid planner under the schedule and the stream control, as the planner node runs
+    them, with the path held back after M600 (as the ingest does): the machine rests exactly at
+    the stop row's position; after the resume the rest of the path follows from that rest, and
+    the stream ends once, at the job's end, as the bridges' link accepts it."""
+    from machine_models.config import load_machine
+    from motion_planner import ingest, planners
+    from motion_planner.job_stream import chunks
+    from motion_planner.program_points import ProgramPoints
+    from motion_planner.setpoint_schedule import SetpointSchedule
+    from motion_planner.trapezoid.limits import to_actuators
+
+    machine = load_machine("corexy_printer")
+    job = tmp_path / "pause.gcode"
+    job.write_text(PAUSE_PROGRAM)
+    check = ingest.validate_job(str(job), machine)
+    points = ProgramPoints.from_check(check.pauses, check.feed_overrides, "pause.gcode", True)
+    parts = list(chunks(ingest.iter_moves(str(job), machine), 200, points))
+    assert parts[0].pause is not None and parts[0].pause.line == 6
+    planner, sampler = planners.load_planner("trapezoid", machine, {"sample_interval_s": INTERVAL})
+    schedule = SetpointSchedule(planner, sampler, 50)
+    control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.08, pause_latency_s=0.25)
+    lead, outs, now = 1.0, [], -1.0
+    schedule.offer(0, parts[0].moves, parts[0].end_of_job)
+
+    def cycle(now):
+        schedule.plan(None if control.sent_until_s is None else control.plan_time(now), lead, 0.01)
+        if control.mode != RUNNING:
+            outs.extend(control.hold_more(now, lead, 50))
+            return
+        while (chunk := schedule.next_chunk(control.plan_time(now), lead)) is not None:
+            outs.append(control.release(chunk, now))
+        outs.extend(control.underrun(now, lead, 50))
+
+    while not (control.resting and control.plan_time(now) >= schedule.progress.planned_time_s):
+        cycle(now)
+        now += 0.01
+        assert now < 5.0, "the plan never came to rest at the pause point"
+    outs.extend(control.halt(now, end_job=False))           # the ingest: PAUSED
+    for _ in range(100):
+        cycle(now)
+        now += 0.01
+    outs.extend(control.resume(now))                          # the operator: resume
+    for part in parts[1:]:
+        schedule.offer(part.sequence, part.moves, part.end_of_job)
+    while not control.job_end_released:
+        cycle(now)
+        now += 0.01
+        assert now < 15.0, "the job did not reach its end"
+    positions, velocities, ended = _accepted(outs)
+    assert ended
+    stop_row = to_actuators(machine, np.array([[0.080, 0.060, 0.0, 0.0]]))[0]
+    resting = np.all(velocities == 0.0, axis=1)
+    held = positions[resting & (np.arange(len(positions)) > 100)]
+    assert np.allclose(held[0], stop_row, atol=1e-3), "held at the stop row (within 5 um on the belts)"
+    end = to_actuators(machine, np.array([[0.020, 0.100, 0.0, 0.0]]))[0]
+    assert np.allclose(positions[-1], end, atol=1e-9)
+    reach = np.maximum(np.abs(velocities[1:]), np.abs(velocities[:-1])) * INTERVAL
+    assert (np.abs(np.diff(positions, axis=0)) - reach).max() <= 5e-3
