@@ -168,6 +168,7 @@ class Outgoing(NamedTuple):
 
 
 RUNNING, PAUSED, STOPPED = "running", "paused", "stopped"
+HOLD_CHUNKS_PER_CALL = 4
 
 
 class StreamControl:
@@ -310,7 +311,9 @@ class StreamControl:
         if not (self.mode == PAUSED or self.resting) or self.sent_until_s is None or self.rest is None:
             return []
         out = []
-        while self.sent_until_s < execution_now_s + lead_s:
+        # a few chunks per call: the release cycle (10 ms) catches up on lead_s within a few
+        # cycles, without a burst of a second of samples onto the topic at once
+        while self.sent_until_s < execution_now_s + lead_s and len(out) < HOLD_CHUNKS_PER_CALL:
             chunk = hold(self.rest, self.sent_until_s - self.shift_s, chunk_samples)
             out.append(self._sent(Outgoing(chunk, self.sent_until_s, False)))
         return out

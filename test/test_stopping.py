@@ -135,6 +135,7 @@ def test_pause_holds_then_resume_goes_on_along_the_plan():
     outs = _stream(control, 1.0)
     outs += control.halt(0.5, end_job=False)
     outs += control.hold_more(0.6, lead_s=0.3, chunk_samples=50)
+    outs += control.hold_more(0.61, lead_s=0.3, chunk_samples=50)   # a few chunks per release cycle
     assert control.sent_until_s >= 0.9
     for now in np.arange(0.6, 2.0, 0.01):   # the node's release timer keeps the hold going
         outs += control.hold_more(now, lead_s=0.3, chunk_samples=50)
