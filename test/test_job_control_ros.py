@@ -153,6 +153,7 @@ def test_pause_mid_move_hold_and_resume_runs_to_done(tmp_path):
         assert answer.success, answer.message
         paused_at = time.monotonic()
         run.wait_state(JobStatus.PAUSED, 5.0)
+        paused_s = time.monotonic() - paused_at
         run.spin(HOLD_S)
         assert run.state == JobStatus.PAUSED
         answer = run.call("/gcode_ingest/resume")
@@ -169,7 +170,7 @@ def test_pause_mid_move_hold_and_resume_runs_to_done(tmp_path):
                        if run_.all()), default=0)
         assert longest * 0.001 >= HOLD_S - 0.2, f"longest rest {longest} ms"
         assert summary["setpoint_sequence_gaps"] == 0
-        print(f"paused after {time.monotonic() - paused_at:.1f} s; rest {longest} ms; "
+        print(f"paused {paused_s:.2f} s after the request; longest rest {longest} ms; "
               f"tracking max {max(summary['tracking_error_max_m'].values()) * 1e3:.3f} mm")
 
 
