@@ -202,3 +202,6 @@ def test_a_pause_point_pauses_with_its_reason_until_resumed_and_m220_halves_the_
         half = FEED_MM_MIN / 60e3 * 0.5
         assert on_move.any() and speed[on_move].max() <= half * 1.02, speed[on_move].max()
         assert speed[on_move].max() >= half * 0.9
+        print(f"{planner}: held at the pause point {at_point.sum()} ms; after M220 S50 "
+              f"{speed[on_move].max() * 1e3:.1f} mm/s (feed {FEED_MM_MIN / 60:.0f} mm/s); tracking max "
+              f"{max(summary['tracking_error_max_m'].values()) * 1e3:.3f} mm")
