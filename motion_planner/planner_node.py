@@ -68,6 +68,9 @@ COMMON_SPECS = (
               "halts the job on its path (it publishes every 0.5 s), s", above(0.0)),
     ParamSpec("halt_latency_s", 0.03, "a stop replaces the setpoints from this long after the request "
               "on (the way to the drivers), s", above(0.0)),
+    ParamSpec("pause_latency_s", 0.25, "a pause, a resume and a start after a rest (an underrun, a pause "
+              "point) replace the setpoints from this long on: they have no deadline, and on a loaded "
+              "machine a replacement due within 80 ms is not always acknowledged in time, s", above(0.0)),
 )
 # Job states whose setpoints are never published again.
 STOPPED_STATES = {JobStatus.FAILED, JobStatus.CANCELLED}
@@ -99,6 +102,8 @@ def check_common(values: dict) -> str | None:
         return "chunk_duration_s: must be at least one sample_interval_s"
     if values["lead_s"] < 2 * values["chunk_duration_s"]:
         return "lead_s: must be at least two chunk_duration_s, or chunks arrive late"
+    if values["pause_latency_s"] >= values["lead_s"]:
+        return "pause_latency_s: must be less than lead_s (a pause replaces setpoints already sent)"
     if values["replan_period_s"] > values["lead_s"] / 2:
         return "replan_period_s: must be at most half of lead_s, or the planner cannot keep the lead"
     return None
@@ -187,7 +192,7 @@ class PlannerNode(Node):
                 self.job_id, self.error = message.job_id, ""
                 self.schedule, self.job_start = SetpointSchedule(planner, sampler, chunk_samples), None
                 self.control = StreamControl(self.values["sample_interval_s"], self.values["stop_time_s"],
-                                             self.values["halt_latency_s"])
+                                             self.values["halt_latency_s"], self.values["pause_latency_s"])
                 self.sequence = 0
                 # Watched only once the ingest reports on the job: a planner driven without an
                 # ingest (a test, a replay) has nobody to miss.
@@ -225,13 +230,16 @@ class PlannerNode(Node):
             if self.schedule is None or self.job_start is None or self.error:
                 return
             now = self._job_time(self.job_start)
+            mode = self.control.mode
             if message.state in (JobStatus.STOPPING, JobStatus.PAUSED):
                 outgoing = self.control.halt(now, end_job=message.state == JobStatus.STOPPING)
                 what = "halt" if message.state == JobStatus.STOPPING else "pause"
-            elif message.state == JobStatus.RUNNING and self.control.mode == PAUSED:
+            elif message.state == JobStatus.RUNNING and self.control.mode == PAUSED and not self.control.starved:
                 outgoing, what = self.control.resume(now), "resume"
             else:
                 return
+            if self.control.mode == mode and not outgoing:
+                return   # the same state again (JobStatus comes every status period)
             self.get_logger().warning(f"job {self.job_id}: {what} on the path at job time {now:.3f} s "
                                       f"({message.reason or 'operator'})")
             for out in outgoing:
@@ -340,7 +348,8 @@ class PlannerNode(Node):
             adopt = schedule is not None and version != self.offered_version
             if adopt:
                 self.offered_version = version
-        if schedule is None or error or self.control.mode != RUNNING:
+        control = self.control
+        if schedule is None or error or not (control.mode == RUNNING or control.starved):
             return   # nothing to plan for a halted job; a paused one plans again once resumed
         started = time.perf_counter()
         try:
@@ -399,14 +408,22 @@ class PlannerNode(Node):
                 job_start = self.job_start
                 control = self.control
                 now = self._job_time(job_start)
+                if control.mode == PAUSED and control.starved and schedule.ready:
+                    # the late path has arrived: start on the path again
+                    self.get_logger().warning(f"job {self.job_id}: the plan caught up, resume at job time {now:.3f} s")
+                    for out in control.resume(now):
+                        self.setpoint_publisher.publish(self._message(out, job_start))
                 if control.mode != RUNNING:   # paused: rest samples keep the stream alive
                     for out in control.hold_more(now, lead, schedule.chunk_samples):
                         self.setpoint_publisher.publish(self._message(out, job_start))
                     return
                 chunk = schedule.next_chunk(control.plan_time(now), lead)
-                if chunk is None:
+                if chunk is None:   # the plan fell behind, or rests at a pause point: no gap
+                    underrun = control.underrun(now, lead, schedule.chunk_samples)
+                    for out in underrun:
+                        self.setpoint_publisher.publish(self._message(out, job_start))
                     return
-                out = control.release(chunk)
+                out = control.release(chunk, now)
                 self.last_lead_s = out.start_s - now
                 self.setpoint_publisher.publish(self._message(out, job_start))
 

@@ -168,6 +168,7 @@ class Outgoing(NamedTuple):
 
 
 RUNNING, PAUSED, STOPPED = "running", "paused", "stopped"
+HOLD_CHUNKS_PER_CALL = 4
 
 
 class StreamControl:
@@ -177,12 +178,25 @@ class StreamControl:
 
     Plan time is the schedule's job time; execution time = plan time + shift_s, and a pause
     grows the shift by however long the machine was held. Every time stays on the sample grid,
-    so a replacement starts exactly on a sample the drivers know."""
+    so a replacement starts exactly on a sample the drivers know.
 
-    def __init__(self, interval_s: float, stop_time_s: float = 0.15, latency_s: float = 0.03):
-        if not (stop_time_s > 0 and latency_s >= 0 and interval_s > 0):
-            raise ValueError("stop_time_s and interval_s must be > 0, latency_s >= 0")
+    Resting: the released plan has run out at rest (an underrun: the path did not arrive in
+    time; a program pause point, whose path the ingest holds back; a resume from a rest at the
+    end of what was released). The drivers get samples at rest, never a gap, and the plan's
+    next chunk, which starts at that rest, goes out as soon as it comes, replacing rest samples
+    sent beyond the earliest time the drivers can take it."""
+
+    def __init__(self, interval_s: float, stop_time_s: float = 0.15, latency_s: float = 0.03,
+                 pause_latency_s: float | None = None):
+        """latency_s: a halt (a fault, a cancel) replaces the samples from this long after the
+        request; pause_latency_s (default latency_s): a pause, a resume and a start after a rest,
+        which have no deadline, from this long on: more time for the replacement to reach the
+        drivers on a loaded machine."""
+        pause_latency_s = latency_s if pause_latency_s is None else pause_latency_s
+        if not (stop_time_s > 0 and latency_s >= 0 and pause_latency_s >= 0 and interval_s > 0):
+            raise ValueError("stop_time_s and interval_s must be > 0, latency_s and pause_latency_s >= 0")
         self.interval_s, self.stop_time_s, self.latency_s = interval_s, stop_time_s, latency_s
+        self.pause_latency_s = pause_latency_s
         self.shift_s = 0.0
         self.released = ReleasedSamples()
         self.mode = RUNNING
@@ -190,33 +204,57 @@ class StreamControl:
         self.sent_until_s: float | None = None  # execution time past the newest sample sent
         self.end_s: float | None = None         # execution time past a halt's last sample
         self.rest: SampleChunk | None = None    # the sample a stop rests at
+        self.job_end_released = False   # the schedule's last chunk went out
+        self.resting = False            # RUNNING, held at the end of the released plan (see above)
+        self.starved = False            # PAUSED by an underrun while moving: resumes by itself
 
     def plan_time(self, execution_s: float) -> float:
+        if self.resting:   # the plan stands still once it reaches the end of what was released
+            return min(execution_s - self.shift_s, self.released.end_time_s)
         return execution_s - self.shift_s
 
     def _grid(self, time_s: float) -> float:
         return math.ceil(time_s / self.interval_s - 1e-9) * self.interval_s
 
-    def release(self, chunk: SampleChunk) -> Outgoing:
-        """A chunk of the schedule's, going out as planned."""
+    def release(self, chunk: SampleChunk, execution_now_s: float | None = None) -> Outgoing:
+        """A chunk of the schedule's, going out as planned. After a rest it starts as early as
+        the drivers can take it (execution_now_s + latency_s), replacing the rest samples from
+        there."""
+        replace = False
+        if self.resting:   # on from the rest, or as planned if the machine has not reached it yet
+            start = chunk.start_time_s + self.shift_s
+            if execution_now_s is not None:
+                start = max(start, self._grid(execution_now_s + self.pause_latency_s))
+            start = min(start, self.sent_until_s)
+            replace = start < self.sent_until_s - 1e-9
+            self.shift_s = round((start - chunk.start_time_s) / self.interval_s) * self.interval_s
+            self.resting = False
         self.released.add(chunk)
+        self.job_end_released = chunk.end_of_job
         self.end_s = chunk.end_time_s + self.shift_s if chunk.end_of_job else None
-        return self._sent(Outgoing(chunk, chunk.start_time_s + self.shift_s, False))
+        return self._sent(Outgoing(chunk, chunk.start_time_s + self.shift_s, replace))
 
     def _sent(self, out: Outgoing) -> Outgoing:
         self.sent_until_s = out.start_s + out.chunk.interval_s * len(out.chunk)
         return out
 
-    def halt(self, execution_now_s: float, end_job: bool) -> list[Outgoing]:
+    def halt(self, execution_now_s: float, end_job: bool, urgent: bool | None = None) -> list[Outgoing]:
         """Stop on the path as soon as the drivers can take it: the job ends there (end_job) or
-        holds there until resume(). Nothing to send when nothing moves after now."""
+        holds there until resume(). Nothing to send when nothing moves after now. urgent
+        (default: end_job) replaces from latency_s on, else from pause_latency_s on."""
         if self.mode != RUNNING:
+            self.starved = False   # a pause or a cancel owns the rest now: no resume by itself
             if end_job and self.mode == PAUSED:  # a paused job is cancelled: it rests already
                 self.mode = STOPPED
-                self.end_s = self.sent_until_s
+                return self._end_at_rest(execution_now_s)
             return []
+        if self.resting and end_job:
+            self.mode, self.resting = STOPPED, False
+            return self._end_at_rest(execution_now_s)
+        latency = self.latency_s if (end_job if urgent is None else urgent) else self.pause_latency_s
+        start = self._grid(self.plan_time(execution_now_s + latency))
         self.mode = STOPPED if end_job else PAUSED
-        start = self._grid(self.plan_time(execution_now_s + self.latency_s))
+        self.resting = False
         tail = self.released.since(start)
         if tail is None:   # nothing released beyond: it rests at the end of what was sent
             end = self.released.end_time_s
@@ -232,25 +270,64 @@ class StreamControl:
         self.end_s = self.sent_until_s
         return [out]
 
+    def _end_at_rest(self, execution_now_s: float) -> list[Outgoing]:
+        """The stream of a job that rests ends there: one rest sample, flagged the job's end,
+        replaces the rest samples queued from latency_s on, so the drivers end the stream
+        where they hold instead of running out of samples."""
+        self.end_s = self.sent_until_s
+        if self.rest is None or self.sent_until_s is None:
+            return []
+        start = min(self._grid(execution_now_s + self.latency_s), self.sent_until_s)
+        last = hold(self.rest, start - self.shift_s, 1)
+        last.end_of_job = True
+        out = self._sent(Outgoing(last, start, True))
+        self.end_s = self.sent_until_s
+        return [out]
+
+    def underrun(self, execution_now_s: float, lead_s: float, chunk_samples: int) -> list[Outgoing]:
+        """RUNNING with nothing to release: once the samples sent run short (less than
+        pause_latency_s left), the drivers must not meet a gap. A plan that ends at rest
+        (the planners flush to rest when the path is late; a pause point is a stop row) is held
+        there (resting); one still moving (a planner that fell behind) stops on the path within
+        what was sent and resumes by itself once the schedule has samples again (starved)."""
+        if self.mode != RUNNING or self.sent_until_s is None or self.job_end_released:
+            return []
+        if not self.resting:
+            if self.sent_until_s - execution_now_s > self.pause_latency_s:
+                return []
+            last = self.released.since(self.released.end_time_s - self.interval_s)
+            if _ends_at_rest(last, self.interval_s):
+                self.resting = True
+                self.rest = _last_sample(last)
+                self.rest_plan_s = last.start_time_s
+            else:
+                out = self.halt(execution_now_s, end_job=False, urgent=True)
+                self.starved = True
+                return out + self.hold_more(execution_now_s, lead_s, chunk_samples)
+        return self.hold_more(execution_now_s, lead_s, chunk_samples)
+
     def hold_more(self, execution_now_s: float, lead_s: float, chunk_samples: int) -> list[Outgoing]:
-        """While paused: samples at rest, so the stream stays alive and the drivers hold."""
-        if self.mode != PAUSED or self.sent_until_s is None or self.rest is None:
+        """While paused or resting: samples at rest, so the stream stays alive and the drivers hold."""
+        if not (self.mode == PAUSED or self.resting) or self.sent_until_s is None or self.rest is None:
             return []
         out = []
-        while self.sent_until_s < execution_now_s + lead_s:
+        # a few chunks per call: the release cycle (10 ms) catches up on lead_s within a few
+        # cycles, without a burst of a second of samples onto the topic at once
+        while self.sent_until_s < execution_now_s + lead_s and len(out) < HOLD_CHUNKS_PER_CALL:
             chunk = hold(self.rest, self.sent_until_s - self.shift_s, chunk_samples)
             out.append(self._sent(Outgoing(chunk, self.sent_until_s, False)))
         return out
 
     def resume(self, execution_now_s: float) -> list[Outgoing]:
-        """Start on the path from where the pause rests; the plan then goes on as it was."""
+        """Start on the path from where the pause rests; the plan then goes on as it was. A pause
+        that rests at the end of what was released rests on (the plan's next chunk starts it)."""
         if self.mode != PAUSED:
             return []
-        self.mode = RUNNING
-        start = self._grid(execution_now_s + self.latency_s)
+        self.mode, self.starved = RUNNING, False
+        start = self._grid(execution_now_s + self.pause_latency_s)
         plan = self.released.since(self.rest_plan_s - self.interval_s / 2)
         if plan is None or len(plan) < 2:
-            self.shift_s = round((start - self.rest_plan_s) / self.interval_s) * self.interval_s
+            self.resting = True
             return []
         ramp = start_on_path(plan, self.stop_time_s)
         ramp_s = len(ramp) * self.interval_s
@@ -259,10 +336,23 @@ class StreamControl:
         rest = self.released.since(plan.start_time_s + ramp_s / 2 - self.interval_s / 2)
         self._sent(out[0])
         if rest is not None:
-            rest.end_of_job = self.end_s is not None
+            # Bug fixed here: this was marked the stream's end whenever a pause had happened
+            # (end_s is set by every halt), so the bridges refused every later chunk.
+            rest.end_of_job = self.job_end_released
             out.append(self._sent(Outgoing(rest, rest.start_time_s + self.shift_s, False)))
+        else:
+            ramp.end_of_job = self.job_end_released
+        if self.job_end_released:
+            self.end_s = self.sent_until_s
         return out
 
     def finished(self, execution_now_s: float) -> bool:
         """A halt's last sample is past due: the stop is executed."""
         return self.mode == STOPPED and self.end_s is not None and execution_now_s >= self.end_s
+
+
+def _ends_at_rest(last: SampleChunk, interval_s: float) -> bool:
+    """The released plan's last sample is at rest, or comes to rest within the next interval
+    (a plan decelerating to a stop there: its speed is about its deceleration times one interval)."""
+    velocity, acceleration = np.abs(last.velocities[-1]), np.abs(last.accelerations[-1])
+    return bool(np.all(velocity <= 2.0 * acceleration * interval_s + 1e-9))
