@@ -1,4 +1,5 @@
-# The two commands: `make run` (the main job on the built-in default) and `make test`.
+# The two commands: `make run` (the main job on the built-in default, twice: the refit loop,
+# motion_control/run_refit.py) and `make test`.
 # Both create or reuse .venv (pinned), build msg_defs into it and install the project first.
 PY := .venv/bin/python
 
@@ -8,7 +9,7 @@ setup:
 	@./tools/setup_venv.sh
 
 run: setup
-	.venv/bin/motion-control run
+	.venv/bin/motion-control run --refit
 
 test: setup
 	$(PY) -m pytest -q test

@@ -17,8 +17,10 @@ The motion (speed and acceleration of each actuator) comes from one of three sou
 which one fits better is a measured question (docs/refitting.md gives the figures):
 - setpoint: the stream the planner sent (SetpointChunk velocities and accelerations, smoothed
   alike), exactly what the planner's own model is evaluated on, but blind to tracking error;
-- encoder: the driver's obsv_position differentiated (the motion that happened): speed by
-  Savitzky-Golay, acceleration by the second difference over ACCEL_SPAN samples;
+- encoder: the encoder's readings (encoder_raw, telemetry.encoder_angle) differentiated (the
+  motion that happened): speed by Savitzky-Golay, acceleration by the second difference over
+  ACCEL_SPAN samples. Not obsv_position: the driver's Kalman estimate amplifies the transients
+  by a few percent (telemetry.encoder_angle), which read as kt that much high;
 - observer: the driver's Kalman estimates (obsv_velocity, obsv_accel, smoothed alike; they lag
   a little).
 
@@ -34,7 +36,8 @@ import numpy as np
 
 from motion_control.setpoint_messages import ChunkArrays
 from model_fitting.motor_fit import position_acceleration
-from model_fitting.telemetry import MotorSeries, aligned_current, segments, smoothed_derivatives, stream_due_time
+from model_fitting.telemetry import (MotorSeries, aligned_current, encoder_angle, segments, smoothed_derivatives,
+                                    stream_due_time)
 
 MOTION_SOURCES = ("setpoint", "encoder", "observer")
 ACCEL_SPAN = 2          # samples: the second difference's half span (a 3-tap triangle; docs/refitting.md: why 2)
@@ -151,7 +154,8 @@ def job_samples(actuator_names, series: dict[str, MotorSeries], stream: Setpoint
         times, clock = motor_stream_times(data, stream)
         clocks.add(clock)
         inside = (grid >= times[0]) & (grid <= times[-1])
-        encoder_accel, kernel = position_acceleration(data.obsv_position, data.timestamp_us, ACCEL_SPAN)
+        angle = encoder_angle(data)
+        encoder_accel, kernel = position_acceleration(angle, data.timestamp_us, ACCEL_SPAN)
         current = kernel_smoothed(data.timestamp_us, aligned_current(data.cur_q, data.timestamp_us), kernel)
         current = np.where(inside, np.interp(grid, times, current), np.nan)
         if source == "setpoint":
@@ -160,7 +164,7 @@ def job_samples(actuator_names, series: dict[str, MotorSeries], stream: Setpoint
                                                                                        stream.accelerations))
         else:
             if source == "encoder":
-                measured = (smoothed_derivatives(data.timestamp_us, data.obsv_position)[0], encoder_accel)
+                measured = (smoothed_derivatives(data.timestamp_us, angle)[0], encoder_accel)
             else:
                 measured = tuple(kernel_smoothed(data.timestamp_us, values, kernel)
                                  for values in (data.obsv_velocity, data.obsv_accel))

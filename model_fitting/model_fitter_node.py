@@ -4,7 +4,11 @@ Subscribes /motors/<m>/state for every actuator of the machine (MotorState, best
 /planner/setpoints (SetpointChunk), keeps a sliding window of them (window_s of host time),
 and refits (model_fitting.refit, the same code `motion-control fit` runs on a bag) every
 refit_period_s once the window holds min_moving_samples of moving motor samples, and on
-request: service /model_fitter/refit (std_srvs/Trigger; it answers when the refit is done).
+request: service /model_fitter/refit (std_srvs/Trigger). A refit runs in a worker thread, never
+on the executor (a fit takes tens of seconds; telemetry keeps arriving meanwhile), so the
+service answers at once (success: a refit started, its number in the message) and every
+refit's outcome goes out, latched, on /model_fitter/outcome (DiagnosticStatus: OK published,
+WARN not; values refit, published, version, the held-out errors).
 An accepted refit (model_fitting.refit_guard) is published on /model/params (ModelParams,
 reliable, transient local) with a version above every one seen there, and, with output_dir
 set, written as machine YAML plus report to <output_dir>/model-v<version>/. The next refit
@@ -17,6 +21,7 @@ from __future__ import annotations
 
 import threading
 
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from motion_control_msgs.msg import ModelParams, MotorState, SetpointChunk
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -70,8 +75,10 @@ class ModelFitterNode(Node):
         self.prior, self.prior_std = self.nominal, None
         self.latest_version = 0
         self.lock = threading.Lock()
-        self.busy = threading.Lock()
+        self.busy = threading.Lock()           # held by the refit under way (its worker thread)
+        self.refits = 0                         # refits started: the number in each outcome
         self.messages = Messages({}, [])
+        self.last_errors: dict[str, float] = {}   # the last fit's held-out errors, A
         self.newest_ns = 0
         telemetry = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=TELEMETRY_DEPTH,
                                reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -81,6 +88,7 @@ class ModelFitterNode(Node):
         self.create_subscription(SetpointChunk, "/planner/setpoints", self._on_setpoints, qos.SETPOINTS)
         self.create_subscription(ModelParams, "/model/params", self._on_model, qos.LATCHED)
         self.publisher = self.create_publisher(ModelParams, "/model/params", qos.LATCHED)
+        self.outcome_publisher = self.create_publisher(DiagnosticStatus, "/model_fitter/outcome", qos.LATCHED)
         self.create_service(Trigger, "/model_fitter/refit", self._on_refit)
         if self.values["refit_period_s"] > 0.0:
             self.create_timer(self.values["refit_period_s"], self._on_timer)
@@ -119,27 +127,44 @@ class ModelFitterNode(Node):
     # ---- refits -----------------------------------------------------------------------------
 
     def _on_timer(self) -> None:
-        if self.busy.locked():
-            return
-        threading.Thread(target=self.refit_now, daemon=True).start()
+        self.start_refit()
 
     def _on_refit(self, request, response):
-        response.success, response.message = self.refit_now()
+        response.success, response.message = self.start_refit()
         return response
 
-    def refit_now(self) -> tuple[bool, str]:
-        """One refit of the window: (published, what happened)."""
+    def start_refit(self) -> tuple[bool, str]:
+        """Start a refit of the window in a worker thread: (started, what happened)."""
         if not self.busy.acquire(blocking=False):
             return False, "a refit is running already"
+        self.refits += 1
+        number = self.refits
+        threading.Thread(target=self._refit_worker, args=(number,), name=f"refit_{number}", daemon=True).start()
+        return True, f"refit {number} started; its outcome follows on /model_fitter/outcome"
+
+    def _refit_worker(self, number: int) -> None:
+        """The worker thread's refit (self.busy is held for it, released here)."""
         try:
-            outcome = self._refit(self._snapshot())
+            try:
+                outcome = self._refit(self._snapshot())
+            except Exception as error:  # a fit bug is an outcome to report, not a silent dead thread
+                outcome = (False, f"refit failed: {type(error).__name__}: {error}")
         finally:
             self.busy.release()
-        self.get_logger().info(outcome[1])
-        return outcome
+        self.get_logger().info(f"refit {number}: {outcome[1]}")
+        self._publish_outcome(number, *outcome)
+
+    def _publish_outcome(self, number: int, published: bool, message: str) -> None:
+        status = DiagnosticStatus(level=DiagnosticStatus.OK if published else DiagnosticStatus.WARN,
+                                  name=self.get_name(), message=message)
+        values = {"refit": number, "published": str(published).lower(), "version": self.latest_version}
+        values.update(self.last_errors)
+        status.values = [KeyValue(key=key, value=str(value)) for key, value in values.items()]
+        self.outcome_publisher.publish(status)
 
     def _refit(self, messages: Messages) -> tuple[bool, str]:
         values = self.values
+        self.last_errors = {}
         settings = FitSettings(min_speed_rad_s=values["min_speed_rad_s"], prior_relative_std=values["prior_relative_std"],
                                max_relative_std=values["max_relative_std"])
         try:
@@ -155,6 +180,8 @@ class ModelFitterNode(Node):
             return False, f"no refit: {error}"
         verdict = judge(fit, self.nominal, self.machine.actuator_names, self.machine.axis_names,
                         values["min_improvement"], values["max_relative_std"])
+        self.last_errors = {"before_rms_a": fit.before.rms_a, "after_rms_a": fit.after.rms_a,
+                            "before_mae_a": fit.before.mae_a, "after_mae_a": fit.after.mae_a}
         errors = (f"held-out RMS {fit.before.rms_a:.4f} -> {fit.after.rms_a:.4f} A, "
                   f"MAE {fit.before.mae_a:.4f} -> {fit.after.mae_a:.4f} A")
         if not verdict.accepted:

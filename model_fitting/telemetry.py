@@ -26,6 +26,7 @@ MOTION_SOURCES = ("observer", "position")
 SMOOTHING_SAMPLES = 21     # Savitzky-Golay window for derivatives of position (21 ms at 1 kHz)
 SMOOTHING_ORDER = 3
 ALIGN_SEARCH_S = 0.05      # how far the stream alignment looks around the host-time estimate
+ENCODER_COUNTS = 2 ** 14   # encoder_raw: the protocol's raw 14-bit reading (VERSION says 16384 counts)
 
 
 @dataclass
@@ -121,6 +122,26 @@ def aligned_current(current, timestamp_us=None) -> np.ndarray:
         if len(part) > 1:
             out[run] = 0.5 * (part + np.concatenate([part[1:], part[-1:]]))
     return out
+
+
+def encoder_angle(series: MotorSeries) -> np.ndarray:
+    """The rotor angle as the encoder read it (rad, unwrapped): encoder_raw x q is known modulo
+    one revolution, so each reading is placed on the revolution obsv_position is in (the
+    observer follows the encoder within a fraction of a revolution) once the constant offset
+    between the two frames (a circular median) is taken out. No unwrapping across samples:
+    a gap in the telemetry (lost best-effort batches) cannot make it skip a revolution.
+
+    Why not obsv_position itself: it is the driver's Kalman estimate, a filter whose position
+    response rises above 1 towards its natural frequency (+1% at 100 Hz, +4% at 150 Hz, +8% at
+    200 Hz for the simulated driver's 250 Hz); differentiated twice, it reads the acceleration
+    transients (and the position loop's ringing, which the current carries too) that much too
+    large, and a fit reads that as a kt several percent high."""
+    turn = 2.0 * np.pi
+    read = np.asarray(series.encoder_raw, dtype=np.float64) * (turn / ENCODER_COUNTS)
+    observed = np.asarray(series.obsv_position, dtype=np.float64)
+    difference = np.mod(read - observed + np.pi, turn) - np.pi
+    offset = float(np.angle(np.median(np.cos(difference)) + 1j * np.median(np.sin(difference))))
+    return observed + np.mod(difference - offset + np.pi, turn) - np.pi + offset
 
 
 def motion_states(series: MotorSeries, source: str = "observer") -> tuple[np.ndarray, np.ndarray]:

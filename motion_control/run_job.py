@@ -56,6 +56,9 @@ def parse_args(argv):
     parser.add_argument("--port", default="", help="serial drivers, one per motor: a=/dev/ttyACM0,b=/dev/ttyACM1,...")
     parser.add_argument("--recorder-fatal", action="store_true",
                         help="a crashed recorder ends the run (default: it is restarted into bag.1, ...)")
+    parser.add_argument("--refit", action="store_true",
+                        help="run the job twice: pass 1 on the nominal model while model_fitter refits from "
+                             "it, pass 2 on the model it published (make run; motion_control/run_refit.py)")
     return parser.parse_args(argv)
 
 
@@ -79,10 +82,14 @@ def main(argv=None) -> int:
     except (ConfigError, GraphError, OSError) as error:
         print(f"motion-control run: {error}", file=sys.stderr)
         return 2
+    if args.refit and args.driver != "sim":
+        print("motion-control run: --refit runs on the simulated machine (--driver sim): pass 2 must start "
+              "from the state pass 1 started from", file=sys.stderr)
+        return 2
     if not _job_is_valid(args.job, machine, args.homing):
         return 1
     run_dir = os.path.abspath(args.out or os.path.join("runs", time.strftime("%Y%m%d-%H%M%S")))
-    bag = os.path.join(run_dir, "bag")
+    bag = os.path.join(run_dir, "pass1" if args.refit else "", "bag")
     if os.path.exists(bag):
         print(f"motion-control run: {bag} exists already; choose another --out", file=sys.stderr)
         return 2
@@ -94,6 +101,10 @@ def main(argv=None) -> int:
     if interrupts.count:
         return EXIT_INTERRUPTED
     os.makedirs(run_dir, exist_ok=True)
+    if args.refit:
+        print(f"run folder {run_dir}", flush=True)
+        from motion_control.run_refit import run_refit
+        return run_refit(specs, args, machine, run_dir, interrupts, started_ns, _set_run_parameters)
     description = _set_run_parameters(specs, args, machine, bag)
     print(f"run folder {run_dir}", flush=True)
     from motion_control.graph import RunningGraph

@@ -7,6 +7,10 @@ Interrupts (SIGINT, SIGTERM, counted by run_job.Interrupts): the first halts the
 path (the ingest's cancel) and lets the stop end, then the run is summarised; the second is an
 emergency stop (/emergency_stop) and the run ends at once. A crashed recorder is restarted into the next
 bag folder (bag.1, bag.2, ...) unless recorder_fatal; any other node that exits ends the run.
+
+The refit run (run_refit.py) runs several passes in one session: new_pass() swaps in the next
+pass's graph, side graphs (model_fitter) live across passes, request_refit() asks model_fitter
+for a refit and waits for its outcome.
 """
 from __future__ import annotations
 
@@ -16,8 +20,8 @@ import time
 from dataclasses import dataclass, field
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-from motion_control_msgs.msg import JobStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from motion_control_msgs.msg import JobStatus, ModelParams
 from motion_control_msgs.srv import LoadJob
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool
@@ -58,11 +62,26 @@ class Outcome:
     crashed_bags: list[str] = field(default_factory=list)   # cut short: to recover
 
 
+@dataclass
+class RefitOutcome:
+    """What model_fitter said of one requested refit."""
+    published: bool
+    version: int            # the newest model version model_fitter knows (the published one)
+    message: str
+    values: dict
+
+
 class RunSession:
     def __init__(self, graph: RunningGraph, interrupts, recorder_fatal: bool = False):
         self.graph = graph
+        self.side_graphs: list[RunningGraph] = []   # nodes that outlive a pass (model_fitter)
         self.interrupts = interrupts
         self.recorder_fatal = recorder_fatal
+        self.refit_outcome: DiagnosticStatus | None = None
+        self.model_versions: set[int] = set()
+        self._reset_pass()
+
+    def _reset_pass(self) -> None:
         self.status: JobStatus | None = None
         self.bridge_states: dict[str, str] = {}   # driver_bridge node -> its diagnostics message
         self.seen_interrupts = 0
@@ -77,10 +96,15 @@ class RunSession:
         self.node = rclpy.create_node("motion_control_run")
         self.node.create_subscription(JobStatus, "/job/status", self._on_status, qos.LATCHED)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, qos.MATCHING_DEPTH)
+        self.node.create_subscription(DiagnosticStatus, "/model_fitter/outcome", self._on_refit_outcome, qos.LATCHED)
+        self.node.create_subscription(ModelParams, "/model/params",
+                                      lambda m: self.model_versions.add(int(m.version)), qos.LATCHED)
         return self
 
     def __exit__(self, *exc):
         self.graph.stop()
+        for graph in self.side_graphs:
+            graph.stop()
         self.node.destroy_node()
         rclpy.try_shutdown()
         return False
@@ -108,7 +132,54 @@ class RunSession:
             rclpy.spin_once(self.node, timeout_sec=0.05)
         return False
 
+    def _on_refit_outcome(self, message: DiagnosticStatus) -> None:
+        self.refit_outcome = message
+
+    def new_pass(self, graph: RunningGraph) -> None:
+        """The next pass runs on graph (the last pass's is stopped); side graphs stay."""
+        self.graph = graph
+        self._reset_pass()
+
+    def start_side_node(self, spec: NodeSpec, graph: RunningGraph, service: str, timeout_s: float) -> None:
+        """Start a node that outlives the passes and wait until it offers service."""
+        self.side_graphs.append(graph)
+        graph.start(spec)
+        client = self.node.create_client(Trigger, service)
+        if not self._spin_until(client.service_is_ready, timeout_s):
+            raise NodeFailed(f"{spec.name}: its service {service} did not appear within {timeout_s:.0f} s")
+
+    def request_refit(self, timeout_s: float) -> RefitOutcome:
+        """Ask model_fitter for a refit of its window and wait for its outcome (and, when it
+        published, for the model on /model/params)."""
+        seen = self._refit_number()
+        client = self.node.create_client(Trigger, "/model_fitter/refit")
+        if not self._spin_until(client.service_is_ready, RESPONSE_MATCH_S * 5):
+            raise NodeFailed("model_fitter's refit service is gone")
+        self._spin_until(lambda: False, RESPONSE_MATCH_S)    # the response topic's match (see _load)
+        future = client.call_async(Trigger.Request())
+        self._spin_until(future.done, timeout_s)
+        answer = future.result()
+        if answer is None or not answer.success:
+            raise NodeFailed(f"model_fitter refused the refit: {answer.message if answer else 'no answer'}")
+        if not self._spin_until(lambda: self._refit_number() > seen, timeout_s):
+            raise NodeFailed(f"model_fitter's refit did not end within {timeout_s:.0f} s")
+        values = {item.key: item.value for item in self.refit_outcome.values}
+        published, version = values.get("published") == "true", int(values.get("version", 0))
+        if published:
+            self._spin_until(lambda: version in self.model_versions, RESPONSE_MATCH_S * 5)
+        return RefitOutcome(published, version, self.refit_outcome.message, values)
+
+    def _refit_number(self) -> int:
+        if self.refit_outcome is None:
+            return 0
+        values = {item.key: item.value for item in self.refit_outcome.values}
+        return int(values.get("refit", 0))
+
     def _supervise(self) -> None:
+        for graph in self.side_graphs:
+            for name, code in graph.exited():
+                print(f"node {name} exited with code {code}: stopping the run", file=sys.stderr, flush=True)
+                raise NodeFailed(f"node {name} exited with code {code}:\n{graph.log_tail(name)}")
         for name, code in self.graph.exited():
             if name == RECORDER and not self.recorder_fatal and len(self.bags) <= RECORDER_RESTARTS:
                 self._restart_recorder(code)

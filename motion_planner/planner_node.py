@@ -43,7 +43,8 @@ from machine_models.inverse_model import Plant
 from motion_control.ros import qos
 from motion_control.ros.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from motion_control.ros.model_messages import model_problem, nominal_model_message, plant_from_message
-from motion_control.ros.parameters import ParamSpec, above, declare
+from motion_control.ros.parameters import ParamSpec, above, declare, one_of
+from model_fitting.margin import DEFAULT_SIGMAS, RULES, current_margin
 from motion_planner import planners
 from motion_planner.setpoint_schedule import SetpointSchedule
 from motion_planner.stopping import PAUSED, RUNNING, STOPPED, Outgoing, StreamControl
@@ -66,6 +67,11 @@ COMMON_SPECS = (
               "halts the job on its path (it publishes every 0.5 s), s", above(0.0)),
     ParamSpec("halt_latency_s", 0.03, "a stop replaces the setpoints from this long after the request "
               "on (the way to the drivers), s", above(0.0)),
+    ParamSpec("margin_rule", "fixed", "current margin of an adopted model: fixed (limits.model_margin) or "
+              "model_error (1 - margin_sigmas x its held-out RMS current error / the smallest driver "
+              "current limit, clipped to [0.5, 0.95]; model_fitting/margin.py)", one_of(*RULES)),
+    ParamSpec("margin_sigmas", DEFAULT_SIGMAS, "model_error rule: standard deviations of the current error "
+              "kept in reserve", above(0.0)),
 )
 # Job states whose setpoints are never published again.
 STOPPED_STATES = {JobStatus.FAILED, JobStatus.CANCELLED}
@@ -123,6 +129,7 @@ class PlannerNode(Node):
         self.model_publisher.publish(nominal)
         self.model_plant = Plant(self.machine.motors, self.machine.axes, self.machine.kinematic_params)
         self.model_version = nominal.version
+        self.model_margin = self._margin_of(nominal)
         self.model_refusal = ""
         self.create_subscription(ModelParams, "/model/params", self._on_model, qos.LATCHED)
         self.liveness = Deadlines()
@@ -285,10 +292,19 @@ class PlannerNode(Node):
             self.model_refusal = f"model version {message.version} ({message.origin}) refused: {problem}"
             self.get_logger().warning(self.model_refusal)
             return
+        margin = self._margin_of(message)
         with self.lock:
             self.model_plant, self.model_version = plant_from_message(message), message.version
+            self.model_margin = margin
             self.model_refusal = ""
-        self.get_logger().info(f"model version {message.version} accepted ({message.origin})")
+        self.get_logger().info(f"model version {message.version} accepted ({message.origin}); "
+                               f"margin {margin.value:.3f} ({margin.reason})")
+
+    def _margin_of(self, message: ModelParams):
+        """The current margin to plan a model with, by margin_rule (model_fitting.margin)."""
+        limit = min(float(m.current_limit_a) for m in message.motors)
+        return current_margin(self.values["margin_rule"], float(self.machine.limits.model_margin), limit,
+                              float(message.fit_error_a), self.values["margin_sigmas"])
 
     # The planning thread
 
@@ -312,7 +328,7 @@ class PlannerNode(Node):
     def _plan_cycle(self, period: float) -> None:
         with self.lock:
             schedule, job_start, error = self.schedule, self.job_start, self.error
-            plant, version = self.model_plant, self.model_version
+            plant, version, margin = self.model_plant, self.model_version, self.model_margin.value
             adopt = schedule is not None and version != self.offered_version
             if adopt:
                 self.offered_version = version
@@ -321,7 +337,7 @@ class PlannerNode(Node):
         started = time.perf_counter()
         try:
             if adopt:  # between cycles: the planner takes the model for what it has not made final
-                self.get_logger().info(f"job {self.job_id}: {schedule.planner.adopt_model(plant, version)}")
+                self.get_logger().info(f"job {self.job_id}: {schedule.planner.adopt_model(plant, version, margin)}")
             job_time = None if job_start is None else self.control.plan_time(self._job_time(job_start))
             schedule.plan(job_time, self.values["lead_s"], period)
         except Exception as failure:  # a planner bug must fail the job loudly, not hang it
@@ -396,11 +412,12 @@ class PlannerNode(Node):
             self.error_reported = True
         status = PlannerStatus(planner=self.planner_name, job_id=self.job_id, error=error,
                                solve_time_s=self.solve_time_s, lead_s=self.last_lead_s,
-                               model_version=self.model_version)
+                               model_version=self.model_version, current_margin=self.model_margin.value)
         status.header.stamp = self.get_clock().now().to_msg()
         if schedule is not None:
             progress, planner = schedule.progress, schedule.planner
             status.model_version = planner.model_version
+            status.current_margin = planner.current_margin
             status.cost = float(planner.cost)
             violation = planner.constraint_violation
             status.constraint_violation = 0.0 if violation is None else float(violation)
@@ -425,6 +442,7 @@ class PlannerNode(Node):
 
     def _publish_diagnostics(self, status: PlannerStatus) -> None:
         values = {"planner": self.planner_name, "model_version": status.model_version,
+                  "current_margin": status.current_margin,
                   "warm_up_s": self.warm_up_s if self.warm_up_s is not None else "",
                   "job_id": self.job_id, "setpoint_chunks": status.setpoint_chunks,
                   "planned_time_s": status.planned_time_s, "lead_s": status.lead_s,

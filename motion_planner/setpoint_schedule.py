@@ -109,9 +109,14 @@ class Planner(Protocol):
 
     def step(self, need_until_s: float) -> PlanPieces: ...
 
-    def adopt_model(self, plant, version: int) -> str:
-        """Plan with a new machine model (machine_models.inverse_model.Plant) from the next
-        cycle on, for what is not final yet; returns what changed, for the log."""
+    @property
+    def current_margin(self) -> float:
+        """Fraction of the drivers' current the plan keeps within."""
+
+    def adopt_model(self, plant, version: int, margin: float | None = None) -> str:
+        """Plan with a new machine model (machine_models.inverse_model.Plant) and current margin
+        (None: keep the planner's) from the next cycle on, for what is not final yet; returns
+        what changed, for the log."""
 
     def warm_up(self) -> float:
         """Compile what must be compiled before the first job; returns the seconds it took."""

@@ -12,6 +12,7 @@ from machine_models.inverse_model import plant_from_machine
 from model_fitting.job_fit import predict
 from model_fitting.job_samples import JobSamples
 from model_fitting.recording_io import SETPOINT_TYPE, SETPOINTS_TOPIC, setpoint_chunk_messages, write_motor_states
+from model_fitting.telemetry import ENCODER_COUNTS
 from motor_driver_bridge.protocol import TELEMETRY_DTYPE
 from recording.writer import BagWriter
 
@@ -21,6 +22,7 @@ DRIVER_START_US = 5_000_000
 HOST_START_NS = 1_800_000_000 * 10**9
 NOISE_A = 0.01
 AMPLITUDES_M = (0.04, 0.04, 0.006, 0.01)      # per axis x, y, z, e
+ENCODER_STEP_RAD = 2 * np.pi / ENCODER_COUNTS  # the 14-bit encoder's quantum
 
 
 def axis_motion(duration_s: float, seed: int = 1, amplitudes=AMPLITUDES_M, frequencies_hz=(0.4, 3.0)):
@@ -80,6 +82,7 @@ def write_synthetic_bag(path, duration_s: float = 8.0, seed: int = 1) -> object:
                                   ("maxl_accel", accel[:, k]), ("obsv_accel", accel[:, k]),
                                   ("cur_cmd", current[:, k]), ("cur_q", current[:, k])):
                 records[field] = values
+            records["encoder_raw"] = np.mod(np.rint(theta[:, k] / ENCODER_STEP_RAD), ENCODER_COUNTS)
             records["vcc_rails"] = 24.0
             write_motor_states(writer, motor, records, offset_ns)
     return machine

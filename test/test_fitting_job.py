@@ -17,6 +17,7 @@ from model_fitting.job_samples import JobSamples
 from model_fitting.margin import MAX_MARGIN, MIN_MARGIN, current_margin
 from model_fitting.refit_guard import judge
 from model_fitting.refit_output import fitted_machine_yaml
+from model_fitting.telemetry import ENCODER_COUNTS, MotorSeries, encoder_angle
 from motor_driver_bridge.protocol import TELEMETRY_DTYPE
 from refit_fixtures import synthetic_samples
 
@@ -150,14 +151,18 @@ def test_fitted_machine_yaml_loads_with_the_fitted_values(corexy_fit):
 
 def test_margin_rules():
     assert current_margin("fixed", 0.8, 2.5, 0.01).value == 0.8
-    three = current_margin("three_sigma", 0.8, 2.5, 0.1)
-    assert math.isclose(three.value, 1.0 - 3 * 0.1 / 2.5) and three.rule == "three_sigma"
-    assert current_margin("three_sigma", 0.8, 2.5, 0.0001).value == MAX_MARGIN
-    assert current_margin("three_sigma", 0.8, 2.5, 1.0).value == MIN_MARGIN
-    fallback = current_margin("three_sigma", 0.8, 2.5, math.nan)
+    three = current_margin("model_error", 0.8, 2.5, 0.1)
+    assert math.isclose(three.value, 1.0 - 3 * 0.1 / 2.5) and three.rule == "model_error"
+    five = current_margin("model_error", 0.8, 2.5, 0.1, sigmas=5.0)
+    assert math.isclose(five.value, 1.0 - 5 * 0.1 / 2.5)
+    assert current_margin("model_error", 0.8, 2.5, 0.0001).value == MAX_MARGIN
+    assert current_margin("model_error", 0.8, 2.5, 1.0).value == MIN_MARGIN
+    fallback = current_margin("model_error", 0.8, 2.5, math.nan)
     assert fallback.value == 0.8 and fallback.rule == "fixed"
-    with pytest.raises(ValueError, match="margin rule must be one of fixed, three_sigma"):
+    with pytest.raises(ValueError, match="margin rule must be one of fixed, model_error"):
         current_margin("hope", 0.8, 2.5)
+    with pytest.raises(ValueError, match="sigmas must be > 0"):
+        current_margin("model_error", 0.8, 2.5, 0.1, sigmas=0.0)
 
 
 def test_telemetry_converter_round_trips_a_motor_state():
@@ -186,3 +191,22 @@ def test_setpoint_converter_decodes_rows_and_refuses_ragged_chunks():
     chunk.positions = [1.0, 2.0, 3.0]
     with pytest.raises(ValueError, match="do not fill rows of 2 actuators"):
         chunk_arrays(chunk)
+
+
+def test_encoder_angle_is_the_raw_reading_on_the_observers_revolution():
+    """The encoder's own angle, not the driver's Kalman estimate: known modulo a revolution,
+    placed on the revolution obsv_position is in (with any constant offset between the frames),
+    robust to a telemetry gap over which the rotor turns more than half a revolution."""
+    step = 2 * np.pi / ENCODER_COUNTS
+    t = np.arange(3000) * 1e-3
+    true = 40.0 * t + 0.3 * np.sin(9.0 * t)                 # rad: many revolutions
+    keep = np.ones(len(t), bool)
+    keep[1000:1100] = False                                  # 0.1 s lost: 4 rad, over half a turn
+    offset = 1.234                                           # the observer's frame against the encoder's
+    fields = {name: np.zeros(keep.sum()) for name in TELEMETRY_DTYPE.names if name not in ("timestamp_us",)}
+    fields["encoder_raw"] = np.mod(np.rint(true[keep] / step), ENCODER_COUNTS)
+    fields["obsv_position"] = true[keep] + offset + 2e-3 * np.sin(200.0 * t[keep])   # filtered, a little off
+    series = MotorSeries(name="a", host_time_s=t[keep], timestamp_us=np.rint(t[keep] * 1e6).astype(np.int64),
+                         **fields)
+    angle = encoder_angle(series)
+    assert np.max(np.abs(angle - true[keep])) <= step / 2 + 1e-9

@@ -186,3 +186,30 @@ def test_config_limits_are_kept_and_said_so(machine):
     assert "limits.source is config, configured limits kept" in note
     assert planner.model_version == 5
     assert np.array_equal(planner.machine.limits.max_accel_m_s2, machine.limits.max_accel_m_s2)
+
+
+def test_the_trapezoid_derives_its_limits_at_the_margin_it_is_given(machine):
+    """A model adopted with a margin (the margin_rule's, model_fitting.margin) derives the limits
+    at that margin, and the planner says which margin it plans with."""
+    plant = plant_from_message(nominal_model_message(machine))
+    planner = TrapezoidPlanner(machine)
+    assert planner.current_margin == machine.limits.model_margin
+    planner.adopt_model(plant, 2, margin=0.95)
+    assert planner.current_margin == 0.95
+    _, expected_accel = model_limits(machine, 0.95)
+    assert np.allclose(planner.machine.limits.max_accel_m_s2, expected_accel)
+    assert np.all(expected_accel > machine.limits.max_accel_m_s2)   # more of the current: more acceleration
+    kept = TrapezoidPlanner(machine)
+    kept.adopt_model(plant, 2)                                       # no margin: limits.model_margin
+    assert kept.current_margin == machine.limits.model_margin
+
+
+def test_the_optimizer_plans_with_the_margin_it_is_given(machine):
+    from motion_planner.optimizer.planner import OptimizingPlanner
+    plant = plant_from_message(nominal_model_message(machine))
+    planner = OptimizingPlanner(machine)
+    assert planner.current_margin == machine.limits.model_margin
+    note = planner.adopt_model(plant, 3, margin=0.9)
+    assert planner.current_margin == 0.9 and planner.model_version == 3 and "margin 0.900" in note
+    planner.adopt_model(plant, 4)
+    assert planner.current_margin == 0.9                             # no margin given: kept

@@ -184,13 +184,19 @@ class OptimizingPlanner:
         the next step() hands it over."""
         self._flushed.append(self._commit_until(math.inf, everything=True))
 
-    def adopt_model(self, plant: Plant, version: int) -> str:
-        """Plan with a new model from the next solve on; the solver takes it as an argument, so
-        nothing recompiles. What was committed stays as planned."""
+    @property
+    def current_margin(self) -> float:
+        return self.margin
+
+    def adopt_model(self, plant: Plant, version: int, margin: float | None = None) -> str:
+        """Plan with a new model (and margin, None: keep it) from the next solve on; the solver
+        takes both as arguments, so nothing recompiles. What was committed stays as planned."""
         self.plant = plant
         self._model_version = int(version)
+        if margin is not None:
+            self.margin = float(margin)
         self._previous = None      # solved for the old model: the reference restarts the warm start
-        return f"optimizer: model version {version} from the next horizon on"
+        return f"optimizer: model version {version} at margin {self.margin:.3f} from the next horizon on"
 
     def step(self, need_until_s: float) -> Stretch:
         """One cycle: commit motion until job time need_until_s where the path allows (offline:

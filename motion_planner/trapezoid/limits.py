@@ -30,14 +30,17 @@ def replace_limits(machine: MachineConfig, **changes) -> MachineConfig:
     return dataclasses.replace(machine, limits=dataclasses.replace(machine.limits, **changes))
 
 
-def with_model(machine: MachineConfig, plant) -> MachineConfig:
+def with_model(machine: MachineConfig, plant, margin: float | None = None) -> MachineConfig:
     """The machine with a new nominal model (a machine_models.inverse_model.Plant of the same
-    shape) and, under limits.source models, the axis limits derived from that model."""
+    shape) and, under limits.source models, the axis limits derived from that model at margin
+    (None: the machine's limits.model_margin)."""
     motors = MotorParams(*(np.asarray(value, float) for value in plant.motors))
     axes = AxisParams(*(np.asarray(value, float) for value in plant.axes))
     machine = dataclasses.replace(machine, motors=motors, axes=axes)
     if machine.limits.source != "models":
         return machine
+    if margin is not None:
+        machine = replace_limits(machine, model_margin=float(margin))
     velocity, accel = model_limits(machine, machine.limits.model_margin)
     return replace_limits(machine, max_velocity_m_s=velocity, max_accel_m_s2=accel)
 

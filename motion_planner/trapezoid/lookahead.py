@@ -140,23 +140,29 @@ class TrapezoidPlanner:
         self.limits.speed_and_accel(np.eye(self.n_axes))
         return time.perf_counter() - started
 
-    def adopt_model(self, plant, version: int) -> str:
+    @property
+    def current_margin(self) -> float:
+        """The margin the limits in use were derived at (1.0 under limits.source config)."""
+        return float(self.machine.limits.model_margin)
+
+    def adopt_model(self, plant, version: int, margin: float | None = None) -> str:
         """Plan with a new machine model. Under limits.source config the configured limits stay.
         Under limits.source models the axis limits are derived again from the model
         (machine_models.model_limits: seconds of JAX work, the first time in a process also its
         compilation). Before the first move that happens at once, so the whole job runs on the new
         model. Mid-job it happens in a background thread, so the planning cycles go on meanwhile;
         the first step() after it is done applies the limits to every block not yet final, and
-        only then does model_version change."""
+        only then does model_version change. margin: the current margin to derive them at (None:
+        limits.model_margin)."""
         if self.machine.limits.source != "models":
             self._model_version = version
             return f"model version {version}: limits.source is {self.machine.limits.source}, configured limits kept"
         if self._previous is None:
             self._adoption = None
-            self._use_machine(with_model(self.machine, plant))
+            self._use_machine(with_model(self.machine, plant, margin))
             self._model_version = version
             return f"model version {version}: trapezoid limits derived from it before the first move"
-        self._adoption = (version, _derive_in_background(self.machine, plant))
+        self._adoption = (version, _derive_in_background(self.machine, plant, margin))
         return f"model version {version}: deriving the trapezoid limits from it"
 
     @property
@@ -321,14 +327,14 @@ class TrapezoidPlanner:
         return int(np.argmin(final)) - 1
 
 
-def _derive_in_background(machine: MachineConfig, plant) -> Future:
-    """with_model(machine, plant) in a daemon thread (a node that stops mid-derivation does not
+def _derive_in_background(machine: MachineConfig, plant, margin: float | None) -> Future:
+    """with_model(machine, plant, margin) in a daemon thread (a node that stops mid-derivation does not
     wait for it), its result or exception in the future."""
     future = Future()
 
     def derive():
         try:
-            future.set_result(with_model(machine, plant))
+            future.set_result(with_model(machine, plant, margin))
         except Exception as error:
             future.set_exception(error)
     threading.Thread(target=derive, name="model_limits", daemon=True).start()

@@ -18,3 +18,5 @@ uint32 executing_line        # source line of the setpoint due now
 uint32 underruns             # times the planner had to stop because the path did not arrive in time
 bool job_finished            # every setpoint of the job is past due: the job is complete
 string error                 # non-empty: the planner failed the job, and why
+float64 current_margin       # fraction of the drivers' current the plan keeps within (limits.model_margin,
+                             # or what the planner's margin_rule makes of the model's fit error)

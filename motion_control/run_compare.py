@@ -1,0 +1,124 @@
+"""The refit run's comparison of its passes, from what each pass recorded (docs/refitting.md).
+
+Per pass: the model version and current margin the planner used (its recorded PlannerStatus),
+how well that model predicted the pass's measured motor currents (model_fitting's samples and
+metric: MAE and RMS over every moving motor sample of the pass, all of it out of sample for a
+model fitted before the pass), the nominal model's error on the same samples beside it, the
+job time, the peak measured current (cur_q) and the samples at the driver's current limit
+(cur_cmd, the position loop's target, clipped there by the driver), and the tracking error
+(the pass summary's). Works on a bag's deserialised messages (rosbags): no rclpy.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from machine_models.config import MachineConfig
+from machine_models.inverse_model import Plant, plant_from_machine
+from model_fitting.job_fit import CurrentError, FitSettings, current_error, predict, usable
+from model_fitting.refit import messages_from_bag, samples_of
+from recording.reader import BagReader
+
+STATUS_TOPIC = "/planner/status"
+MODEL_TOPIC = "/model/params"
+AT_LIMIT = 0.999        # |cur_cmd| at or above this fraction of the limit: the driver clipped it
+
+
+@dataclass
+class PassFigures:
+    name: str
+    job_id: str
+    model_version: int
+    current_margin: float
+    model_origin: str
+    job_time_s: float
+    error_in_use: CurrentError         # the model the pass was planned with, on its currents
+    error_nominal: CurrentError        # the nominal model, same samples
+    peak_current_a: dict               # motor -> max |cur_q|
+    samples_at_limit: dict             # motor -> samples with |cur_cmd| at the driver's limit
+    tracking_rms_m: dict
+    tracking_max_m: dict
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def planner_statuses(reader, job_id: str) -> list:
+    """The job's recorded PlannerStatus messages, oldest first."""
+    if STATUS_TOPIC not in reader.topics():
+        return []
+    return [m.message for m in reader.messages([STATUS_TOPIC]) if m.message.job_id == job_id]
+
+
+def model_of_version(reader, version: int):
+    """The recorded ModelParams of this version, or None."""
+    if MODEL_TOPIC not in reader.topics():
+        return None
+    found = [m.message for m in reader.messages([MODEL_TOPIC]) if int(m.message.version) == version]
+    return found[-1] if found else None
+
+
+def limit_samples(states: dict[str, list], machine: MachineConfig) -> tuple[dict, dict]:
+    """(peak |cur_q| per motor, samples with |cur_cmd| at the limit per motor) of MotorState batches."""
+    peaks, at_limit = {}, {}
+    limits = dict(zip(machine.actuator_names, np.asarray(machine.motors.current_limit_a, float)))
+    for motor, batches in states.items():
+        measured = np.concatenate([np.asarray(m.cur_q, float) for _, m in batches]) if batches else np.zeros(0)
+        target = np.concatenate([np.asarray(m.cur_cmd, float) for _, m in batches]) if batches else np.zeros(0)
+        peaks[motor] = float(np.max(np.abs(measured))) if measured.size else math.nan
+        at_limit[motor] = int(np.sum(np.abs(target) >= AT_LIMIT * limits[motor])) if motor in limits else 0
+    return peaks, at_limit
+
+
+def pass_figures(name: str, bag: str, machine: MachineConfig, summary: dict) -> PassFigures:
+    """The figures of one pass from its bag and its summary (run_report.write_report's)."""
+    job_id = summary["job_id"]
+    with BagReader(bag) as reader:
+        statuses = planner_statuses(reader, job_id)
+        version = int(statuses[-1].model_version) if statuses else 0
+        margin = float(getattr(statuses[-1], "current_margin", math.nan)) if statuses else math.nan
+        model = model_of_version(reader, version)
+        messages = messages_from_bag(reader)
+    nominal = plant_from_machine(machine)
+    in_use: Plant | None = nominal if version == 1 else None
+    origin = "nominal" if version == 1 else "not recorded"
+    if model is not None:
+        from motion_control.ros.model_messages import plant_from_message   # the message package only
+        in_use, origin = plant_from_message(model), model.origin
+    samples = samples_of(machine, messages, "encoder")
+    moving = usable(samples, FitSettings.min_speed_rad_s)
+    nominal_error = current_error(predict(nominal, samples), samples.current, moving)
+    use_error = (current_error(predict(in_use, samples), samples.current, moving) if in_use is not None
+                 else CurrentError(math.nan, math.nan, 0))
+    peaks, at_limit = limit_samples(messages.states, machine)
+    return PassFigures(name, job_id, version, margin, origin, float(summary["job_time_s"]), use_error, nominal_error,
+                       peaks, at_limit, summary.get("tracking_error_rms_m", {}), summary.get("tracking_error_max_m", {}))
+
+
+def _per_motor(values: dict, form: str) -> str:
+    return "  ".join(f"{motor}: {form.format(value)}" for motor, value in values.items())
+
+
+def format_comparison(passes: list[PassFigures], refit_message: str) -> list[str]:
+    """The comparison table, one line per figure, a column per pass."""
+    width = 26
+    head = "".join(f"{p.name:<{width}}" for p in passes)
+    rows = [
+        ("model version", lambda p: f"{p.model_version} ({'nominal' if p.model_version == 1 else 'fitted'})"),
+        ("current margin", lambda p: f"{p.current_margin:.3f}"),
+        ("current error in use", lambda p: f"{p.error_in_use.mae_a:.4f} MAE {p.error_in_use.rms_a:.4f} RMS A"),
+        ("  nominal model's", lambda p: f"{p.error_nominal.mae_a:.4f} MAE {p.error_nominal.rms_a:.4f} RMS A"),
+        ("job time", lambda p: f"{p.job_time_s:.3f} s"),
+        ("peak measured current", lambda p: f"{max(p.peak_current_a.values(), default=math.nan):.2f} A"),
+        ("samples at the limit", lambda p: f"{sum(p.samples_at_limit.values())}"),
+        ("tracking error rms", lambda p: f"{max(p.tracking_rms_m.values(), default=math.nan) * 1e3:.3f} mm (worst axis)"),
+        ("tracking error max", lambda p: f"{max(p.tracking_max_m.values(), default=math.nan) * 1e3:.3f} mm"),
+    ]
+    lines = ["refit           " + refit_message, f"{'':<24}{head}"]
+    lines += [f"{label:<24}" + "".join(f"{cell(p):<{width}}" for p in passes) for label, cell in rows]
+    for p in passes:
+        lines.append(f"{p.name} per motor  peak {_per_motor(p.peak_current_a, '{:.2f} A')}; "
+                     f"at the limit {_per_motor(p.samples_at_limit, '{}')}")
+    return lines
