@@ -113,12 +113,12 @@ class ModelFitterNode(Node):
         self.latest_version = max(self.latest_version, int(message.version))
 
     def _trim(self) -> None:
+        """Drop what fell out of the window: the oldest few entries, in place (this runs for every
+        batch, 50 per motor per second: no list is rebuilt)."""
         oldest = self.newest_ns - int(self.values["window_s"] * 1e9)
-        for motor, batches in self.messages.states.items():
-            if batches and batches[0][0] < oldest:
-                self.messages.states[motor] = [b for b in batches if b[0] >= oldest]
-        if self.messages.chunks and self.messages.chunks[0].start_ns < oldest:
-            self.messages.chunks = [c for c in self.messages.chunks if c.start_ns >= oldest]
+        for batches in self.messages.states.values():
+            _drop_older(batches, oldest, lambda batch: batch[0])
+        _drop_older(self.messages.chunks, oldest, lambda chunk: chunk.start_ns)
 
     def _snapshot(self) -> Messages:
         with self.lock:
@@ -199,6 +199,15 @@ class ModelFitterNode(Node):
                         self.machine.actuator_names, settings.block_s, settings.holdout_every,
                         settings.min_speed_rad_s)
         return True, f"published model version {version} ({errors}; fitted {', '.join(fit.fitted)})"
+
+
+def _drop_older(entries: list, oldest_ns: int, stamp_of) -> None:
+    """Remove the leading entries stamped before oldest_ns (entries arrive in stamp order)."""
+    count = 0
+    while count < len(entries) and stamp_of(entries[count]) < oldest_ns:
+        count += 1
+    if count:
+        del entries[:count]
 
 
 def main(args=None) -> int:

@@ -3,9 +3,10 @@
 The job runs twice. model_fitter starts first and outlives both passes (it keeps its window
 of telemetry and its latched model). Pass 1: the graph plans from the nominal model while
 model_fitter takes in the live telemetry and setpoints; after the job, model_fitter refits from
-that window (/model_fitter/refit) and, if the guard accepts, publishes the model on
-/model/params (latched). Pass 2: a fresh graph (the simulated machine starts again where pass 1
-started, so both passes run the same job from the same state) whose planner adopts the latched
+that window (/model_fitter/refit, in its worker thread) and, if the guard accepts, publishes the
+model on /model/params (latched). Pass 2: a fresh graph (the simulated machine starts again
+where pass 1 started, so both passes run the same job from the same state), started while the
+fit runs; its job is loaded once the refit has ended, so its planner has adopted the latched
 model before the job and plans with it, at the margin its margin_rule makes of the model's
 held-out error. The summary compares the passes (run_compare.py).
 
@@ -56,7 +57,8 @@ def run_refit(specs, args, machine, run_dir: str, interrupts, started_ns: int, s
     from motion_control.run_session import Interrupted, NodeFailed, RunSession
 
     pass_dirs = [os.path.join(run_dir, f"pass{n}") for n in range(1, PASSES + 1)]
-    outcomes, summaries, refit = [], [], None
+    outcomes, summaries, refits = [], [], []
+    seen = None
     interrupts.stage = "session"
     with RunSession(RunningGraph(os.path.join(pass_dirs[0], "logs")), interrupts, args.recorder_fatal) as session:
         try:
@@ -69,7 +71,11 @@ def run_refit(specs, args, machine, run_dir: str, interrupts, started_ns: int, s
                 description = set_run_parameters(mine, args, machine, os.path.join(pass_dir, "bag"))
                 print(f"pass {number}: {'nominal model' if number == 1 else 'the refitted model'}; "
                       f"folder {pass_dir}", flush=True)
-                outcome = session.execute(mine, os.path.abspath(args.job), args.timeout)
+                def wait_for_refit():
+                    refits.append(session.wait_refit(seen, REFIT_TIMEOUT_S))
+                    print(f"refit: {refits[-1].message}", flush=True)
+                outcome = session.execute(mine, os.path.abspath(args.job), args.timeout,
+                                          before_load=wait_for_refit if number > 1 else None)
                 print(f"pass {number}: {outcome.message}", flush=True)
                 outcomes.append((pass_dir, outcome, description))
                 if outcome.emergency:
@@ -77,9 +83,8 @@ def run_refit(specs, args, machine, run_dir: str, interrupts, started_ns: int, s
                 if not outcome.done:
                     break
                 if number == 1:
-                    print("refit: model_fitter refits from pass 1's live data", flush=True)
-                    refit = session.request_refit(REFIT_TIMEOUT_S)
-                    print(f"refit: {refit.message}", flush=True)
+                    print("refit: model_fitter refits from pass 1's live data (pass 2 starts meanwhile)", flush=True)
+                    seen = session.start_refit()
         except Interrupted:
             print("interrupted between passes", file=sys.stderr, flush=True)
         except NodeFailed as error:
@@ -98,6 +103,7 @@ def run_refit(specs, args, machine, run_dir: str, interrupts, started_ns: int, s
         if summary is not None:
             summaries.append((pass_dir, bags[0], summary))
     figures = [pass_figures(os.path.basename(d), bag, machine, s) for d, bag, s in summaries]
+    refit = refits[-1] if refits else None
     refit_text = refit.message if refit else "not run"
     if figures:
         print("--- the passes compared", flush=True)

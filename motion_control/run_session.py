@@ -9,8 +9,8 @@ emergency stop (/emergency_stop) and the run ends at once. A crashed recorder is
 bag folder (bag.1, bag.2, ...) unless recorder_fatal; any other node that exits ends the run.
 
 The refit run (run_refit.py) runs several passes in one session: new_pass() swaps in the next
-pass's graph, side graphs (model_fitter) live across passes, request_refit() asks model_fitter
-for a refit and waits for its outcome.
+pass's graph, side graphs (model_fitter) live across passes, start_refit() asks model_fitter
+for a refit and wait_refit() waits for its outcome.
 """
 from __future__ import annotations
 
@@ -148,19 +148,24 @@ class RunSession:
         if not self._spin_until(client.service_is_ready, timeout_s):
             raise NodeFailed(f"{spec.name}: its service {service} did not appear within {timeout_s:.0f} s")
 
-    def request_refit(self, timeout_s: float) -> RefitOutcome:
-        """Ask model_fitter for a refit of its window and wait for its outcome (and, when it
-        published, for the model on /model/params)."""
+    def start_refit(self) -> int:
+        """Ask model_fitter for a refit of its window (it fits in its own worker thread); returns
+        the number of the last refit before it, for wait_refit."""
         seen = self._refit_number()
         client = self.node.create_client(Trigger, "/model_fitter/refit")
         if not self._spin_until(client.service_is_ready, RESPONSE_MATCH_S * 5):
             raise NodeFailed("model_fitter's refit service is gone")
         self._spin_until(lambda: False, RESPONSE_MATCH_S)    # the response topic's match (see _load)
         future = client.call_async(Trigger.Request())
-        self._spin_until(future.done, timeout_s)
+        self._spin_until(future.done, READY_TIMEOUT_S)
         answer = future.result()
         if answer is None or not answer.success:
             raise NodeFailed(f"model_fitter refused the refit: {answer.message if answer else 'no answer'}")
+        return seen
+
+    def wait_refit(self, seen: int, timeout_s: float) -> RefitOutcome:
+        """The outcome of the refit after number seen (and, when it published, the model seen
+        on /model/params)."""
         if not self._spin_until(lambda: self._refit_number() > seen, timeout_s):
             raise NodeFailed(f"model_fitter's refit did not end within {timeout_s:.0f} s")
         values = {item.key: item.value for item in self.refit_outcome.values}
@@ -232,7 +237,9 @@ class RunSession:
                          if self.bridge_states.get(name) != "ready")
         return f"; not ready: {', '.join(waiting)}" if waiting else ""
 
-    def execute(self, specs: list[NodeSpec], job_path: str, timeout_s: float) -> Outcome:
+    def execute(self, specs: list[NodeSpec], job_path: str, timeout_s: float, before_load=None) -> Outcome:
+        """Start the graph, run the job, stop the graph. before_load: called once the graph is
+        connected, before the job is loaded (the refit run waits there for its refit)."""
         started = time.monotonic()
         job_id = ""
         self.recorder = next((spec for spec in specs if spec.name == RECORDER), None)
@@ -246,6 +253,8 @@ class RunSession:
             if not self._spin_until(lambda: self._connected(expected, bridges, planners), READY_TIMEOUT_S):
                 return self._outcome(False, f"the graph did not connect within {READY_TIMEOUT_S:.0f} s"
                                      f"{self._not_ready(bridges | planners)}", job_id, started)
+            if before_load is not None:
+                before_load()
             job_id = self._load(job_path)
             print(f"job {job_id} running", flush=True)
             finished = self._spin_until(lambda: self._ended(job_id), timeout_s)
