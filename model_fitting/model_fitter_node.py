@@ -85,7 +85,9 @@ class ModelFitterNode(Node):
         for motor in self.machine.actuator_names:
             self.create_subscription(MotorState, f"/motors/{motor}/state",
                                      lambda message, m=motor: self._on_state(m, message), telemetry)
-        self.create_subscription(SetpointChunk, "/planner/setpoints", self._on_setpoints, qos.SETPOINTS)
+        # Best effort, like the telemetry: a fitter must never hold up the planner's reliable
+        # stream to the bridges (a lost chunk is a gap in the fitted grid, nothing worse).
+        self.create_subscription(SetpointChunk, "/planner/setpoints", self._on_setpoints, telemetry)
         self.create_subscription(ModelParams, "/model/params", self._on_model, qos.LATCHED)
         self.publisher = self.create_publisher(ModelParams, "/model/params", qos.LATCHED)
         self.outcome_publisher = self.create_publisher(DiagnosticStatus, "/model_fitter/outcome", qos.LATCHED)
