@@ -7,6 +7,10 @@ Interrupts (SIGINT, SIGTERM, counted by run_job.Interrupts): the first halts the
 path (the ingest's cancel) and lets the stop end, then the run is summarised; the second is an
 emergency stop (/emergency_stop) and the run ends at once. A crashed recorder is restarted into the next
 bag folder (bag.1, bag.2, ...) unless recorder_fatal; any other node that exits ends the run.
+
+The refit run (run_refit.py) runs several passes in one session: new_pass() swaps in the next
+pass's graph, side graphs (model_fitter) live across passes, start_refit() asks model_fitter
+for a refit and wait_refit() waits for its outcome.
 """
 from __future__ import annotations
 
@@ -17,7 +21,7 @@ from dataclasses import dataclass, field
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from motion_control_msgs.msg import JobStatus
+from motion_control_msgs.msg import JobStatus, ModelParams
 from motion_control_msgs.srv import LoadJob
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool
@@ -61,11 +65,26 @@ class Outcome:
     loaded_ns: int | None = None     # wall time the ingest accepted the job
 
 
+@dataclass
+class RefitOutcome:
+    """What model_fitter said of one requested refit."""
+    published: bool
+    version: int            # the newest model version model_fitter knows (the published one)
+    message: str
+    values: dict
+
+
 class RunSession:
     def __init__(self, graph: RunningGraph, interrupts, recorder_fatal: bool = False):
         self.graph = graph
+        self.side_graphs: list[RunningGraph] = []   # nodes that outlive a pass (model_fitter)
         self.interrupts = interrupts
         self.recorder_fatal = recorder_fatal
+        self.refit_outcome: DiagnosticStatus | None = None
+        self.model_versions: set[int] = set()
+        self._reset_pass()
+
+    def _reset_pass(self) -> None:
         self.status: JobStatus | None = None
         self.bridge_states: dict[str, str] = {}   # driver_bridge node -> its diagnostics message
         self.seen_interrupts = 0
@@ -83,10 +102,15 @@ class RunSession:
         self.node.create_subscription(JobStatus, "/job/status", self._on_status, qos.LATCHED)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, qos.MATCHING_DEPTH)
         self.fault_publisher = self.node.create_publisher(DiagnosticStatus, "/motors/faults", qos.STATUS)
+        self.node.create_subscription(DiagnosticStatus, "/model_fitter/outcome", self._on_refit_outcome, qos.LATCHED)
+        self.node.create_subscription(ModelParams, "/model/params",
+                                      lambda m: self.model_versions.add(int(m.version)), qos.LATCHED)
         return self
 
     def __exit__(self, *exc):
         self.graph.stop()
+        for graph in self.side_graphs:
+            graph.stop()
         self.node.destroy_node()
         rclpy.try_shutdown()
         return False
@@ -114,7 +138,59 @@ class RunSession:
             rclpy.spin_once(self.node, timeout_sec=0.05)
         return False
 
+    def _on_refit_outcome(self, message: DiagnosticStatus) -> None:
+        self.refit_outcome = message
+
+    def new_pass(self, graph: RunningGraph) -> None:
+        """The next pass runs on graph (the last pass's is stopped); side graphs stay."""
+        self.graph = graph
+        self._reset_pass()
+
+    def start_side_node(self, spec: NodeSpec, graph: RunningGraph, service: str, timeout_s: float) -> None:
+        """Start a node that outlives the passes and wait until it offers service."""
+        self.side_graphs.append(graph)
+        graph.start(spec)
+        client = self.node.create_client(Trigger, service)
+        if not self._spin_until(client.service_is_ready, timeout_s):
+            raise NodeFailed(f"{spec.name}: its service {service} did not appear within {timeout_s:.0f} s")
+
+    def start_refit(self) -> int:
+        """Ask model_fitter for a refit of its window (it fits in its own worker thread); returns
+        the number of the last refit before it, for wait_refit."""
+        seen = self._refit_number()
+        client = self.node.create_client(Trigger, "/model_fitter/refit")
+        if not self._spin_until(client.service_is_ready, RESPONSE_MATCH_S * 5):
+            raise NodeFailed("model_fitter's refit service is gone")
+        self._spin_until(lambda: False, RESPONSE_MATCH_S)    # the response topic's match (see _load)
+        future = client.call_async(Trigger.Request())
+        self._spin_until(future.done, READY_TIMEOUT_S)
+        answer = future.result()
+        if answer is None or not answer.success:
+            raise NodeFailed(f"model_fitter refused the refit: {answer.message if answer else 'no answer'}")
+        return seen
+
+    def wait_refit(self, seen: int, timeout_s: float) -> RefitOutcome:
+        """The outcome of the refit after number seen (and, when it published, the model seen
+        on /model/params)."""
+        if not self._spin_until(lambda: self._refit_number() > seen, timeout_s):
+            raise NodeFailed(f"model_fitter's refit did not end within {timeout_s:.0f} s")
+        values = {item.key: item.value for item in self.refit_outcome.values}
+        published, version = values.get("published") == "true", int(values.get("version", 0))
+        if published:
+            self._spin_until(lambda: version in self.model_versions, RESPONSE_MATCH_S * 5)
+        return RefitOutcome(published, version, self.refit_outcome.message, values)
+
+    def _refit_number(self) -> int:
+        if self.refit_outcome is None:
+            return 0
+        values = {item.key: item.value for item in self.refit_outcome.values}
+        return int(values.get("refit", 0))
+
     def _supervise(self) -> None:
+        for graph in self.side_graphs:
+            for name, code in graph.exited():
+                print(f"node {name} exited with code {code}: stopping the run", file=sys.stderr, flush=True)
+                raise NodeFailed(f"node {name} exited with code {code}:\n{graph.log_tail(name)}")
         for name, code in self.graph.exited():
             if name == RECORDER and not self.recorder_fatal and len(self.bags) <= RECORDER_RESTARTS:
                 self._restart_recorder(code)
@@ -187,7 +263,9 @@ class RunSession:
                          if self.bridge_states.get(name) != "ready")
         return f"; not ready: {', '.join(waiting)}" if waiting else ""
 
-    def execute(self, specs: list[NodeSpec], job_path: str, timeout_s: float) -> Outcome:
+    def execute(self, specs: list[NodeSpec], job_path: str, timeout_s: float, before_load=None) -> Outcome:
+        """Start the graph, run the job, stop the graph. before_load: called once the graph is
+        connected, before the job is loaded (the refit run waits there for its refit)."""
         started = time.monotonic()
         job_id = ""
         self.recorder = next((spec for spec in specs if spec.name == RECORDER), None)
@@ -202,6 +280,8 @@ class RunSession:
                 return self._outcome(False, f"the graph did not connect within {READY_TIMEOUT_S:.0f} s"
                                      f"{self._not_ready(bridges | planners)}", job_id, started)
             self.ready_ns = time.time_ns()
+            if before_load is not None:
+                before_load()
             job_id = self._load(job_path)
             self.loaded_ns = time.time_ns()
             print(f"job {job_id} running", flush=True)
