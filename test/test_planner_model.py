@@ -66,6 +66,8 @@ def set_motor(field, value, index=0):
     (lambda m: setattr(m, "axis_names", ["x", "y", "z"]), "axis_names"),
     (lambda m: m.motors.pop(), "motors[].name"),
     (lambda m: setattr(m, "kinematics_matrix", [2 * v for v in m.kinematics_matrix]), "kinematics_matrix"),
+    # A fitter that kept the matrix in float32 (JAX's default) still fits this machine.
+    (lambda m: setattr(m, "kinematics_matrix", np.float32(m.kinematics_matrix).astype(float).tolist()), None),
     (set_motor("kt_nm_per_a", math.nan), "motors[a].kt_nm_per_a: must be finite, got nan"),
     (set_motor("resistance_ohm", 0.0), "motors[a].resistance_ohm: must be > 0, got 0.0"),
     (set_motor("kd_nm_s_per_rad", -1e-4, 1), "motors[b].kd_nm_s_per_rad: must be >= 0"),

@@ -98,7 +98,8 @@ def model_problem(message: ModelParams, machine, version_in_use: int) -> str | N
             return f"{field}: this planner drives {expected!r}, the model is for {got!r}"
     matrix = np.asarray(machine.kinematic_params.matrix, float)
     if len(message.kinematics_matrix) != matrix.size or not np.allclose(
-            np.reshape(message.kinematics_matrix, matrix.shape), matrix, rtol=1e-9, atol=0.0):
+            np.reshape(message.kinematics_matrix, matrix.shape), matrix, rtol=1e-6, atol=0.0):
+        # 1e-6: the same machine after a float32 round trip (a fitter's JAX arrays), not a new one
         return "kinematics_matrix: differs from the machine's"
     for index, motor in enumerate(message.motors):
         if motor.pole_pairs != int(machine.motors.pole_pairs[index]):
