@@ -7,8 +7,9 @@ Every cycle (step) solves one horizon from the end of what was already committed
     bound   the time-optimal speeds under the hard model (reference.py): Adam's warm start
             beyond the last solution, and the yardstick of optimality
     solve   Adam from the previous solution rolled forward (solver.py)
-    check   the solution against the hard model; a failed, non-finite or violating solve falls
-            back to the reference at a smaller margin (never anything non-finite)
+    check   the solution against the hard model (current at the ends and middle of every step,
+            dI/dt over the setpoint interval); a non-finite or violating solve falls back to
+            the repaired reference (never anything non-finite)
     commit  a prefix of the solution (commit_fraction of the horizon, or less when the job
             clock needs less) becomes final: a Stretch the sampler turns into setpoints
 
@@ -41,9 +42,6 @@ from motion_planner.optimizer.timing import PathSampler
 WARM_TAIL_FRACTION = 0.2
 # Fallback margins, tried in turn when a solve is not healthy: fractions of the planner's margin.
 FALLBACK_MARGINS = (1.0, 0.9, 0.75, 0.5)
-# Repair of a reference that breaks the hard model at some steps: rounds, the cut of the speed
-# limit there (a fraction of the profile's speed), and what counts as broken (use above 1 + this).
-REPAIRS, REPAIR_FACTOR, REPAIR_TOLERANCE = 6, 0.85, 0.01
 # Below this the path parameter has not moved (m).
 EPSILON_M = 1e-9
 
@@ -239,10 +237,8 @@ class OptimizingPlanner:
         grid, v_ref = self._feasible_reference(grid, self.margin)
         result = solver.solve(grid, self._v, self.plant, self.margin, self._warm_start(s, v_ref, count))
         v, fallback = result.v, ""
-        # The solver's dI/dt is a difference over grid steps, some far shorter than a setpoint
-        # interval: it weighs in its cost, but only the current bound decides a fallback.
-        if not (result.finite and result.current_use <= 1.0 + self.options.solver.violation_tolerance):
-            v, fallback = self._fallback(grid, result)
+        if not (result.finite and result.within_limits):
+            v, fallback = self._fallback(grid, result, v_ref)
         k = self._commit_index(grid, s, v, need_until_s, everything, full_view)
         committed = Stretch(s[:k + 1].copy(), v[:k + 1].copy(), path=copy.copy(self.path))
         committed.end_of_job = self.path.finished and k == count - 1 and s[k] >= final - EPSILON_M
@@ -274,23 +270,12 @@ class OptimizingPlanner:
         return grid, s
 
     def _feasible_reference(self, grid, margin: float):
-        """The reference, repaired where it breaks the hard model: the reachability passes are
-        exact only while the bounds vary little within a step, so where a step still asks more
-        than the motors give (the end of a tight blend at speed), the speed limit at both its
-        ends is cut below what the profile had there and the passes run again. Returns the
-        grid (its speed limits cut where it was repaired) and the speeds."""
-        for _ in range(REPAIRS):
-            v = self.solver.reference(grid, self._v, self.plant, margin)
-            use = self.solver.step_use(grid, v, self.plant, margin)
-            bad = np.flatnonzero(use > 1.0 + REPAIR_TOLERANCE)
-            if not len(bad):
-                return grid, v
-            points = np.unique(np.concatenate([bad, bad + 1]))
-            points = points[points > 0]          # point 0 is where the committed plan is
-            limit = grid.speed_limit.copy()
-            limit[points] = np.minimum(limit[points], REPAIR_FACTOR * v[points])
-            grid = grid._replace(speed_limit=limit)
-        self.repairs_failed += 1
+        """(grid with its speed limits cut where the reference was repaired, speeds): the
+        time-optimal reference repaired where it breaks the hard model (one compiled call,
+        solver.repaired_reference)."""
+        v, grid, repaired = self.solver.feasible_reference(grid, self._v, self.plant, margin)
+        if not repaired:
+            self.repairs_failed += 1
         return grid, v
 
     def _warm_start(self, s: np.ndarray, v_ref: np.ndarray, count: int) -> np.ndarray:
@@ -303,14 +288,14 @@ class OptimizingPlanner:
         inside = (s <= reach) & (np.arange(len(s)) < count)
         return np.where(inside, np.minimum(rolled, v_ref), v_ref)
 
-    def _fallback(self, grid, result):
-        """The reference at a smaller margin: a conservative plan, hard-model feasible."""
+    def _fallback(self, grid, result, v_ref):
+        """The repaired reference (v_ref, at the full margin), or where that is not finite the
+        reference at smaller margins: a conservative plan, hard-model feasible."""
         self.fallbacks += 1
         why = ("non-finite solve" if not result.finite else
-               f"current use {result.current_use:.3f}, dI/dt use {result.didt_use:.3f}"
-               if not result.within_limits else "not converged")
+               f"current use {result.current_use:.3f}, dI/dt use {result.didt_use:.3f}")
         for fraction in FALLBACK_MARGINS:
-            _, v = self._feasible_reference(grid, self.margin * fraction)
+            v = v_ref if fraction == 1.0 else self._feasible_reference(grid, self.margin * fraction)[1]
             if np.all(np.isfinite(v)):
                 self.last_fallback = f"{why}: reference at {fraction:.2f} x margin"
                 return v, self.last_fallback
@@ -404,7 +389,10 @@ def options_from(machine: MachineConfig, options: Mapping) -> OptimizerOptions:
     values = {key: options[key] for key in OPTION_KEYS if key in options}
     if not values.get("horizon_m"):
         values["horizon_m"] = machine.limits.optimizer_horizon_m
-    return OptimizerOptions(solver=SolverSettings.from_parameters(dict(options)), **values)
+    solver = dict(options)
+    if "sample_interval_s" in options:   # the solver's dI/dt is taken over the setpoint interval
+        solver.setdefault("solver.didt_interval_s", options["sample_interval_s"])
+    return OptimizerOptions(solver=SolverSettings.from_parameters(solver), **values)
 
 
 def load_planner(machine: MachineConfig, options: Mapping):

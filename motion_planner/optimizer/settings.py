@@ -22,6 +22,7 @@ class SolverKnobs(NamedTuple):
     didt_weight: float
     violation_blend: float
     bound_width_a: float
+    didt_interval_s: float
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,13 +35,14 @@ class SolverSettings:
     didt_weight: float = 100.0       # the same for dI/dt, normalised by the standstill V / L
     violation_blend: float = 0.002   # softplus blend width of a violation, in units of the normaliser
     bound_width_a: float = 0.02      # softplus corner width of the smooth dq current bounds (A)
+    didt_interval_s: float = 0.001   # dI/dt is differenced over this much time: the setpoint interval the drivers see
     saturation: str = "softplus"     # softplus | tanh (the seed's eq. 5.6 form)
     violation_tolerance: float = 0.02   # health: required within (1 + this) x margin x scale x available
     convergence_tolerance: float = 1e-3  # health: relative cost change over the last tenth of the steps
 
     def __post_init__(self):
         positive = ("learning_rate", "dt_min_s", "dt_max_s", "violation_blend", "bound_width_a",
-                    "violation_tolerance", "convergence_tolerance")
+                    "didt_interval_s", "violation_tolerance", "convergence_tolerance")
         for key in positive:
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):

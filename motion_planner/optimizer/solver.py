@@ -5,7 +5,8 @@ Per iteration, for the speeds V at the grid points (seed 5.6.1.1 - 5.6.1.5, corr
   space, so it stays positive) into [dt_min_s, dt_max_s]; path acceleration (v[i+1] - v[i]) / dt;
 - axis velocity tangent * v and acceleration tangent * a + curvature * v^2 at both ends of every
   step (the setpoints are sampled all along it); required currents through the shared inverse
-  model; dI/dt by numerical difference of the currents along the path;
+  model; dI/dt by numerical difference of the currents over one setpoint interval of time
+  (didt_interval_s), as the drivers see it, not over a grid step (often far shorter);
 - available current from the smooth dq bounds (machine_models.motor.smooth_dq_current_bounds),
   available dI/dt from the back-EMF-aware dq_current_rate_bounds, both times margin and the
   point's effort scalar (current_scale, didt_scale);
@@ -23,6 +24,7 @@ always finite (a non-finite solve returns rest after v0, and says so).
 """
 from __future__ import annotations
 
+import math
 import time
 from typing import NamedTuple
 
@@ -36,11 +38,15 @@ from machine_models.inverse_model import Plant, required_currents
 from machine_models.motor import (apply_margin, current_use, dq_current_bounds, dq_current_rate_bounds,
                                   smooth_dq_current_bounds, soft_clip)
 from motion_planner.optimizer.grid import PathGrid
-from motion_planner.optimizer.reference import path_time, time_optimal_speeds
+from motion_planner.optimizer.reference import time_optimal_speeds
 from motion_planner.optimizer.settings import SolverKnobs, SolverSettings
 
 LOGIT_EDGE = 1e-3     # warm starts are held within [LOGIT_EDGE, 1 - LOGIT_EDGE] of the speed limit
 DT_SOFTNESS = 0.05    # width of the dt clamp's corners, in ln units (5%)
+# Repair of a reference that breaks the hard model at some steps (repaired_reference): passes
+# at most, the cut of the speed limit there (a fraction of the profile's speed), and what counts
+# as broken (use above 1 + this).
+REPAIRS, REPAIR_FACTOR, REPAIR_TOLERANCE = 6, 0.85, 0.01
 
 
 class Horizon(NamedTuple):
@@ -118,15 +124,37 @@ def step_currents(v, horizon: Horizon, plant: Plant, knobs: SolverKnobs) -> Step
         rotor_end=kinematics.inverse_kinematics(plant.kinematics, velocity_end))
 
 
-def current_rates(currents: StepCurrents, plant: Plant, horizon: Horizon, margin):
-    """(required dI/dt, lower, upper, mask), each (n - 2, n_actuators): the numerical difference
-    of the step-start currents along the path against the margined, scaled dq rate bounds."""
-    step = jnp.where(currents.mask[:-1], currents.dt[:-1], 1.0)[:, None]
-    rate = (currents.start[1:] - currents.start[:-1]) / step
-    lower, upper = dq_current_rate_bounds(plant.motors, currents.rotor_start[:-1], currents.start[:-1])
-    lower, upper = apply_margin(lower, upper, (margin * horizon.didt_scale[:-2])[:, None])
-    mask = (currents.mask[:-1] & currents.mask[1:])[:, None]
-    return rate, lower, upper, mask
+def point_currents(currents: StepCurrents):
+    """(n, n_actuators) A required at every point: where its step starts, or, on the last valid
+    point, where the step before it ends."""
+    zero = jnp.zeros_like(currents.start[:1])
+    starts = jnp.concatenate([currents.start, zero])
+    ends = jnp.concatenate([zero, currents.end])
+    has_step = jnp.concatenate([currents.mask, jnp.zeros(1, bool)])
+    return jnp.where(has_step[:, None], starts, ends)
+
+
+def current_rates(currents: StepCurrents, plant: Plant, horizon: Horizon, margin, interval_s):
+    """(required dI/dt, lower, upper, mask), each (n - 1, n_actuators): from the start of every
+    step, the change of the required current over the next interval_s of time (the current
+    taken linear in time between points) divided by it, against the margined, scaled dq rate
+    bounds there. interval_s is the setpoint interval: the drivers are asked for a new current
+    once per sample, so a grid step far shorter than that is no faster change, while several
+    such steps in a row add up within one sample."""
+    n = currents.dt.shape[0] + 1
+    t = jnp.concatenate([jnp.zeros(1, currents.dt.dtype), jnp.cumsum(currents.dt)])   # flat past the last valid point
+    current = point_currents(currents)
+    target = jnp.minimum(t[:-1] + interval_s, t[-1])
+    j = jnp.clip(jnp.searchsorted(t, target, side="left") - 1, 0, n - 2)   # t[j] < target <= t[j + 1]
+    span = t[j + 1] - t[j]
+    weight = jnp.where(span > 0, (target - t[j]) / jnp.where(span > 0, span, 1.0), 0.0)[:, None]
+    later = (1.0 - weight) * current[j] + weight * current[j + 1]
+    window = target - t[:-1]
+    mask = currents.mask & (window > 0)
+    rate = (later - current[:-1]) / jnp.where(mask, window, 1.0)[:, None]
+    lower, upper = dq_current_rate_bounds(plant.motors, currents.rotor_start, currents.start)
+    lower, upper = apply_margin(lower, upper, (margin * horizon.didt_scale[:-1])[:, None])
+    return rate, lower, upper, mask[:, None]
 
 
 def _masked_mean(values, mask):
@@ -150,14 +178,15 @@ def cost(theta, horizon: Horizon, v0, plant: Plant, margin, knobs: SolverKnobs, 
     motors = plant.motors
     scale = margin * horizon.current_scale
     limit = motors.current_limit_a
+    # A step's end is the next step's start: the bounds (functions of the point's speed) once per point.
+    lower, upper = smooth_dq_current_bounds(motors, point_rotor_speeds(currents), scale[:, None], saturation,
+                                            knobs.bound_width_a)
     current_terms = []
-    for required, rotor, point_scale in ((currents.start, currents.rotor_start, scale[:-1]),
-                                         (currents.end, currents.rotor_end, scale[1:])):
-        lower, upper = smooth_dq_current_bounds(motors, rotor, point_scale[:, None], saturation,
-                                                knobs.bound_width_a)
-        current_terms.append(_masked_mean(_soft_excess(required, lower, upper, limit, knobs.violation_blend),
-                                          currents.mask[:, None]))
-    rate, rate_lower, rate_upper, rate_mask = current_rates(currents, plant, horizon, margin)
+    for required, rows in ((currents.start, slice(None, -1)), (currents.end, slice(1, None))):
+        current_terms.append(_masked_mean(_soft_excess(required, lower[rows], upper[rows], limit,
+                                                       knobs.violation_blend), currents.mask[:, None]))
+    rate, rate_lower, rate_upper, rate_mask = current_rates(currents, plant, horizon, margin,
+                                                             knobs.didt_interval_s)
     standstill_rate = motors.supply_voltage_v / motors.inductance_h
     rate_term = _masked_mean(_soft_excess(rate, rate_lower, rate_upper, standstill_rate, knobs.violation_blend),
                              rate_mask)
@@ -166,22 +195,27 @@ def cost(theta, horizon: Horizon, v0, plant: Plant, margin, knobs: SolverKnobs, 
 
 
 def hard_use(v, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
-    """(peak current use, peak dI/dt use) of speeds v against margin x scale x the hard dq bounds."""
+    """(peak current use, peak dI/dt use) of speeds v against margin x scale x the hard dq
+    bounds: the current at both ends and the middle of every step (step_use), dI/dt over the
+    setpoint interval."""
     currents = step_currents(v, horizon, plant, knobs)
-    ends = _end_use(currents, plant, margin * horizon.current_scale)
-    rate, lower, upper, mask = current_rates(currents, plant, horizon, margin)
+    rate, lower, upper, mask = current_rates(currents, plant, horizon, margin, knobs.didt_interval_s)
     rate_use = jnp.max(jnp.where(mask, current_use(rate, lower, upper), 0.0))
-    return jnp.max(jnp.where(currents.mask, ends, 0.0)), rate_use
+    return jnp.max(step_use(v, horizon, plant, margin, knobs)), rate_use
+
+
+def point_rotor_speeds(currents: StepCurrents):
+    """(n, n_actuators) rad/s at every point: a step's end is where the next one starts."""
+    return jnp.concatenate([currents.rotor_start, currents.rotor_end[-1:]])
 
 
 def _end_use(currents: StepCurrents, plant: Plant, scale):
     """(n - 1,) worst current use at either end of every step, any actuator, against scale x
     the hard dq bounds (scale per point: margin x current_scale)."""
+    lower, upper = dq_current_bounds(plant.motors, point_rotor_speeds(currents), margin=scale[:, None])
     worst = jnp.zeros(currents.dt.shape)
-    for required, rotor, point_scale in ((currents.start, currents.rotor_start, scale[:-1]),
-                                         (currents.end, currents.rotor_end, scale[1:])):
-        lower, upper = dq_current_bounds(plant.motors, rotor, margin=point_scale[:, None])
-        worst = jnp.maximum(worst, jnp.max(current_use(required, lower, upper), axis=1))
+    for required, rows in ((currents.start, slice(None, -1)), (currents.end, slice(1, None))):
+        worst = jnp.maximum(worst, jnp.max(current_use(required, lower[rows], upper[rows]), axis=1))
     return worst
 
 
@@ -211,6 +245,36 @@ def time_scale_of(horizon: Horizon):
     """Normaliser of the time term: the horizon at its top speed limit (finite, > 0)."""
     length = jnp.sum(jnp.where(horizon.valid[:-1] & horizon.valid[1:], horizon.ds[:-1], 0.0))
     return jnp.maximum(length / jnp.maximum(jnp.max(horizon.speed_limit), 1e-6), 1e-6)
+
+
+def repaired_reference(horizon: Horizon, v0, plant: Plant, margin, knobs: SolverKnobs, rounds):
+    """(speeds, speed limits, still broken) of the time-optimal reference (reference.py),
+    repaired where it breaks the hard model, all in one compiled loop.
+
+    The reachability passes are exact only while the bounds vary little within a step, so where
+    a step still asks more than the motors give at its ends or middle (step_use; the end of a
+    tight blend at speed), the speed limit at both its ends is cut to REPAIR_FACTOR of what the
+    profile had there and the passes run again, at most `rounds` passes in all (1: the plain
+    reference). Point 0 is never cut: it is where the committed plan is."""
+    def reference(limit):
+        return time_optimal_speeds(plant, horizon.ds, horizon.tangent, horizon.curvature, limit,
+                                   horizon.current_scale, horizon.valid, v0, margin)
+
+    def broken(v, limit):
+        return step_use(v, horizon._replace(speed_limit=limit), plant, margin, knobs) > 1.0 + REPAIR_TOLERANCE
+
+    def repair(state):
+        done, limit, v, bad = state
+        points = jnp.concatenate([bad, jnp.zeros(1, bool)]) | jnp.concatenate([jnp.zeros(1, bool), bad])
+        points = points.at[0].set(False)
+        limit = jnp.where(points, jnp.minimum(limit, REPAIR_FACTOR * v), limit)
+        v = reference(limit)
+        return done + 1, limit, v, broken(v, limit)
+
+    v = reference(horizon.speed_limit)
+    state = (jnp.asarray(1), horizon.speed_limit, v, broken(v, horizon.speed_limit))
+    _, limit, v, bad = jax.lax.while_loop(lambda s: (s[0] < rounds) & jnp.any(s[3]), repair, state)
+    return v, limit, jnp.any(bad)
 
 
 def adam_solve(horizon: Horizon, v0, plant: Plant, margin, v_init, knobs: SolverKnobs,
@@ -259,6 +323,8 @@ class Solver:
         self.n_actuators = self.n_axes if n_actuators is None else int(n_actuators)
         self.trace_count = 0
         self._dtype = jnp.zeros(()).dtype
+        self._knobs = jax.tree.map(self._scalar, settings.knobs())
+        self._cast_plant: tuple[Plant, Plant] | None = None
         started = time.perf_counter()
         self._solve = self._compile(self._traced_solve, with_v_init=True)
         self._reference = self._compile(self._traced_reference, with_v_init=False)
@@ -269,10 +335,9 @@ class Solver:
         return adam_solve(horizon, v0, plant, margin, v_init, knobs, self.settings.iterations,
                           self.settings.saturation)
 
-    def _traced_reference(self, horizon, v0, plant, margin):
+    def _traced_reference(self, horizon, v0, plant, margin, knobs, rounds):
         self.trace_count += 1
-        return time_optimal_speeds(plant, horizon.ds, horizon.tangent, horizon.curvature, horizon.speed_limit,
-                                   horizon.current_scale, horizon.valid, v0, margin)
+        return repaired_reference(horizon, v0, plant, margin, knobs, rounds)
 
     def _compile(self, function, with_v_init):
         n, dtype = self.n_points, self._dtype
@@ -280,10 +345,9 @@ class Solver:
         horizon = Horizon(ds=shape(n), tangent=shape(n, self.n_axes), curvature=shape(n, self.n_axes),
                           speed_limit=shape(n), current_scale=shape(n), didt_scale=shape(n),
                           valid=jax.ShapeDtypeStruct((n,), jnp.bool_))
-        plant = self._plant_shapes()
-        arguments = [horizon, shape(), plant, shape()]
-        if with_v_init:
-            arguments += [shape(n), SolverKnobs(*(shape() for _ in SolverKnobs._fields))]
+        knobs = SolverKnobs(*(shape() for _ in SolverKnobs._fields))
+        arguments = [horizon, shape(), self._plant_shapes(), shape()]
+        arguments += [shape(n), knobs] if with_v_init else [knobs, jax.ShapeDtypeStruct((), jnp.int32)]
         return jax.jit(function).lower(*arguments).compile()
 
     def _plant_shapes(self):
@@ -305,11 +369,16 @@ class Solver:
         return Horizon(valid=jnp.asarray(grid.valid, bool), **values)
 
     def _plant(self, plant: Plant) -> Plant:
+        # The same plant comes with every call of a planner: cast and checked once (a cast per
+        # leaf per call is dozens of eager jax dispatches).
+        if self._cast_plant is not None and self._cast_plant[0] is plant:
+            return self._cast_plant[1]
         cast = jax.tree.map(lambda value: jnp.asarray(value, self._dtype), plant)
         for given, wanted in zip(jax.tree.leaves(cast), jax.tree.leaves(self._plant_shapes())):
             if given.shape != wanted.shape:
                 raise ValueError(f"plant parameter of shape {given.shape} where the solver was compiled "
                                  f"for {wanted.shape} ({self.n_axes} axes, {self.n_actuators} actuators)")
+        self._cast_plant = (plant, cast)
         return cast
 
     def _scalar(self, value):
@@ -318,14 +387,23 @@ class Solver:
     def reference(self, grid: PathGrid, v0, plant: Plant, margin) -> np.ndarray:
         """The time-optimal speeds (n_points,) under the hard model (reference.py); finite:
         a non-finite grid or plant gives rest after v0."""
-        v = np.asarray(self._reference(self._horizon(grid), self._scalar(v0), self._plant(plant),
-                                       self._scalar(margin)))
-        return v if np.all(np.isfinite(v)) else self._at_rest(grid, v0)
+        return self.feasible_reference(grid, v0, plant, margin, rounds=1)[0]
+
+    def feasible_reference(self, grid: PathGrid, v0, plant: Plant, margin, rounds: int = REPAIRS):
+        """(speeds, grid with the repaired speed limits, repaired): the reference repaired where
+        a step breaks the hard model (repaired_reference), in one call. Finite: a non-finite grid
+        or plant gives rest after v0 (and repaired False)."""
+        v, limit, broken = self._reference(self._horizon(grid), self._scalar(v0), self._plant(plant),
+                                           self._scalar(margin), self._knobs, jnp.asarray(rounds, jnp.int32))
+        v, limit = np.asarray(v, float), np.asarray(limit, float)
+        if not (np.all(np.isfinite(v)) and np.all(np.isfinite(limit))):
+            return self._at_rest(grid, v0), grid, False
+        return v, grid._replace(speed_limit=limit), not bool(broken)
 
     def step_use(self, grid: PathGrid, v, plant: Plant, margin) -> np.ndarray:
         """Worst hard-model current use of every step of speeds v (n_points - 1,)."""
         return np.asarray(step_use(jnp.asarray(v, self._dtype), self._horizon(grid), self._plant(plant),
-                                   self._scalar(margin), jax.tree.map(self._scalar, self.settings.knobs())))
+                                   self._scalar(margin), self._knobs))
 
     def solve(self, grid: PathGrid, v0, plant: Plant, margin, v_init) -> SolveResult:
         """Adam from v_init (the previous solution rolled forward, or the reference)."""
@@ -334,7 +412,7 @@ class Solver:
             raise ValueError(f"v_init has shape {v_init.shape}, the solver was compiled for ({self.n_points},)")
         v, best_cost, costs, use, rate_use = self._solve(
             self._horizon(grid), self._scalar(v0), self._plant(plant), self._scalar(margin),
-            jnp.asarray(v_init, self._dtype), jax.tree.map(self._scalar, self.settings.knobs()))
+            jnp.asarray(v_init, self._dtype), self._knobs)
         v, costs = np.asarray(v, float), np.asarray(costs, float)
         best_cost, use, rate_use = float(best_cost), float(use), float(rate_use)
         finite = bool(np.all(np.isfinite(v)) and np.isfinite(best_cost) and np.isfinite(use)
@@ -344,7 +422,7 @@ class Solver:
         converged = finite and self._converged(costs)
         tolerance = 1.0 + self.settings.violation_tolerance
         within = finite and use <= tolerance and rate_use <= tolerance
-        travel = float(path_time(jnp.asarray(grid.ds), jnp.asarray(v), jnp.asarray(grid.valid, bool)))
+        travel = horizon_time(grid, v)
         return SolveResult(v=v, cost=best_cost, costs=costs, ok=finite and converged and within, finite=finite,
                            converged=converged, within_limits=within, current_use=use, didt_use=rate_use,
                            time_s=travel)
@@ -360,3 +438,15 @@ class Solver:
         if np.isfinite(v0) and bool(np.asarray(grid.valid)[0]):
             v[0] = float(v0)
         return v
+
+
+def horizon_time(grid: PathGrid, v) -> float:
+    """Time (s) of speeds v over the grid's valid steps, constant path acceleration per step
+    (reference.path_time in numpy: once per solve, not worth a dispatch per operation)."""
+    valid = np.asarray(grid.valid, bool)
+    length = np.where(valid[:-1] & valid[1:], np.asarray(grid.ds, float)[:-1], 0.0)
+    pair = np.asarray(v, float)[:-1] + np.asarray(v, float)[1:]
+    moving = pair > 0
+    if np.any((length > 0) & ~moving):
+        return math.inf
+    return float(np.sum(np.divide(2.0 * length, pair, out=np.zeros_like(length), where=moving)))
