@@ -13,6 +13,6 @@ optimizing_planner:
     max_turn_deg: 3.0
     commit_fraction: 0.5      # at most half a horizon becomes final per solve; the rest is look-ahead
     solver:
-      iterations: 30          # Adam steps per solve, all in one jitted lax.scan
+      iterations: 20          # Adam steps per solve, all in one jitted lax.scan
       learning_rate: 0.01
       saturation: softplus    # softplus: within 0.02 A of the exact dq bound; tanh: the seed's eq. 5.6

@@ -27,7 +27,7 @@ class SolverKnobs(NamedTuple):
 
 @dataclasses.dataclass(frozen=True)
 class SolverSettings:
-    iterations: int = 60             # Adam steps per solve, all inside one jax.lax.scan (the node runs 30: config/nodes)
+    iterations: int = 20             # Adam steps per solve, all inside one jax.lax.scan (from the reference, 20 settle within the limits)
     learning_rate: float = 0.01      # Adam step in the logit of v / speed_limit
     dt_min_s: float = 1e-5           # soft band for a step's duration (seed 5.6.1.1)
     dt_max_s: float = 2.0

@@ -44,9 +44,9 @@ from motion_planner.optimizer.settings import SolverKnobs, SolverSettings
 LOGIT_EDGE = 1e-3     # warm starts are held within [LOGIT_EDGE, 1 - LOGIT_EDGE] of the speed limit
 DT_SOFTNESS = 0.05    # width of the dt clamp's corners, in ln units (5%)
 # Repair of a reference that breaks the hard model at some steps (repaired_reference): passes
-# at most, the cut of the speed limit there (a fraction of the profile's speed), and what counts
-# as broken (use above 1 + this).
-REPAIRS, REPAIR_FACTOR, REPAIR_TOLERANCE = 6, 0.85, 0.01
+# at most, the least cut of the speed limit there (a fraction of the profile's speed), the use
+# a cut aims at, and what counts as broken (use above 1 + this).
+REPAIRS, REPAIR_FACTOR, REPAIR_AIM, REPAIR_TOLERANCE = 6, 0.85, 0.97, 0.01
 
 
 class Horizon(NamedTuple):
@@ -253,28 +253,33 @@ def repaired_reference(horizon: Horizon, v0, plant: Plant, margin, knobs: Solver
 
     The reachability passes are exact only while the bounds vary little within a step, so where
     a step still asks more than the motors give at its ends or middle (step_use; the end of a
-    tight blend at speed), the speed limit at both its ends is cut to REPAIR_FACTOR of what the
-    profile had there and the passes run again, at most `rounds` passes in all (1: the plain
-    reference). Point 0 is never cut: it is where the committed plan is."""
+    tight blend at speed), the speed limit at both its ends is cut below what the profile had
+    there and the passes run again, at most `rounds` passes in all (1: the plain reference). The
+    cut follows the excess: where the demand grows with v^2 (centripetal, or braking over a
+    fixed step), a use u asks for v / sqrt(u), and REPAIR_FACTOR at least, so most horizons are
+    repaired in one or two passes. Point 0 is never cut: it is where the committed plan is."""
     def reference(limit):
         return time_optimal_speeds(plant, horizon.ds, horizon.tangent, horizon.curvature, limit,
                                    horizon.current_scale, horizon.valid, v0, margin)
 
-    def broken(v, limit):
-        return step_use(v, horizon._replace(speed_limit=limit), plant, margin, knobs) > 1.0 + REPAIR_TOLERANCE
+    def use_of(v, limit):
+        return step_use(v, horizon._replace(speed_limit=limit), plant, margin, knobs)
 
     def repair(state):
-        done, limit, v, bad = state
-        points = jnp.concatenate([bad, jnp.zeros(1, bool)]) | jnp.concatenate([jnp.zeros(1, bool), bad])
-        points = points.at[0].set(False)
-        limit = jnp.where(points, jnp.minimum(limit, REPAIR_FACTOR * v), limit)
+        done, limit, v, use = state
+        bad = use > 1.0 + REPAIR_TOLERANCE
+        step_cut = jnp.where(bad, jnp.minimum(REPAIR_FACTOR, REPAIR_AIM / jnp.sqrt(jnp.maximum(use, 1.0))), 1.0)
+        cut = jnp.minimum(jnp.concatenate([step_cut, jnp.ones(1)]), jnp.concatenate([jnp.ones(1), step_cut]))
+        cut = cut.at[0].set(1.0)
+        limit = jnp.where(cut < 1.0, jnp.minimum(limit, cut * v), limit)
         v = reference(limit)
-        return done + 1, limit, v, broken(v, limit)
+        return done + 1, limit, v, use_of(v, limit)
 
     v = reference(horizon.speed_limit)
-    state = (jnp.asarray(1), horizon.speed_limit, v, broken(v, horizon.speed_limit))
-    _, limit, v, bad = jax.lax.while_loop(lambda s: (s[0] < rounds) & jnp.any(s[3]), repair, state)
-    return v, limit, jnp.any(bad)
+    state = (jnp.asarray(1), horizon.speed_limit, v, use_of(v, horizon.speed_limit))
+    broken = lambda use: jnp.any(use > 1.0 + REPAIR_TOLERANCE)
+    _, limit, v, use = jax.lax.while_loop(lambda s: (s[0] < rounds) & broken(s[3]), repair, state)
+    return v, limit, broken(use)
 
 
 def adam_solve(horizon: Horizon, v0, plant: Plant, margin, v_init, knobs: SolverKnobs,
