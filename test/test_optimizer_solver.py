@@ -128,9 +128,9 @@ def test_reference_on_an_arc_respects_the_centripetal_limit(printer, solver):
 
 def test_solver_keeps_feed_limits_start_speed_and_final_rest(printer, solver):
     _, plant = printer
-    grid = rounded_square_grid()
     v0 = 0.05
-    result = solver.solve(grid, v0, plant, MARGIN, solver.reference(grid, v0, plant, MARGIN))
+    reference, grid, _ = solver.feasible_reference(rounded_square_grid(), v0, plant, MARGIN)
+    result = solver.solve(grid, v0, plant, MARGIN, reference)
     assert result.finite and result.within_limits
     assert result.v[0] == pytest.approx(v0)
     assert result.v[grid.count - 1] == 0.0 and np.all(result.v[grid.count:] == 0.0)
@@ -142,8 +142,8 @@ def test_solver_keeps_feed_limits_start_speed_and_final_rest(printer, solver):
 
 def test_solver_stays_near_the_reference_and_within_the_margin(printer, solver):
     _, plant = printer
-    grid = rounded_square_grid()
-    reference = solver.reference(grid, 0.0, plant, MARGIN)
+    # The planner's warm start: the reference repaired where a step's middle breaks the model.
+    reference, grid, _ = solver.feasible_reference(rounded_square_grid(), 0.0, plant, MARGIN)
     result = solver.solve(grid, 0.0, plant, MARGIN, reference)
     reference_time = float(path_time(jnp.asarray(grid.ds), jnp.asarray(reference), jnp.asarray(grid.valid)))
     assert result.ok
@@ -173,12 +173,13 @@ def test_solver_is_deterministic(printer, solver):
 
 def test_model_swap_changes_the_result_without_a_recompile(printer, solver):
     machine, plant = printer
-    grid = rounded_square_grid()
     traces = solver.trace_count
-    nominal = solver.solve(grid, 0.0, plant, MARGIN, solver.reference(grid, 0.0, plant, MARGIN))
+    reference, grid, _ = solver.feasible_reference(rounded_square_grid(), 0.0, plant, MARGIN)
+    nominal = solver.solve(grid, 0.0, plant, MARGIN, reference)
     weak_motors = plant.motors._replace(kt_nm_per_a=0.5 * plant.motors.kt_nm_per_a)
     weak = plant._replace(motors=weak_motors)
-    swapped = solver.solve(grid, 0.0, weak, 0.7, solver.reference(grid, 0.0, weak, 0.7))
+    reference, weak_grid, _ = solver.feasible_reference(rounded_square_grid(), 0.0, weak, 0.7)
+    swapped = solver.solve(weak_grid, 0.0, weak, 0.7, reference)
     assert solver.trace_count == traces
     assert swapped.time_s > 1.05 * nominal.time_s
     assert swapped.within_limits
@@ -237,3 +238,39 @@ def test_wrong_shapes_and_settings_are_refused_by_name(printer, solver):
     with pytest.raises(ValueError, match="solver.bogus"):
         SolverSettings.from_parameters({"solver.bogus": 1})
     assert SolverSettings.from_parameters({"solver.iterations": 7}).iterations == 7
+
+
+def test_didt_is_taken_over_the_setpoint_interval_not_the_grid_step(printer):
+    """A current ramping at 1000 A/s reads as 1000 A/s whatever the grid steps: steps ten times
+    shorter than the 1 ms interval neither inflate it (the old difference over one step gave
+    the same change over a tenth of the time) nor hide it."""
+    _, plant = printer
+    n, interval, slope = 60, 0.001, 1000.0
+    for step in (1e-4, 2e-3):
+        dt = np.full(n - 1, step)
+        times = np.concatenate([[0.0], np.cumsum(dt)])
+        current = np.repeat((slope * times)[:, None], 4, axis=1) * 1e-3
+        currents = solver_module.StepCurrents(
+            dt=jnp.asarray(dt), mask=jnp.ones(n - 1, bool), start=jnp.asarray(current[:-1]),
+            end=jnp.asarray(current[1:]), rotor_start=jnp.zeros((n - 1, 4)), rotor_end=jnp.zeros((n - 1, 4)))
+        horizon = solver_module.Horizon(ds=jnp.ones(n), tangent=jnp.zeros((n, 4)), curvature=jnp.zeros((n, 4)),
+                                        speed_limit=jnp.ones(n), current_scale=jnp.ones(n),
+                                        didt_scale=jnp.ones(n), valid=jnp.ones(n, bool))
+        rate, _, _, mask = solver_module.current_rates(currents, plant, horizon, MARGIN, interval)
+        rate, mask = np.asarray(rate), np.asarray(mask)[:, 0]
+        assert mask.all()
+        np.testing.assert_allclose(rate[:, 0], slope * 1e-3, rtol=1e-3)
+
+
+def test_repaired_reference_keeps_every_step_within_the_hard_model(printer, solver):
+    """The plain reference checks the grid points; on a tight blend at speed a step's middle
+    asks more. The repaired one is within the margin at the ends and middle of every step, one
+    call, and never faster than the plain one."""
+    _, plant = printer
+    grid = rounded_square_grid(radius=0.0005, speed_limit=1.0)
+    plain = solver.reference(grid, 0.0, plant, MARGIN)
+    v, repaired_grid, repaired = solver.feasible_reference(grid, 0.0, plant, MARGIN)
+    assert repaired
+    assert solver.step_use(repaired_grid, v, plant, MARGIN).max() <= 1.0 + solver_module.REPAIR_TOLERANCE
+    assert np.all(v <= plain + 1e-6)
+    assert np.all(repaired_grid.speed_limit <= grid.speed_limit)
