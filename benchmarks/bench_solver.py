@@ -1,6 +1,6 @@
 """The optimizing planner's solver on one default horizon per machine (printer 500 mm, mill
-300 mm, ds 0.5 mm): compile time, reference and Adam wall time per solve, optimality (Adam's
-horizon time / the time-optimal reference's), peak hard-model current use judged from 1 ms
+300 mm, ds 0.5 mm): compile time, repaired reference and Adam wall time per solve, optimality
+(Adam's horizon time / the repaired time-optimal reference's), peak hard-model current use judged from 1 ms
 setpoints sampled from the speeds (motion_planner.setpoint_judge), and the real-time factor.
 
 The horizons are acceleration-bound: a zigzag of short segments (2 to 12 mm) with sharp and
@@ -98,9 +98,10 @@ def bench_machine(name, settings):
     n_points = N_POINTS[name]
     grid = horizon_grid(machine, HORIZONS[name], n_points)
     solver = Solver(settings, n_points, machine.n_axes)
-    reference = solver.reference(grid, 0.0, plant, margin)
+    # The planner's warm start: the reference repaired where a step breaks the hard model.
+    reference, grid, _ = solver.feasible_reference(grid, 0.0, plant, margin)
     result = solver.solve(grid, 0.0, plant, margin, reference)
-    reference_s = best_wall(lambda: solver.reference(grid, 0.0, plant, margin))
+    reference_s = best_wall(lambda: solver.feasible_reference(grid, 0.0, plant, margin)[0])
     solve_s = best_wall(lambda: solver.solve(grid, 0.0, plant, margin, reference).v)
     velocity = jnp.asarray(grid.tangent)
     baseline = jax.jit(lambda p, x: required_currents(p, x, x))

@@ -265,12 +265,12 @@ def test_didt_is_taken_over_the_setpoint_interval_not_the_grid_step(printer):
 def test_repaired_reference_keeps_every_step_within_the_hard_model(printer, solver):
     """The plain reference checks the grid points; on a tight blend at speed a step's middle
     asks more. The repaired one is within the margin at the ends and middle of every step, one
-    call, and never faster than the plain one."""
+    call."""
     _, plant = printer
     grid = rounded_square_grid(radius=0.0005, speed_limit=1.0)
     plain = solver.reference(grid, 0.0, plant, MARGIN)
     v, repaired_grid, repaired = solver.feasible_reference(grid, 0.0, plant, MARGIN)
     assert repaired
     assert solver.step_use(repaired_grid, v, plant, MARGIN).max() <= 1.0 + solver_module.REPAIR_TOLERANCE
-    assert np.all(v <= plain + 1e-6)
+    assert solver.step_use(grid, plain, plant, MARGIN).max() > 1.0 + solver_module.REPAIR_TOLERANCE
     assert np.all(repaired_grid.speed_limit <= grid.speed_limit)

@@ -3,8 +3,8 @@
 Per iteration, for the speeds V at the grid points (seed 5.6.1.1 - 5.6.1.5, corrected):
 - dt per step from the kinematic equation dt = 2 ds / (v[i] + v[i+1]), soft-clamped (in log
   space, so it stays positive) into [dt_min_s, dt_max_s]; path acceleration (v[i+1] - v[i]) / dt;
-- axis velocity tangent * v and acceleration tangent * a + curvature * v^2 at both ends of every
-  step (the setpoints are sampled all along it); required currents through the shared inverse
+- axis velocity tangent * v and acceleration tangent * a + curvature * v^2 at both ends and the
+  middle of every step (the setpoints are sampled all along it); required currents through the shared inverse
   model; dI/dt by numerical difference of the currents over one setpoint interval of time
   (didt_interval_s), as the drivers see it, not over a grid step (often far shorter);
 - available current from the smooth dq bounds (machine_models.motor.smooth_dq_current_bounds),
@@ -47,6 +47,7 @@ DT_SOFTNESS = 0.05    # width of the dt clamp's corners, in ln units (5%)
 # at most, the least cut of the speed limit there (a fraction of the profile's speed), the use
 # a cut aims at, and what counts as broken (use above 1 + this).
 REPAIRS, REPAIR_FACTOR, REPAIR_AIM, REPAIR_TOLERANCE = 6, 0.85, 0.97, 0.01
+PROJECTIONS = 3   # rounds of lowering Adam's speeds onto the warm start where a step breaks the model
 
 
 class Horizon(NamedTuple):
@@ -185,13 +186,19 @@ def cost(theta, horizon: Horizon, v0, plant: Plant, margin, knobs: SolverKnobs, 
     for required, rows in ((currents.start, slice(None, -1)), (currents.end, slice(1, None))):
         current_terms.append(_masked_mean(_soft_excess(required, lower[rows], upper[rows], limit,
                                                        knobs.violation_blend), currents.mask[:, None]))
+    # The middle of every step too, as the hard check judges it (step_use).
+    required, rotor = middle_currents(v, currents, horizon, plant)
+    lower, upper = smooth_dq_current_bounds(motors, rotor, jnp.minimum(scale[:-1], scale[1:])[:, None],
+                                            saturation, knobs.bound_width_a)
+    current_terms.append(_masked_mean(_soft_excess(required, lower, upper, limit, knobs.violation_blend),
+                                      currents.mask[:, None]))
     rate, rate_lower, rate_upper, rate_mask = current_rates(currents, plant, horizon, margin,
                                                              knobs.didt_interval_s)
     standstill_rate = motors.supply_voltage_v / motors.inductance_h
     rate_term = _masked_mean(_soft_excess(rate, rate_lower, rate_upper, standstill_rate, knobs.violation_blend),
                              rate_mask)
     travel = jnp.sum(currents.dt) / time_scale
-    return travel + knobs.current_weight * 0.5 * (current_terms[0] + current_terms[1]) + knobs.didt_weight * rate_term
+    return travel + knobs.current_weight * sum(current_terms) / len(current_terms) + knobs.didt_weight * rate_term
 
 
 def hard_use(v, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
@@ -228,17 +235,22 @@ def step_use(v, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
     currents = step_currents(v, horizon, plant, knobs)
     scale = margin * horizon.current_scale
     worst = _end_use(currents, plant, scale)
-    # The middle of every step: speed where half the step's v^2 change is done, geometry halfway.
+    required, rotor = middle_currents(v, currents, horizon, plant)
+    lower, upper = dq_current_bounds(plant.motors, rotor, margin=jnp.minimum(scale[:-1], scale[1:])[:, None])
+    worst = jnp.maximum(worst, jnp.max(current_use(required, lower, upper), axis=1))
+    return jnp.where(currents.mask, worst, 0.0)
+
+
+def middle_currents(v, currents: StepCurrents, horizon: Horizon, plant: Plant):
+    """(required current, rotor speed), each (n - 1, n_actuators), in the middle of every step:
+    the speed where half the step's v^2 change is done, the geometry halfway."""
     v_mid = jnp.sqrt(0.5 * (v[:-1] ** 2 + v[1:] ** 2))
     accel = jnp.where(currents.mask, (v[1:] - v[:-1]) / jnp.where(currents.mask, currents.dt, 1.0), 0.0)
     tangent = 0.5 * (horizon.tangent[:-1] + horizon.tangent[1:])
     curvature = 0.5 * (horizon.curvature[:-1] + horizon.curvature[1:])
     velocity = tangent * v_mid[:, None]
     required = required_currents(plant, velocity, tangent * accel[:, None] + curvature * (v_mid ** 2)[:, None])
-    lower, upper = dq_current_bounds(plant.motors, kinematics.inverse_kinematics(plant.kinematics, velocity),
-                                     margin=jnp.minimum(scale[:-1], scale[1:])[:, None])
-    worst = jnp.maximum(worst, jnp.max(current_use(required, lower, upper), axis=1))
-    return jnp.where(currents.mask, worst, 0.0)
+    return required, kinematics.inverse_kinematics(plant.kinematics, velocity)
 
 
 def time_scale_of(horizon: Horizon):
@@ -309,9 +321,24 @@ def adam_solve(horizon: Horizon, v0, plant: Plant, margin, v_init, knobs: Solver
     better = last_cost < best_cost
     best_theta = jnp.where(better, theta, best_theta)
     best_cost = jnp.where(better, last_cost, best_cost)
-    v = speeds_from_logits(best_theta, horizon, v0)
+    v = project_onto(speeds_from_logits(best_theta, horizon, v0), v_init, horizon, plant, margin, knobs)
     use, rate_use = hard_use(v, horizon, plant, margin, knobs)
     return v, best_cost, costs, use, rate_use
+
+
+def project_onto(v, v_safe, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
+    """Adam's speeds with the few points where a step breaks the hard model (step_use: the
+    soft cost lets a violation of about its blend width through, and Adam's last steps
+    oscillate about the bound) lowered to the warm start's speed there, v_safe (the repaired
+    reference, hard-model feasible); PROJECTIONS rounds, since a lowered point can break the
+    step beside it. Everywhere else Adam's speeds stand."""
+    def lower_broken(_, v):
+        bad = step_use(v, horizon, plant, margin, knobs) > 1.0
+        points = jnp.concatenate([bad, jnp.zeros(1, bool)]) | jnp.concatenate([jnp.zeros(1, bool), bad])
+        points = points.at[0].set(False)
+        return jnp.where(points, jnp.minimum(v, v_safe), v)
+
+    return jax.lax.fori_loop(0, PROJECTIONS, lower_broken, v)
 
 
 class Solver:
