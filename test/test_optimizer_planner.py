@@ -4,10 +4,11 @@ setpoints keep the margin, and the fallback count agrees with the reason reporte
 import contextlib
 import io
 import json
+from pathlib import Path
 
 from motion_planner.plan import main_plan
 
-DEMO = "motion_planner/data/demo_part.gcode"
+DEMO = str(Path(__file__).resolve().parents[1] / "motion_planner" / "data" / "demo_part.gcode")
 
 
 def test_adam_is_accepted_on_most_solves_and_the_samples_keep_the_margin():
