@@ -11,7 +11,7 @@ optimizing_planner:
     n_points: 1536            # grid points per horizon: a fixed shape, so one compile at start-up
     max_ds_m: 0.0005          # longest grid step on lines (arcs: by turning, max_turn_deg)
     max_turn_deg: 3.0
-    commit_fraction: 0.5      # at most half a horizon becomes final per solve; the rest is look-ahead
+    commit_fraction: 0.8      # at most this much of a horizon becomes final per solve; the rest is look-ahead
     solver:
       iterations: 20          # Adam steps per solve, all in one jitted lax.scan
       learning_rate: 0.01

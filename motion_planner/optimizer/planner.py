@@ -53,7 +53,7 @@ class OptimizerOptions:
     n_points: int = 1536            # grid points per horizon (fixed: one compile)
     max_ds_m: float = 5e-4          # longest grid step on lines
     max_turn_deg: float = 3.0       # most an arc turns within one grid step
-    commit_fraction: float = 0.5    # most of a horizon committed per solve
+    commit_fraction: float = 0.8    # most of a horizon committed per solve (the rest, 100 mm on the printer, is look-ahead)
     sample_interval_s: float = 0.001
     solver: SolverSettings = SolverSettings()
 
