@@ -22,7 +22,7 @@ class OptimizingPlannerNode(PlannerNode):
         ParamSpec("n_points", 1536, "grid points per horizon (fixed shape: one compile)", at_least(16)),
         ParamSpec("max_ds_m", 5e-4, "longest grid step on lines, m", above(0.0)),
         ParamSpec("max_turn_deg", 3.0, "most an arc turns within one grid step, degrees", within(0.1, 90.0)),
-        ParamSpec("commit_fraction", 0.5, "most of a horizon committed per solve", within(0.01, 1.0)),
+        ParamSpec("commit_fraction", 0.8, "most of a horizon committed per solve", within(0.01, 1.0)),
         ParamSpec("solver.iterations", _SOLVER.iterations, "Adam steps per solve", at_least(1)),
         ParamSpec("solver.learning_rate", _SOLVER.learning_rate, "Adam learning rate", above(0.0)),
         ParamSpec("solver.saturation", _SOLVER.saturation, "smooth current bound: softplus (sharp) or "
