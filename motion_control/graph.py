@@ -19,6 +19,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from importlib import metadata
 
@@ -238,8 +239,12 @@ class RunningGraph:
         """Start one node. Its own session: a terminal's Ctrl-C reaches `run` only, which stops
         the graph in order; the parent-death signal covers a `run` that cannot."""
         log = open(os.path.join(self.log_dir, f"{log_name or spec.name}.log"), "wb")
-        process = subprocess.Popen(node_command(spec), stdout=log, stderr=subprocess.STDOUT,
-                                   env=self.env, start_new_session=True, preexec_fn=child_setup(spec.nice))
+        with warnings.catch_warnings():
+            # Python warns that forking a process that runs JAX's threads may deadlock; the child
+            # only sets its parent-death signal and niceness (no lock, no JAX) and then execs.
+            warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)
+            process = subprocess.Popen(node_command(spec), stdout=log, stderr=subprocess.STDOUT,
+                                       env=self.env, start_new_session=True, preexec_fn=child_setup(spec.nice))
         log.close()
         self.processes.append((spec, process))
         return process
