@@ -1,6 +1,7 @@
 """The refit run's comparison of its passes, from what each pass recorded (docs/refitting.md).
 
-Per pass: the model version and current margin the planner used (its recorded PlannerStatus),
+Per pass: the model version and current margin the planner used (the pass summary's, from its
+recorded PlannerStatus),
 how well that model predicted the pass's measured motor currents (model_fitting's samples and
 metric: MAE and RMS over every moving motor sample of the pass, all of it out of sample for a
 model fitted before the pass), the nominal model's error on the same samples beside it, the
@@ -21,7 +22,6 @@ from model_fitting.job_fit import CurrentError, FitSettings, current_error, pred
 from model_fitting.refit import messages_from_bag, samples_of
 from recording.reader import BagReader
 
-STATUS_TOPIC = "/planner/status"
 MODEL_TOPIC = "/model/params"
 AT_LIMIT = 0.999        # |cur_cmd| at or above this fraction of the limit: the driver clipped it
 
@@ -43,13 +43,6 @@ class PassFigures:
 
     def as_dict(self) -> dict:
         return asdict(self)
-
-
-def planner_statuses(reader, job_id: str) -> list:
-    """The job's recorded PlannerStatus messages, oldest first."""
-    if STATUS_TOPIC not in reader.topics():
-        return []
-    return [m.message for m in reader.messages([STATUS_TOPIC]) if m.message.job_id == job_id]
 
 
 def model_of_version(reader, version: int):
@@ -76,9 +69,8 @@ def pass_figures(name: str, bag: str, machine: MachineConfig, summary: dict) -> 
     """The figures of one pass from its bag and its summary (run_report.write_report's)."""
     job_id = summary["job_id"]
     with BagReader(bag) as reader:
-        statuses = planner_statuses(reader, job_id)
-        version = int(statuses[-1].model_version) if statuses else 0
-        margin = float(getattr(statuses[-1], "current_margin", math.nan)) if statuses else math.nan
+        version = int(summary.get("model_version", 0))
+        margin = float(summary.get("current_margin", math.nan))
         model = model_of_version(reader, version)
         messages = messages_from_bag(reader)
     nominal = plant_from_machine(machine)

@@ -13,13 +13,14 @@ import sys
 
 from motion_control.run_motors import format_motor_summary, motor_summary
 from motion_control.run_plots import write_plots
-from motion_control.run_summary import before, format_summary, series_from_chunks, summarize
+from motion_control.run_summary import before, format_summary, planner_summary, series_from_chunks, summarize
 from recording.reader import BagReader
 
 SETPOINTS = "/planner/setpoints"
 TRAJECTORY = "/job/trajectory"
 DIAGNOSTICS = "/diagnostics"
 FAULTS = "/motors/faults"
+PLANNER_STATUS = "/planner/status"
 MOTOR_STATE = re.compile(r"^/motors/([^/]+)/state$")
 RECOVERED = ".recovered"
 
@@ -98,6 +99,7 @@ def write_report(run_dir: str, bags: list[str], machine, args, outcome, started_
                    startup_ready_s=_since(outcome.ready_ns, started_ns),
                    startup_loaded_s=_since(outcome.loaded_ns, started_ns),
                    stale_setpoint_samples=samples - len(series.time_s))
+    summary.update(planner_summary(recorded(bags, PLANNER_STATUS), outcome.job_id))
     if args.planner != "trapezoid":
         summary["trapezoid_job_time_s"] = trapezoid_job_time(args.job, machine, args.homing)
     summary["plots"] = write_plots(series, machine, run_dir)

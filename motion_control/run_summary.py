@@ -110,6 +110,28 @@ def summarize(series: SetpointSeries, machine: MachineConfig, trajectory_message
     }
 
 
+def planner_summary(statuses, job_id: str) -> dict:
+    """What the planner said of the job in its last recorded PlannerStatus: the model version and
+    current margin it planned with, and how many of its windows went out as the conservative
+    fallback instead of the solver's plan (and why the last did). Empty when none was recorded."""
+    own = [status for status in statuses if status.job_id == job_id]
+    if not own:
+        return {}
+    last = own[-1]
+    return {"model_version": int(last.model_version), "current_margin": round(float(last.current_margin), 4),
+            "planner_fallbacks": int(last.fallbacks), "planner_last_fallback": str(last.last_fallback)}
+
+
+def format_planner(summary: dict) -> list[str]:
+    if "planner_fallbacks" not in summary:
+        return []
+    line = (f"planner         {summary.get('planner', '')}, model version {summary['model_version']}, "
+            f"current margin {summary['current_margin']:.3f}, {summary['planner_fallbacks']} windows on the fallback")
+    if summary["planner_last_fallback"]:
+        line += f" (last: {summary['planner_last_fallback']})"
+    return [line]
+
+
 def format_summary(summary: dict) -> str:
     baseline = summary.get("trapezoid_job_time_s")
     versus = (f" (the trapezoid plans {baseline:.3f} s for this job: "
@@ -136,6 +158,7 @@ def format_summary(summary: dict) -> str:
     if summary.get("stale_setpoint_samples"):
         lines.append(f"after failure   {summary['stale_setpoint_samples']} setpoint samples due after the "
                      f"failure left out of every figure")
+    lines += format_planner(summary)
     if "bag" in summary:
         lines.append(f"bag             {', '.join(summary['bags']) if len(summary.get('bags', [])) > 1 else summary['bag']}")
     return "\n".join(lines)

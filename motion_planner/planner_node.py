@@ -475,6 +475,7 @@ class PlannerNode(Node):
             status.cost = float(planner.cost)
             violation = planner.constraint_violation
             status.constraint_violation = 0.0 if violation is None else float(violation)
+            status.fallbacks, status.last_fallback = int(planner.fallbacks), planner.last_fallback
             status.last_trajectory_sequence = progress.last_sequence
             status.setpoint_chunks = progress.published_chunks
             status.planned_time_s = progress.planned_time_s
@@ -501,6 +502,7 @@ class PlannerNode(Node):
                   "job_id": self.job_id, "setpoint_chunks": status.setpoint_chunks,
                   "planned_time_s": status.planned_time_s, "lead_s": status.lead_s,
                   "solve_time_s": status.solve_time_s, "underruns": status.underruns,
+                  "fallbacks": status.fallbacks, "last_fallback": status.last_fallback,
                   "model_refused": self.model_refusal}
         if status.error:
             level, message = ERROR, status.error

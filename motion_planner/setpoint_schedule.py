@@ -86,6 +86,15 @@ class Planner(Protocol):
         when the planner does not compute it."""
 
     @property
+    def fallbacks(self) -> int:
+        """Windows of this job shipped as a conservative plan instead of the solver's (0 for
+        planners that have no solver to distrust)."""
+
+    @property
+    def last_fallback(self) -> str:
+        """Why the last fallback was taken ('' when none was)."""
+
+    @property
     def pending(self) -> int:
         """Moves taken in whose plan may still change."""
 

@@ -51,6 +51,11 @@ def test_main_job_summary_matches_the_job(main_job):
     # (the motor model does), the job's feeds and the rapid rate do; the trapezoid's own plan of
     # the same job is reported beside it.
     assert summary["planner"] == "optimizer"
+    # its last PlannerStatus of the job: the nominal model, the fixed margin, and how many of its
+    # windows went out as the conservative fallback (with the reason of the last one)
+    assert summary["model_version"] == 1 and summary["current_margin"] == pytest.approx(0.8)
+    assert summary["planner_fallbacks"] >= 0
+    assert (summary["planner_fallbacks"] > 0) == bool(summary["planner_last_fallback"])
     assert summary["peak_speed_m_s"] <= machine.limits.rapid_velocity_m_s * (1 + 1e-6)
     assert 0.5 < summary["job_time_s"] / summary["trapezoid_job_time_s"] < 1.5
     assert summary["bag"] == str(out / "bag")

@@ -53,6 +53,7 @@ def test_planner_and_sampler_keep_the_protocol(name, machine):
     assert planner.warm_up() >= 0.0
     assert planner.pending == 0 and planner.free_slots > 0 and not planner.finished
     assert isinstance(planner.cost, float)
+    assert planner.fallbacks == 0 and planner.last_fallback == ""
     assert sampler.next_time_s is None and sampler.available() == 0 and not sampler.done
 
 

@@ -93,6 +93,7 @@ def test_the_trapezoid_planner_adopts_a_weaker_model_mid_job(tmp_path, machine, 
             versions = [s.model_version for s in statuses]
             assert versions[0] == 1 and versions[-1] == 2 and 2 not in versions[:switch_status]
             assert all(s.planner == "trapezoid" and s.error == "" and s.cost == 0.0 for s in statuses)
+            assert all(s.fallbacks == 0 and s.last_fallback == "" for s in statuses)   # no solver to distrust
             assert statuses[-1].underruns == 0
 
             bad = model_message(weak_plant, machine, 3, origin="fitted: another machine")

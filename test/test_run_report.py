@@ -1,5 +1,6 @@
 """The run's report on messages built here (the fields rosbags gives): setpoints of a FAILED job
-after its failure are never used, and a chunk recorded in two bags counts once."""
+after its failure are never used, a chunk recorded in two bags counts once, and the planner's
+last word on the job (model, margin, fallbacks) is reported."""
 from __future__ import annotations
 
 from types import SimpleNamespace
@@ -7,7 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from motion_control.run_summary import before, series_from_chunks
+from motion_control.run_summary import before, format_summary, planner_summary, series_from_chunks
 
 START_NS = 1_797_000_000_000_000_000
 
@@ -55,3 +56,29 @@ def test_a_replacing_chunk_drops_the_samples_it_replaces():
     assert len(series.time_s) == 120 + 30
     assert np.all(series.positions[:120] == 0.0) and np.all(series.positions[120:] == 1.0)
     assert np.all(np.diff(series.time_s) > 0)
+
+
+def planner_status(job_id, version, margin, fallbacks, why=""):
+    return SimpleNamespace(job_id=job_id, model_version=version, current_margin=margin,
+                           fallbacks=fallbacks, last_fallback=why)
+
+
+def test_the_planners_last_status_of_the_job_is_reported():
+    statuses = [planner_status("job", 1, 0.8, 0), planner_status("job", 2, 0.95, 3, "current use 1.05: reference"),
+                planner_status("other", 7, 0.5, 9)]
+    figures = planner_summary(statuses, "job")
+    assert figures == {"model_version": 2, "current_margin": 0.95, "planner_fallbacks": 3,
+                       "planner_last_fallback": "current use 1.05: reference"}
+    assert planner_summary(statuses, "missing") == {}
+
+
+def test_the_summary_prints_the_planners_line():
+    summary = {"job_time_s": 1.0, "path_length_m": 0.1, "peak_speed_m_s": 0.1, "peak_axis_velocity_m_s": {},
+               "peak_axis_accel_m_s2": {}, "peak_actuator_velocity_rad_s": {}, "peak_actuator_accel_rad_s2": {},
+               "setpoint_samples": 1000, "setpoint_chunks": 20, "planner": "optimizer",
+               **planner_summary([planner_status("job", 2, 0.95, 3, "current use 1.05: reference")], "job")}
+    line = next(line for line in format_summary(summary).splitlines() if line.startswith("planner"))
+    assert line == ("planner         optimizer, model version 2, current margin 0.950, 3 windows on the fallback "
+                    "(last: current use 1.05: reference)")
+    del summary["planner_fallbacks"]
+    assert not any(line.startswith("planner") for line in format_summary(summary).splitlines())

@@ -84,6 +84,8 @@ class TrapezoidPlanner:
     name = "trapezoid"
     cost = 0.0                   # no optimisation, no cost
     constraint_violation = None  # limits hold by construction; nothing is measured
+    fallbacks = 0                # no solver, so nothing to fall back from
+    last_fallback = ""
 
     def __init__(self, machine: MachineConfig, settings: PlannerSettings | None = None):
         self.settings = settings or PlannerSettings()

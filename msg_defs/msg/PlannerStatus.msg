@@ -7,6 +7,9 @@ string job_id
 float64 solve_time_s         # wall time of the last planning cycle, s
 float64 cost                 # optimizer cost (trapezoid: 0)
 float64 constraint_violation # worst required/available current ratio above 1 (0 when within limits)
+uint32 fallbacks             # planning windows of this job shipped as the conservative plan instead of the
+                             # solver's (a solve that diverged, was not finite or broke the hard model)
+string last_fallback         # why the last one was (empty: none)
 float32 horizon_fill         # fraction [0, 1] of the planner buffer that holds segments
 float64 planned_time_s       # job time covered by setpoints published so far, s
 float64 executed_time_s      # job time whose setpoints are now past due, s
