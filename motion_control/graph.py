@@ -18,6 +18,7 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -227,12 +228,16 @@ def child_setup(nice: int):
 
 
 class RunningGraph:
-    """The graph's processes; logs go to log_dir/<node>.log."""
+    """The graph's processes; logs go to log_dir/<node>.log.
+
+    on_exit, when set, is called (from a watcher thread) the moment any node's process ends, so
+    a supervisor waiting on something else learns of it at once instead of at its next poll."""
 
     def __init__(self, log_dir: str, env: dict | None = None):
         self.log_dir = log_dir
         self.env = dict(os.environ if env is None else env)
         self.processes: list[tuple[NodeSpec, subprocess.Popen]] = []
+        self.on_exit = None
         os.makedirs(log_dir, exist_ok=True)
 
     def start(self, spec: NodeSpec, log_name: str | None = None) -> subprocess.Popen:
@@ -247,7 +252,15 @@ class RunningGraph:
                                        env=self.env, start_new_session=True, preexec_fn=child_setup(spec.nice))
         log.close()
         self.processes.append((spec, process))
+        threading.Thread(target=self._watch, args=(process,), name=f"exit of {spec.name}", daemon=True).start()
         return process
+
+    def _watch(self, process: subprocess.Popen) -> None:
+        # Popen.wait holds the process's wait lock; poll() from the supervisor meanwhile reads
+        # "running", and sees the exit code once this has reaped it.
+        process.wait()
+        if self.on_exit is not None:
+            self.on_exit()
 
     def exited(self) -> list[tuple[str, int]]:
         return [(spec.name, p.returncode) for spec, p in self.processes if p.poll() is not None]

@@ -81,6 +81,7 @@ class RunSession:
         self.interrupts = interrupts
         self.recorder_fatal = recorder_fatal
         self.refit_outcome: DiagnosticStatus | None = None
+        self.exit_seen = None     # guard condition, set on entering the session
         self.model_versions: set[int] = set()
         self._reset_pass()
 
@@ -105,9 +106,23 @@ class RunSession:
         self.node.create_subscription(DiagnosticStatus, "/model_fitter/outcome", self._on_refit_outcome, qos.LATCHED)
         self.node.create_subscription(ModelParams, "/model/params",
                                       lambda m: self.model_versions.add(int(m.version)), qos.LATCHED)
+        # A node's exit wakes the spin at once (the supervision pass runs then), instead of
+        # waiting out spin_once's timeout: an exit is reported as a fault within milliseconds.
+        self.exit_seen = self.node.create_guard_condition(lambda: None)
+        self._supervised(self.graph)
         return self
 
+    def _supervised(self, graph: RunningGraph) -> RunningGraph:
+        graph.on_exit = self._wake
+        return graph
+
+    def _wake(self) -> None:
+        guard = self.exit_seen      # read once: __exit__ clears it before the node goes
+        if guard is not None:
+            guard.trigger()
+
     def __exit__(self, *exc):
+        self.exit_seen = None     # the watchers of the nodes stopped below have nobody to wake
         self.graph.stop()
         for graph in self.side_graphs:
             graph.stop()
@@ -143,12 +158,12 @@ class RunSession:
 
     def new_pass(self, graph: RunningGraph) -> None:
         """The next pass runs on graph (the last pass's is stopped); side graphs stay."""
-        self.graph = graph
+        self.graph = self._supervised(graph)
         self._reset_pass()
 
     def start_side_node(self, spec: NodeSpec, graph: RunningGraph, service: str, timeout_s: float) -> None:
         """Start a node that outlives the passes and wait until it offers service."""
-        self.side_graphs.append(graph)
+        self.side_graphs.append(self._supervised(graph))
         graph.start(spec)
         client = self.node.create_client(Trigger, service)
         if not self._spin_until(client.service_is_ready, timeout_s):

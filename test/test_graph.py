@@ -4,6 +4,7 @@ import glob
 import os
 import subprocess
 import sys
+import threading
 
 import pytest
 import rclpy
@@ -11,9 +12,10 @@ import yaml
 from rclpy.signals import SignalHandlerOptions
 
 from machine_models.config import load_machine
-from motion_control.graph import (PLANNER_EXECUTABLES, GraphError, child_setup, default_graph,
-                                  load_graph, node_command, parameter_argument, planner_executable, typed_yaml,
-                                  write_parameters_file)
+from motion_control import graph as graph_module
+from motion_control.graph import (PLANNER_EXECUTABLES, GraphError, NodeSpec, RunningGraph, child_setup,
+                                  default_graph, load_graph, node_command, parameter_argument, planner_executable,
+                                  typed_yaml, write_parameters_file)
 from motion_control.paths import config_dir
 
 YAML11_WORDS = ["y", "n", "on", "off", "yes", "no", "Y", "N", "ON", "Off"]
@@ -181,3 +183,14 @@ def test_no_config_file_gives_a_key_twice():
     for file in files:
         with open(file, encoding="utf-8") as stream:
             yaml.load(stream, Loader=UniqueKeyLoader)
+
+
+def test_a_node_exit_is_told_the_moment_it_happens(tmp_path, monkeypatch):
+    """The supervisor's on_exit is called from the graph's watcher as the process ends, and the
+    exit code is then there for exited()."""
+    monkeypatch.setattr(graph_module, "node_command", lambda spec: [sys.executable, "-c", "raise SystemExit(3)"])
+    running, told = RunningGraph(str(tmp_path)), threading.Event()
+    running.on_exit = told.set
+    running.start(NodeSpec("gcode_ingest", "short_lived", [], {}))
+    assert told.wait(30)
+    assert running.exited() == [("short_lived", 3)]
