@@ -45,7 +45,7 @@ from motion_control.ros import qos
 from motion_control.ros.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from motion_control.ros.model_messages import model_problem, nominal_model_message, plant_from_message
 from motion_control.ros.parameters import ParamSpec, above, declare, one_of
-from model_fitting.margin import DEFAULT_SIGMAS, RULES, current_margin
+from machine_models.margin import DEFAULT_SIGMAS, RULES, current_margin
 from motion_planner import planners
 from motion_planner.setpoint_schedule import SetpointSchedule
 from motion_planner.stopping import PAUSED, RUNNING, STOPPED, Outgoing, StreamControl
@@ -74,7 +74,7 @@ COMMON_SPECS = (
               "machine a replacement due within 80 ms is not always acknowledged in time, s", above(0.0)),
     ParamSpec("margin_rule", "fixed", "current margin of an adopted model: fixed (limits.model_margin) or "
               "model_error (1 - margin_sigmas x its held-out RMS current error / the smallest driver "
-              "current limit, clipped to [0.5, 0.95]; model_fitting/margin.py)", one_of(*RULES)),
+              "current limit, clipped to [0.5, 0.95]; machine_models/margin.py)", one_of(*RULES)),
     ParamSpec("margin_sigmas", DEFAULT_SIGMAS, "model_error rule: standard deviations of the current error "
               "kept in reserve", above(0.0)),
 )
@@ -333,7 +333,7 @@ class PlannerNode(Node):
                                f"margin {margin.value:.3f} ({margin.reason})")
 
     def _margin_of(self, message: ModelParams):
-        """The current margin to plan a model with, by margin_rule (model_fitting.margin)."""
+        """The current margin to plan a model with, by margin_rule (machine_models.margin)."""
         limit = min(float(m.current_limit_a) for m in message.motors)
         return current_margin(self.values["margin_rule"], float(self.machine.limits.model_margin), limit,
                               float(message.fit_error_a), self.values["margin_sigmas"])

@@ -14,7 +14,7 @@ from motion_control.setpoint_messages import chunk_arrays
 from motion_control.telemetry_messages import clock_offset_ns, state_columns, telemetry_records
 from model_fitting.job_fit import FitSettings, NotIdentifiable, current_error, fit_job, flat_velocity_weights, predict
 from model_fitting.job_samples import JobSamples
-from model_fitting.margin import MAX_MARGIN, MIN_MARGIN, current_margin
+from machine_models.margin import MAX_MARGIN, MIN_MARGIN, current_margin
 from model_fitting.refit_guard import judge
 from model_fitting.refit_output import fitted_machine_yaml
 from model_fitting.telemetry import ENCODER_COUNTS, MotorSeries, encoder_angle

@@ -191,7 +191,7 @@ def test_config_limits_are_kept_and_said_so(machine):
 
 
 def test_the_trapezoid_derives_its_limits_at_the_margin_it_is_given(machine):
-    """A model adopted with a margin (the margin_rule's, model_fitting.margin) derives the limits
+    """A model adopted with a margin (the margin_rule's, machine_models.margin) derives the limits
     at that margin, and the planner says which margin it plans with."""
     plant = plant_from_message(nominal_model_message(machine))
     planner = TrapezoidPlanner(machine)
