@@ -19,9 +19,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
-import numpy as np
 
 from machine_models import kinematics
 from machine_models.friction import SMOOTH_M_S, SMOOTH_RAD_S, actuator_friction_torque, axis_friction_force
@@ -81,16 +79,3 @@ def current_excess(plant: Plant, velocity, acceleration, margin=1.0):
     lower, upper = dq_current_bounds(plant.motors, speed, margin=margin)
     return jnp.maximum(0.0, jnp.maximum(required - upper, lower - required))
 
-
-def actuator_inertia(plant: Plant) -> np.ndarray:
-    """Inertia each actuator feels when it alone accelerates (kg m^2): J_r + (J^T m J)_kk.
-
-    Column k of the actuator-space inertia is the torque the inverse model asks for a unit
-    acceleration of actuator k alone, less what it asks at rest (gravity)."""
-    matrix = np.asarray(plant.kinematics.matrix)
-    unit_axis_accel = np.linalg.pinv(matrix).T            # row k: axis accelerations of theta_dd = e_k
-    zero = np.zeros_like(unit_axis_accel)
-    with jax.enable_x64(True):
-        wide = jax.tree.map(lambda a: jnp.asarray(np.asarray(a), dtype=jnp.float64), plant)
-        torques = np.asarray(required_torques(wide, zero, unit_axis_accel) - required_torques(wide, zero, zero))
-    return np.diag(torques).copy()

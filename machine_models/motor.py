@@ -254,22 +254,3 @@ def current_rate_bounds(motor: MotorParams, speed, current=0.0):
     return (current_rate(motor, -supply, current, speed),
             current_rate(motor, supply, current, speed))
 
-
-def current_loop_gains(motor: MotorParams, bandwidth_hz):
-    """(kp, ki) of the FOC current PI loop for crossover 2 pi f_c: kp = wc L (V/A), ki = wc R (V/(A s)).
-
-    The PI zero ki/kp = R/L cancels the winding's pole, leaving wc/s open loop. The seed (5.4)
-    writes kp = R, ki = wc L: swapped, which leaves the loop crossing near R/L rad/s whatever
-    bandwidth was asked for, with an uncancelled pole."""
-    crossover = 2.0 * jnp.pi * bandwidth_hz
-    return crossover * motor.inductance_h, crossover * motor.resistance_ohm
-
-
-def position_loop_gains(inertia_kg_m2, kt_nm_per_a, bandwidth_hz) -> dict:
-    """Gains of the driver's position PID (A/rad, A/(rad s), A/(rad/s)) and velocity PI by pole
-    placement on J theta'' = kt i: a triple pole at w = 2 pi f gives kp = 3 w^2 J/kt,
-    ki = w^3 J/kt, kd = 3 w J/kt; the velocity PI is the PID's PD part."""
-    w = 2.0 * jnp.pi * bandwidth_hz
-    per_amp = inertia_kg_m2 / kt_nm_per_a
-    return {"position_kp": 3 * w * w * per_amp, "position_ki": w ** 3 * per_amp, "position_kd": 3 * w * per_amp,
-            "velocity_kp": 3 * w * per_amp, "velocity_ki": 3 * w * w * per_amp}

@@ -13,8 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from machine_models.config import MachineConfig
-from machine_models.inverse_model import actuator_inertia, plant_from_machine
-from machine_models.motor import current_loop_gains, position_loop_gains
+from machine_models.loop_tuning import actuator_inertia, current_loop_gains, position_loop_gains
 from motor_driver_bridge.protocol import SUPPLY_MAX_FRACTION, SUPPLY_MIN_FRACTION, Configure, ControlFlag, LoopMode
 
 
@@ -57,7 +56,8 @@ def configure_for(machine: MachineConfig, actuator: str, tuning: DriverTuning = 
     k = machine.actuator_names.index(actuator)
     motor = type(machine.motors)(*(np.asarray(field, dtype=float)[k] for field in machine.motors))
     current_kp, current_ki = (float(g) for g in current_loop_gains(motor, tuning.current_bandwidth_hz))
-    inertia = float(actuator_inertia(plant_from_machine(machine))[k])
+    inertia = float(actuator_inertia(machine.kinematic_params.matrix, machine.axes.moving_mass_kg,
+                                     machine.motors.rotor_inertia_kg_m2)[k])
     gains = position_loop_gains(inertia, float(motor.kt_nm_per_a), tuning.position_bandwidth_hz)
     supply = float(motor.supply_voltage_v)
     config = Configure(

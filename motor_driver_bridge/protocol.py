@@ -15,6 +15,7 @@ from typing import ClassVar, NamedTuple
 
 import numpy as np
 
+from machine_models.loop_tuning import current_loop_gains
 from motor_driver_bridge import framing
 
 PROTOCOL_MAJOR = 1
@@ -326,8 +327,7 @@ class Configure(FixedMessage):
     def current_gains(self) -> tuple[float, float]:
         """(kp, ki) the current PI uses: as sent, or derived when both are 0."""
         if self.current_kp == 0 and self.current_ki == 0:
-            return derive_current_gains(self.resistance_ohm, self.inductance_h,
-                                        self.current_bandwidth_hz)
+            return current_loop_gains(self, self.current_bandwidth_hz)     # it has R and L
         return self.current_kp, self.current_ki
 
 
@@ -341,13 +341,6 @@ def configure_unsupported(config: Configure, protocol_minor: int) -> str | None:
         return (f"CONFIGURE control_flags HOLD_ON_FAULT and BRAKE need protocol 1.2; the driver speaks "
                 f"1.{protocol_minor} and would disable a gravity-loaded axis after its hold time")
     return None
-
-
-def derive_current_gains(resistance_ohm: float, inductance_h: float,
-                         bandwidth_hz: float) -> tuple[float, float]:
-    """kp = 2 pi fc L, ki = 2 pi fc R: the PI zero cancels the R/L pole (Wilson 2015)."""
-    omega = 2.0 * math.pi * bandwidth_hz
-    return omega * inductance_h, omega * resistance_ohm
 
 
 @fixed(MsgType.ENABLE)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from machine_models import motor
+from machine_models import loop_tuning, motor
 from machine_models.params import MotorParams
 
 NEMA17 = MotorParams(resistance_ohm=1.5, inductance_h=0.003, pole_pairs=50.0, ke_v_s_per_rad=0.17,
@@ -127,7 +127,7 @@ def test_standstill_rate_limit_is_eq_5_7_and_back_emf_tilts_the_rate_bounds():
 
 
 def test_current_loop_gains_cancel_the_winding_pole():
-    kp, ki = motor.current_loop_gains(NEMA17, 1000.0)
+    kp, ki = loop_tuning.current_loop_gains(NEMA17, 1000.0)
     crossover = 2 * np.pi * 1000.0
     assert float(kp) == pytest.approx(crossover * 0.003) and float(ki) == pytest.approx(crossover * 1.5)
     assert float(ki / kp) == pytest.approx(1.5 / 0.003)

@@ -1,6 +1,8 @@
 """Simulated machine, piece by piece: the exact winding step against an ODE solver, the bridge
 limit, the coupled mechanics against the inverse model, the encoder, the MAXL interpolator, the
 Kalman observer and the firmware's default gains. No jitted chunk here: these run in a second."""
+from dataclasses import replace
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -8,9 +10,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from machine_models.config import load_machine
-from machine_models.inverse_model import actuator_inertia, plant_from_machine, required_torques
-from machine_models.motor import current_loop_gains
-from motor_driver_bridge.protocol import derive_current_gains
+from machine_models.inverse_model import plant_from_machine, required_torques
+from machine_models.loop_tuning import actuator_inertia, current_loop_gains
+from motor_driver_bridge.driver_config import configure_for
 from motor_driver_bridge.simulation import encoder as enc
 from motor_driver_bridge.simulation import firmware as fw
 from motor_driver_bridge.simulation import plant as pl
@@ -234,17 +236,34 @@ def test_default_current_gains_come_from_the_nominal_winding(machine):
     settings = fw.default_settings(nominal, 40.0, 1000.0, 1000)
     kp, ki = current_loop_gains(machine.motors, 1000.0)
     assert settings[0].current_gains() == pytest.approx((float(kp[0]), float(ki[0])))
-    assert settings[0].current_gains() == pytest.approx(derive_current_gains(1.5, 0.003, 1000.0))
+    # a CONFIGURE that sends both gains 0 leaves them to the driver, which derives the same
+    sent = replace(configure_for(machine, machine.actuator_names[0]), current_kp=0.0, current_ki=0.0)
+    assert sent.current_gains() == pytest.approx(settings[0].current_gains())
     # kp = wc L, ki = wc R (the seed swaps them)
     assert settings[0].current_gains() == pytest.approx((2 * np.pi * 1000 * 0.003, 2 * np.pi * 1000 * 1.5))
 
 
 def test_actuator_inertia_is_rotor_plus_reflected_mass(machine):
-    nominal = plant_from_machine(machine)
     jac = np.linalg.inv(machine.kinematic_params.matrix)
     reflected = np.diag(jac.T @ np.diag(machine.axes.moving_mass_kg) @ jac)
-    np.testing.assert_allclose(actuator_inertia(nominal), machine.motors.rotor_inertia_kg_m2 + reflected,
-                               rtol=1e-5)
+    inertia = actuator_inertia(machine.kinematic_params.matrix, machine.axes.moving_mass_kg,
+                               machine.motors.rotor_inertia_kg_m2)
+    np.testing.assert_allclose(inertia, machine.motors.rotor_inertia_kg_m2 + reflected, rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["corexy_printer", "cartesian_mill"])
+def test_actuator_inertia_is_what_the_inverse_model_asks_of_a_unit_acceleration(name):
+    """The drivers' tuning inertia (numpy, so the bridge needs no JAX) is the inverse model's own:
+    column k of the torques it asks for theta_dd = e_k, less what it asks at rest (gravity)."""
+    machine = load_machine(name)
+    with jax.enable_x64(True):
+        plant = jax.tree.map(lambda a: jnp.asarray(np.asarray(a), dtype=jnp.float64), plant_from_machine(machine))
+        unit_axis_accel = np.linalg.pinv(np.asarray(machine.kinematic_params.matrix)).T   # row k: theta_dd = e_k
+        zero = np.zeros_like(unit_axis_accel)
+        torques = np.asarray(required_torques(plant, zero, unit_axis_accel) - required_torques(plant, zero, zero))
+    inertia = actuator_inertia(machine.kinematic_params.matrix, machine.axes.moving_mass_kg,
+                               machine.motors.rotor_inertia_kg_m2)
+    np.testing.assert_allclose(inertia, np.diag(torques), rtol=1e-9)
 
 
 def test_settings_refuse_unknown_and_invalid_fields(machine):

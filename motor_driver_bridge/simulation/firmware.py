@@ -20,8 +20,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from machine_models.friction import SMOOTH_RAD_S, coulomb_friction_force
-from machine_models.inverse_model import Plant, actuator_inertia
-from machine_models.motor import current_loop_gains, dq_current_bounds, position_loop_gains
+from machine_models.inverse_model import Plant
+from machine_models.loop_tuning import actuator_inertia, current_loop_gains, position_loop_gains
+from machine_models.motor import dq_current_bounds
 from machine_models.params import MotorParams
 from motor_driver_bridge.protocol import (DISABLE_AT_ONCE, HOLD_THEN_DISABLE, SUPPLY_MAX_FRACTION, SUPPLY_MIN_FRACTION,
                                           Fault, LoopMode, State)
@@ -74,7 +75,7 @@ class DriverSettings:
     def current_gains(self) -> tuple[float, float]:
         """(kp, ki) of the current PI: as set, or kp = wc L, ki = wc R from the nominal R, L.
 
-        The seed (5.4) writes kp = R, ki = wc L: swapped; machine_models.motor has it right."""
+        The seed (5.4) writes kp = R, ki = wc L: swapped; machine_models.loop_tuning has it right."""
         if self.current_kp == 0.0 and self.current_ki == 0.0:
             kp, ki = current_loop_gains(self, self.current_bandwidth_hz)
             return float(kp), float(ki)
@@ -113,10 +114,11 @@ def default_settings(nominal: Plant, position_bandwidth_hz: float, current_bandw
                      setpoint_interval_us: int) -> list[DriverSettings]:
     """Settings a host would derive from the nominal (planner's) model, one per driver.
 
-    Position PID and velocity PI by pole placement (machine_models.motor.position_loop_gains);
+    Position PID and velocity PI by pole placement (machine_models.loop_tuning.position_loop_gains);
     feedforward: inertia J / kt, the actuator's own friction over kt."""
     motors = nominal.motors
-    inertia = actuator_inertia(nominal)
+    inertia = actuator_inertia(nominal.kinematics.matrix, nominal.axes.moving_mass_kg,
+                               nominal.motors.rotor_inertia_kg_m2)
     coulomb, viscous = reflected_friction(nominal)
     settings = []
     for k in range(len(inertia)):
