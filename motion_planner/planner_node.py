@@ -38,14 +38,15 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
 
 from machine_models.config import load_machine, machine_problem
 from machine_models.inverse_model import Plant
+from machine_models.margin import DEFAULT_SIGMAS, RULES, current_margin
 from motion_control.ros import qos
 from motion_control.ros.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from motion_control.ros.model_messages import model_problem, nominal_model_message, plant_from_message
 from motion_control.ros.parameters import ParamSpec, above, declare, one_of
-from machine_models.margin import DEFAULT_SIGMAS, RULES, current_margin
 from motion_planner import planners
 from motion_planner.setpoint_schedule import SetpointSchedule
 from motion_planner.stopping import PAUSED, RUNNING, STOPPED, Outgoing, StreamControl
@@ -145,6 +146,7 @@ class PlannerNode(Node):
         self.fault_publisher = self.create_publisher(DiagnosticStatus, "/motors/faults", qos.STATUS)
         self.create_subscription(DiagnosticStatus, "/motors/faults", self._on_fault, qos.STATUS)
         self.create_subscription(JointState, "/joint_states", self._on_joint_state, qos.STATUS)
+        self.create_subscription(Bool, "/emergency_stop", self._on_emergency_stop, qos.LATCHED)
         self.lock = threading.Lock()
         self.job_id = ""
         self.job_state = JobStatus.IDLE   # the current job's, from /job/status
@@ -251,6 +253,18 @@ class PlannerNode(Node):
                                       f"({message.reason or 'operator'})")
             for out in outgoing:
                 self.setpoint_publisher.publish(self._message(out, self.job_start))
+
+    def _on_emergency_stop(self, message: Bool) -> None:
+        """Every driver stops at once on its own; the planner sends nothing more for the job from
+        this moment, not only from the ingest's FAILED a hop later (a chunk in between would be
+        stale work the bridges must refuse)."""
+        if not message.data:
+            return
+        with self.lock:
+            if self.schedule is None:
+                return
+            self.schedule, self.job_start = None, None
+        self.get_logger().warning(f"job {self.job_id}: emergency stop: no more setpoints for it")
 
     def _on_joint_state(self, message: JointState) -> None:
         now = time.monotonic()

@@ -1,12 +1,16 @@
 """The planner node base in its own process (the trapezoid_planner executable): ready after its
 warm-up, a job streamed through /job/trajectory, a weaker model on /model/params adopted mid-job
-(PlannerStatus.model_version changes and the later setpoints are slower), a bad model refused."""
+(PlannerStatus.model_version changes and the later setpoints are slower), a bad model refused,
+an emergency stop ends the stream."""
 from __future__ import annotations
+
+import time
 
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from motion_control_msgs.msg import ModelParams, PlannerStatus, SetpointChunk, TargetTrajectory
+from std_msgs.msg import Bool
 
 from machine_models.config import load_machine
 from machine_models.inverse_model import Plant
@@ -148,3 +152,33 @@ def test_a_planner_error_fails_the_job_loudly_and_the_next_job_runs(tmp_path, ma
             assert [c.job_id for c in chunks if c.end_of_job] == ["next"]
     finally:
         assert stop_process(process) == 0, (tmp_path / "planner.log").read_text()
+
+
+def test_an_emergency_stop_ends_the_stream_at_once(tmp_path, machine):
+    """/emergency_stop (latched) stops the planner's stream of the job itself, without waiting
+    for the ingest's FAILED: nothing more goes out for it."""
+    domain = fresh_domain_id()
+    process = start_node(PLANNER, {"machine": "corexy_printer", "lead_s": 0.5}, domain, tmp_path / "planner.log")
+    statuses, chunks = [], []
+    try:
+        with RosNode(domain) as ros:
+            node = ros.node
+            node.create_subscription(PlannerStatus, "/planner/status", statuses.append, qos.STATUS)
+            node.create_subscription(SetpointChunk, "/planner/setpoints",
+                                     lambda c: chunks.append((time.monotonic(), c)), qos.SETPOINTS)
+            trajectory = node.create_publisher(TargetTrajectory, "/job/trajectory", qos.TRAJECTORY)
+            estop = node.create_publisher(Bool, "/emergency_stop", qos.LATCHED)
+            ros.wait_for_subscriber(trajectory)
+            for index in range(CHUNKS):
+                trajectory.publish(to_message(back_and_forth(index), "stopped", index, index == CHUNKS - 1,
+                                              machine.axis_names))
+            ros.spin_until(lambda: len(chunks) >= 20, "the stream under way", timeout_s=120.0)
+            estop.publish(Bool(data=True))
+            pressed = time.monotonic()
+            ros.spin_until(lambda: time.monotonic() > pressed + 1.5, "a while after the emergency stop")
+    finally:
+        assert stop_process(process) == 0, (tmp_path / "planner.log").read_text()
+    after = [c for t, c in chunks if t > pressed + 0.2]     # 0.2 s: what was already on its way
+    assert after == [], f"{len(after)} chunks after the emergency stop"
+    assert not any(c.end_of_job for _, c in chunks)          # the job was cut, not run to its end
+    assert "emergency stop: no more setpoints" in (tmp_path / "planner.log").read_text()
