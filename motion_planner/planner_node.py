@@ -29,6 +29,7 @@ without waiting for the ingest's STOPPING; a silent ingest halts it too (nobody 
 """
 from __future__ import annotations
 
+import gc
 import threading
 import time
 
@@ -358,6 +359,10 @@ class PlannerNode(Node):
         try:
             planner, _ = planners.load_planner(self.planner_name, self.machine, self.values)
             self.warm_up_s = float(planner.warm_up())
+            # The warm-up's traces and programs live as long as the process; left to the cyclic
+            # collector, each full collection walks them again (85 ms here after the optimizer's
+            # warm-up, several times that on a loaded machine: chunk gaps of 300 ms mid-job).
+            gc.freeze()
         except Exception as error:  # the node cannot plan: say so where the run layer looks
             with self.lock:
                 self.broken = f"warm-up of planner {self.planner_name}: {type(error).__name__}: {error}"

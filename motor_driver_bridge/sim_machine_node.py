@@ -7,6 +7,8 @@ ports.yaml (what a bridge in sim mode reads), and logged. Publishes /diagnostics
 """
 from __future__ import annotations
 
+import gc
+
 from rclpy.node import Node
 
 from machine_models.config import load_machine, machine_problem
@@ -62,6 +64,7 @@ class SimMachineNode(Node):
         self.rig = SimMachine(machine, seed=self.values["seed"], capacity=self.values["setpoint_capacity"],
                               hold_until_enabled=held_drivers(self.values["start_when_enabled"], machine))
         self.rig.warm_up()
+        gc.freeze()   # the compiled loops live as long as the process: no full collection walks them again
         ports = self.rig.open_ports(self.values["port_dir"])
         self.rig.start()
         for motor, path in ports.items():
