@@ -9,7 +9,7 @@ back, the job's final state), the shortfalls against the targets, then one JSON 
     .venv/bin/python benchmarks/bench_faults.py --soak 50      # consecutive jobs, a random fault in a third
 
 Each run costs about 40 s on a 2-core machine (the graph's start-up), so the campaign takes about
-10 minutes and a 50-job soak about 40: `make bench` runs the campaign only; the soak is asked for.
+10 minutes and a 50-job soak about 30: `make bench` runs the campaign only; the soak is asked for.
 """
 from __future__ import annotations
 
