@@ -4,7 +4,7 @@ Whatever comes, the ingest ends (the executed-line limit stops runaways), raises
 located errors, and both passes agree.
 
 The unit test runs about 10,000 generated lines; with MOTION_CONTROL_SLOW_TESTS=1 (the
-project's switch for slow tests) it runs the full 100,000, about four minutes:
+project's switch for slow tests) it runs the full 100,000 (50 s on a quiet machine here):
 `MOTION_CONTROL_SLOW_TESTS=1 .venv/bin/python -m pytest -q test/test_ngc_fuzz.py`.
 """
 import os
