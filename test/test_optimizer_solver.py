@@ -121,9 +121,8 @@ def test_reference_on_an_arc_respects_the_centripetal_limit(printer, solver):
     assert np.all(lo <= hi) and np.all(v[middle] < 0.9)
     lo, hi = (np.asarray(b) for b in acceleration_interval(plant, tangent, 1.05 * v[middle], MARGIN, curvature))
     assert np.any(lo > hi)
-    # Known: the forward pass does not check braking at a step's END, which binds where the
-    # tangent turns fast; on this 1 mm arc that leaves the reference up to 5% over the margin.
-    assert hard_current_use(plant, grid, v, MARGIN) <= 1.06
+    # Every step is checked at both ends (and its middle), also where the tangent turns fast.
+    assert hard_current_use(plant, grid, v, MARGIN) <= 1.0 + 1e-4
 
 
 def test_solver_keeps_feed_limits_start_speed_and_final_rest(printer, solver):
@@ -262,15 +261,15 @@ def test_didt_is_taken_over_the_setpoint_interval_not_the_grid_step(printer):
         np.testing.assert_allclose(rate[:, 0], slope * 1e-3, rtol=1e-3)
 
 
-def test_repaired_reference_keeps_every_step_within_the_hard_model(printer, solver):
-    """The plain reference checks the grid points; on a tight blend at speed a step's middle
-    asks more. The repaired one is within the margin at the ends and middle of every step, one
-    call."""
+def test_reference_keeps_every_step_within_the_hard_model(printer, solver):
+    """On a tight blend at speed the bounds move within a step: the reference checks each
+    step's start, middle and end (the passes judge a step as step_use does), so the repair
+    that guards it has nothing left to do."""
     _, plant = printer
     grid = rounded_square_grid(radius=0.0005, speed_limit=1.0)
     plain = solver.reference(grid, 0.0, plant, MARGIN)
     v, repaired_grid, repaired = solver.feasible_reference(grid, 0.0, plant, MARGIN)
     assert repaired
-    assert solver.step_use(repaired_grid, v, plant, MARGIN).max() <= 1.0 + solver_module.REPAIR_TOLERANCE
-    assert solver.step_use(grid, plain, plant, MARGIN).max() > 1.0 + solver_module.REPAIR_TOLERANCE
+    assert solver.step_use(grid, plain, plant, MARGIN).max() <= 1.0 + 1e-4
+    np.testing.assert_allclose(v, plain)
     assert np.all(repaired_grid.speed_limit <= grid.speed_limit)

@@ -6,21 +6,26 @@ Work in x = v^2, so that constant path acceleration u within step i is x[i+1] = 
 At a point with speed v the actuator currents are affine in u (axis acceleration
 tangent * u + curvature * v^2), so the feasible u form one interval found in closed form per
 actuator: machine_models.envelope.acceleration_interval, within margin * current_scale of the
-exact dq bounds. A step is feasible when its u lies in the interval at both of its ends (the
-start at x[i] with point i's geometry, the end at x[i+1] with point i + 1's): the setpoints are
-sampled all along the step, not only where it begins.
+exact dq bounds. A step is feasible when its u lies in the interval at its start (x[i], point
+i's geometry), its middle ((x[i] + x[i+1]) / 2, the geometry averaged, as the hard check
+solver.step_use judges it) and its end (x[i+1], point i + 1's): the setpoints are sampled all
+along the step, and on a tight blend at speed the bounds move within it.
 
 1. Maximum velocity curve: per point the largest x <= speed_limit^2 whose interval is not
    empty and lets the step end short of rest (bisection, all points at once).
-2. Backward pass: the largest x[i] from which the next point's controllable set [0, K[i+1]]
-   can be reached by braking (a few arrival speeds tried); ends at rest at the last valid point.
-3. Forward pass from x[0] = v0^2: the hardest feasible acceleration that stays controllable.
+2. Backward pass: the largest x[i] from which some arrival at the next point (a few fractions
+   of its controllable x tried at once) makes the whole step feasible; ends at rest at the
+   last valid point.
+3. Forward pass from x[0] = v0^2: the fastest arrival that keeps the whole step feasible and
+   stays controllable.
 
 The intervals depend on x nonlinearly (back-EMF, friction, the dq voltage circle, centripetal
-demand), so the backward pass checks braking at the step's start and bisects where it fails,
-and the forward pass re-evaluates the interval once at the step's end and takes the tighter
-value where that keeps the start feasible (exact while driving gets weaker with speed, as the
-dq bounds make it).
+demand), so neither pass is closed form: each tries its first guess (the end braking hardest;
+the start accelerating hardest), and where that breaks the step searches a batch of fractions
+of it at once and bisects the fastest feasible towards the next above it. The profile is then
+feasible at every step's ends and middle by construction (the repair in solver.py only guards
+it). Judged at the grid points alone (as the seed's cost does, and these passes did before), a
+blend's end at speed asked up to 13x the available current between them.
 """
 from __future__ import annotations
 
@@ -33,9 +38,14 @@ from machine_models.envelope import acceleration_interval
 # of an interval so that ds * bound stays finite (0 * inf would be NaN on padding rows).
 UNBOUNDED_ACCEL = 1e6
 MVC_BISECTIONS = 24
-STEP_BISECTIONS = 16
 FORCED_BRAKING_KEEPS = 0.25   # of x a step's forced braking must leave
-ARRIVAL_FRACTIONS = jnp.array([1.0, 0.8, 0.6, 0.4, 0.2, 0.0])   # of the next point's controllable x
+ARRIVAL_FRACTIONS = jnp.array([1.0, 0.9, 0.8, 0.65, 0.5, 0.3, 0.15, 0.0])   # of the next point's controllable x
+# Where a step's first guess is infeasible, these fractions of it are tried at once (one
+# batched evaluation) and the fastest feasible is bisected towards the next above it.
+SEARCH_FRACTIONS = jnp.array([1.0, 0.99, 0.98, 0.96, 0.94, 0.92, 0.9, 0.87, 0.84, 0.8, 0.75, 0.7, 0.6,
+                              0.45, 0.25, 0.0])
+SEARCH_BISECTIONS = 3
+ACCEL_SLACK = 1e-6   # m/s^2: rounding at an interval's edge is not a violation
 
 
 def point_interval(plant, tangent, curvature, bound_scale, speed_squared):
@@ -76,44 +86,84 @@ def maximum_velocity_curve(plant, tangent, curvature, bound_scale, cap, ds):
     return jnp.where(feasible(cap), cap, low)
 
 
-def controllable_speeds(plant, ds, tangent, curvature, bound_scale, mvc):
-    """Largest x (n_points,) per point from which rest at the last valid point stays reachable."""
-    step_length = ds[:-1]
+def step_geometry(tangent, curvature, bound_scale):
+    """(here, middle, there) geometry of every step (n - 1 rows each): its start point, the
+    middle as the hard check judges it (solver.middle_currents: tangent and curvature averaged,
+    the smaller effort scale), its end point."""
     here = (tangent[:-1], curvature[:-1], bound_scale[:-1])
+    middle = (0.5 * (tangent[:-1] + tangent[1:]), 0.5 * (curvature[:-1] + curvature[1:]),
+              jnp.minimum(bound_scale[:-1], bound_scale[1:]))
     there = (tangent[1:], curvature[1:], bound_scale[1:])
+    return here, middle, there
+
+
+def _within(u, interval):
+    lo, hi = interval
+    return (u >= lo - ACCEL_SLACK) & (u <= hi + ACCEL_SLACK)
+
+
+def step_feasible(plant, length, middle, x, here_interval, y, there_interval):
+    """Whether a step from x to y (both v^2; y may be an array of candidates) keeps its constant
+    path acceleration within the feasible interval at its start, its middle (x + y) / 2 and
+    its end. The setpoints are sampled all along a step: feasible at one end is not enough
+    where the bounds move within it (the end of a tight blend at speed)."""
+    u = (y - x) / (2.0 * length)
+    middle_interval = point_interval(plant, *middle, 0.5 * (x + y))
+    return _within(u, here_interval) & _within(u, middle_interval) & _within(u, there_interval)
+
+
+def controllable_speeds(plant, ds, tangent, curvature, bound_scale, mvc):
+    """Largest x (n_points,) per point from which rest at the last valid point stays reachable,
+    each step feasible at its start, middle and end (step_feasible) for one of a few arrival
+    speeds at the next point."""
+    step_length = ds[:-1]
+    here, middle, there = step_geometry(tangent, curvature, bound_scale)
 
     def backward(reachable_next, step):
-        length, mvc_here, geometry_here, geometry_there = step
-        # Arriving below the next point's top can pay where its interval forces acceleration
-        # there (lo > 0 at speed on a tight blend): try a few arrival speeds, keep the best.
+        length, mvc_here, geometry_here, geometry_middle, geometry_there = step
+        safe_length = jnp.where(length > 0, length, 1.0)
         arrivals = reachable_next * ARRIVAL_FRACTIONS
-        brakes_there, pushes_there = point_interval(plant, *(g[None] for g in geometry_there), arrivals)
+        there_interval = point_interval(plant, *geometry_there, arrivals)
+        brakes_there, pushes_there = there_interval
+
+        def feasible(x):
+            """Per departure x (any shape): whether some arrival makes the step feasible."""
+            here_interval = point_interval(plant, *geometry_here, x[..., None])
+            return jnp.any(step_feasible(plant, safe_length, geometry_middle, x[..., None], here_interval,
+                                         arrivals, there_interval), axis=-1)
+
+        # The most any arrival allows when the end brakes its hardest: an upper bound of the
+        # controllable x, usually feasible as it is; else the fastest feasible of a few
+        # fractions of it (rest, with arrival 0, is feasible wherever the machine can hold
+        # still), bisected towards the fraction above.
         departures = jnp.where(brakes_there <= pushes_there, arrivals - 2.0 * length * brakes_there, -1.0)
-        best = jnp.argmax(jnp.minimum(departures, mvc_here))
-        arrival, brake_there = arrivals[best], brakes_there[best]
-        first = jnp.clip(arrival - 2.0 * length * brake_there, 0.0, mvc_here)
-
-        def brakes_in_time(x):
-            lo, _ = point_interval(plant, *geometry_here, x)
-            return lo * 2.0 * length <= arrival - x
-
-        def bisect(_, bracket):
-            low, high = bracket
-            middle = 0.5 * (low + high)
-            ok = brakes_in_time(middle)
-            return jnp.where(ok, middle, low), jnp.where(ok, high, middle)
-
-        # Usually braking from `first` works here too; where it does not (braking weaker at
-        # speed, or a blend whose interval turns positive at speed) bisect for the edge.
-        reachable = jax.lax.cond(
-            brakes_in_time(first), lambda: first,
-            lambda: jax.lax.fori_loop(0, STEP_BISECTIONS, bisect, (jnp.zeros_like(first), first))[0])
+        first = jnp.clip(jnp.max(departures), 0.0, mvc_here)
+        reachable = jax.lax.cond(feasible(first), lambda: first,
+                                 lambda: fastest_feasible(feasible, first * SEARCH_FRACTIONS))
         reachable = jnp.where(length > 0, reachable, jnp.minimum(reachable_next, mvc_here))
         return reachable, reachable
 
-    _, controllable_head = jax.lax.scan(backward, mvc[-1], (step_length, mvc[:-1], here, there),
+    _, controllable_head = jax.lax.scan(backward, mvc[-1], (step_length, mvc[:-1], here, middle, there),
                                         reverse=True)
     return jnp.concatenate([controllable_head, mvc[-1:]])
+
+
+def fastest_feasible(feasible, candidates):
+    """The largest feasible of the candidates (x or v^2 values, any order; feasible maps an
+    array to a boolean array), bisected SEARCH_BISECTIONS times towards the nearest infeasible
+    candidate above it; -1 where none is feasible."""
+    ok = feasible(candidates)
+    low = jnp.max(jnp.where(ok, candidates, -1.0))
+    above = jnp.min(jnp.where(candidates > low, candidates, jnp.inf))
+    high = jnp.where(jnp.isfinite(above) & (low >= 0), above, low)
+
+    def bisect(_, bracket):
+        lower, upper = bracket
+        middle = 0.5 * (lower + upper)
+        good = feasible(middle)
+        return jnp.where(good, middle, lower), jnp.where(good, upper, middle)
+
+    return jax.lax.fori_loop(0, SEARCH_BISECTIONS, bisect, (low, high))[0]
 
 
 def time_optimal_speeds(plant, ds, tangent, curvature, speed_limit, current_scale, valid, v0, margin):
@@ -124,26 +174,37 @@ def time_optimal_speeds(plant, ds, tangent, curvature, speed_limit, current_scal
     mvc = maximum_velocity_curve(plant, tangent, curvature, bound_scale, cap, ds)
     controllable = controllable_speeds(plant, ds, tangent, curvature, bound_scale, mvc)
     step_length = ds[:-1]
-    here = (tangent[:-1], curvature[:-1], bound_scale[:-1])
-    there = (tangent[1:], curvature[1:], bound_scale[1:])
+    here, middle, there = step_geometry(tangent, curvature, bound_scale)
 
     def forward(x, step):
-        length, reachable_next, geometry_here, geometry_there = step
-        brake_here, push_here = point_interval(plant, *geometry_here, x)
+        length, reachable_next, geometry_here, geometry_middle, geometry_there = step
         safe_length = jnp.where(length > 0, length, 1.0)
-        accel = jnp.minimum(push_here, (reachable_next - x) / (2.0 * safe_length))
-        _, push_there = point_interval(plant, *geometry_there, jnp.maximum(x + 2.0 * length * accel, 0.0))
-        # The end's limit only where it keeps the start feasible and the step short of rest:
-        # on a coarse blend it can ask for more braking than the step has speed.
-        corrected = jnp.minimum(accel, push_there)
-        keep = (corrected >= brake_here) & (x + 2.0 * length * corrected > 0.0)
-        accel = jnp.where(keep, corrected, accel)
-        x_next = jnp.clip(x + 2.0 * length * accel, 0.0, reachable_next)
+        here_interval = point_interval(plant, *geometry_here, x)
+        brake_here, push_here = here_interval
+        top = jnp.clip(x + 2.0 * length * push_here, 0.0, reachable_next)
+        bottom = jnp.clip(x + 2.0 * length * brake_here, 0.0, top)
+
+        def feasible(y):
+            there_interval = point_interval(plant, *geometry_there, y)
+            return step_feasible(plant, safe_length, geometry_middle, x, here_interval, y, there_interval)
+
+        # The fastest arrival that keeps the whole step feasible, among fractions of the range
+        # the start allows and the arrivals the backward pass verified this point's x with.
+        # None feasible (a step the model cannot take at any speed): the fastest the start
+        # allows.
+        # Most steps take the top as it is (one evaluation); only the others search.
+        def search():
+            candidates = jnp.concatenate([bottom + (top - bottom) * SEARCH_FRACTIONS,
+                                          jnp.minimum(reachable_next * ARRIVAL_FRACTIONS, top)])
+            best = fastest_feasible(feasible, candidates)
+            return jnp.where(best >= 0, best, top)
+
+        x_next = jax.lax.cond(feasible(top), lambda: top, search)
         x_next = jnp.where(length > 0, x_next, jnp.minimum(x, reachable_next))
         return x_next, x_next
 
     x0 = jnp.asarray(v0, dtype=ds.dtype) ** 2
-    _, x_tail = jax.lax.scan(forward, x0, (step_length, controllable[1:], here, there))
+    _, x_tail = jax.lax.scan(forward, x0, (step_length, controllable[1:], here, middle, there))
     x = jnp.concatenate([x0[None], x_tail])
     return jnp.where(valid, jnp.sqrt(x), 0.0)
 

@@ -47,7 +47,7 @@ DT_SOFTNESS = 0.05    # width of the dt clamp's corners, in ln units (5%)
 # at most, the least cut of the speed limit there (a fraction of the profile's speed), the use
 # a cut aims at, and what counts as broken (use above 1 + this).
 REPAIRS, REPAIR_FACTOR, REPAIR_AIM, REPAIR_TOLERANCE = 6, 0.85, 0.97, 0.01
-PROJECTIONS = 3   # rounds of lowering Adam's speeds onto the warm start where a step breaks the model
+PROJECTIONS = 8   # most rounds of lowering Adam's speeds onto the warm start where a step breaks the model
 
 
 class Horizon(NamedTuple):
@@ -77,7 +77,7 @@ class SolveResult(NamedTuple):
     ok: bool                 # finite and converged and within_limits
     finite: bool
     converged: bool
-    within_limits: bool      # currents and dI/dt within (1 + tolerance) x margin x scale x hard bound
+    within_limits: bool      # currents within (1 + tolerance) x margin x scale x hard bound, dI/dt too or no worse than the warm start's
     current_use: float       # peak required / (margin x current_scale x hard available)
     didt_use: float          # peak required / (margin x didt_scale x available) dI/dt
     time_s: float            # time of v over the horizon
@@ -263,12 +263,13 @@ def repaired_reference(horizon: Horizon, v0, plant: Plant, margin, knobs: Solver
     """(speeds, speed limits, still broken) of the time-optimal reference (reference.py),
     repaired where it breaks the hard model, all in one compiled loop.
 
-    The reachability passes are exact only while the bounds vary little within a step, so where
-    a step still asks more than the motors give at its ends or middle (step_use; the end of a
-    tight blend at speed), the speed limit at both its ends is cut below what the profile had
-    there and the passes run again, at most `rounds` passes in all (1: the plain reference). The
+    The reachability passes judge every step at its ends and middle as step_use does, but they
+    search a few candidates per step and fall back to the start's limit where none is feasible;
+    so this guards them: where a step still asks more than the motors give (beyond
+    REPAIR_TOLERANCE), the speed limit at both its ends is cut below what the profile had there
+    and the passes run again, at most `rounds` passes in all (1: the plain reference). The
     cut follows the excess: where the demand grows with v^2 (centripetal, or braking over a
-    fixed step), a use u asks for v / sqrt(u), and REPAIR_FACTOR at least, so most horizons are
+    fixed step), a use u asks for v / sqrt(u), and REPAIR_FACTOR at least, so a horizon is
     repaired in one or two passes. Point 0 is never cut: it is where the committed plan is."""
     def reference(limit):
         return time_optimal_speeds(plant, horizon.ds, horizon.tangent, horizon.curvature, limit,
@@ -296,7 +297,8 @@ def repaired_reference(horizon: Horizon, v0, plant: Plant, margin, knobs: Solver
 
 def adam_solve(horizon: Horizon, v0, plant: Plant, margin, v_init, knobs: SolverKnobs,
                iterations: int, saturation: str):
-    """(v, cost, costs, current use, dI/dt use) after `iterations` Adam steps from v_init."""
+    """(v, cost, costs, current use, dI/dt use, the warm start's dI/dt use) after `iterations`
+    Adam steps from v_init."""
     time_scale = time_scale_of(horizon)
 
     def loss(theta):
@@ -322,23 +324,35 @@ def adam_solve(horizon: Horizon, v0, plant: Plant, margin, v_init, knobs: Solver
     best_theta = jnp.where(better, theta, best_theta)
     best_cost = jnp.where(better, last_cost, best_cost)
     v = project_onto(speeds_from_logits(best_theta, horizon, v0), v_init, horizon, plant, margin, knobs)
+    # Still broken (lowering onto the warm start is stuck where Adam's slower end is already
+    # below it): the fastest feasible profile under Adam's speeds, by the reference's passes.
+    v = jax.lax.cond(jnp.any(step_use(v, horizon, plant, margin, knobs) > 1.0),
+                     lambda: time_optimal_speeds(plant, horizon.ds, horizon.tangent, horizon.curvature,
+                                                 jnp.minimum(horizon.speed_limit, v), horizon.current_scale,
+                                                 horizon.valid, v0, margin),
+                     lambda: v)
     use, rate_use = hard_use(v, horizon, plant, margin, knobs)
-    return v, best_cost, costs, use, rate_use
+    _, warm_rate_use = hard_use(v_init, horizon, plant, margin, knobs)
+    return v, best_cost, costs, use, rate_use, warm_rate_use
 
 
 def project_onto(v, v_safe, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
-    """Adam's speeds with the few points where a step breaks the hard model (step_use: the
+    """Adam's speeds with the points of every step that breaks the hard model (step_use: the
     soft cost lets a violation of about its blend width through, and Adam's last steps
-    oscillate about the bound) lowered to the warm start's speed there, v_safe (the repaired
-    reference, hard-model feasible); PROJECTIONS rounds, since a lowered point can break the
-    step beside it. Everywhere else Adam's speeds stand."""
-    def lower_broken(_, v):
-        bad = step_use(v, horizon, plant, margin, knobs) > 1.0
-        points = jnp.concatenate([bad, jnp.zeros(1, bool)]) | jnp.concatenate([jnp.zeros(1, bool), bad])
-        points = points.at[0].set(False)
-        return jnp.where(points, jnp.minimum(v, v_safe), v)
+    oscillate about the bound) lowered onto the warm start's speeds there, v_safe (the
+    reference, hard-model feasible). A lowered point can break the step beside it, so rounds
+    repeat, PROJECTIONS at most, until no step breaks. Everywhere else Adam's speeds stand."""
+    def broken(v):
+        return step_use(v, horizon, plant, margin, knobs) > 1.0
 
-    return jax.lax.fori_loop(0, PROJECTIONS, lower_broken, v)
+    def lower(state):
+        rounds, v, bad = state
+        points = jnp.concatenate([bad, jnp.zeros(1, bool)]) | jnp.concatenate([jnp.zeros(1, bool), bad])
+        v = jnp.where(points.at[0].set(False), jnp.minimum(v, v_safe), v)
+        return rounds + 1, v, broken(v)
+
+    state = (jnp.asarray(0), v, broken(v))
+    return jax.lax.while_loop(lambda s: (s[0] < PROJECTIONS) & jnp.any(s[2]), lower, state)[1]
 
 
 class Solver:
@@ -442,18 +456,22 @@ class Solver:
         v_init = np.asarray(v_init, float)
         if v_init.shape != (self.n_points,):
             raise ValueError(f"v_init has shape {v_init.shape}, the solver was compiled for ({self.n_points},)")
-        v, best_cost, costs, use, rate_use = self._solve(
+        v, best_cost, costs, use, rate_use, warm_rate_use = self._solve(
             self._horizon(grid), self._scalar(v0), self._plant(plant), self._scalar(margin),
             jnp.asarray(v_init, self._dtype), self._knobs)
         v, costs = np.asarray(v, float), np.asarray(costs, float)
-        best_cost, use, rate_use = float(best_cost), float(use), float(rate_use)
+        best_cost, use, rate_use, warm_rate_use = float(best_cost), float(use), float(rate_use), float(warm_rate_use)
         finite = bool(np.all(np.isfinite(v)) and np.isfinite(best_cost) and np.isfinite(use)
                       and np.isfinite(rate_use))
         if not np.all(np.isfinite(v)):
             v = self._at_rest(grid, v0)
         converged = finite and self._converged(costs)
         tolerance = 1.0 + self.settings.violation_tolerance
-        within = finite and use <= tolerance and rate_use <= tolerance
+        # dI/dt against the warm start's too: where the blended path's curvature steps (a line
+        # meeting an arc) the reference itself asks a current step faster than the drivers
+        # slew, and a fallback to it would be no better there.
+        rate_allowed = max(tolerance, tolerance * warm_rate_use) if np.isfinite(warm_rate_use) else tolerance
+        within = finite and use <= tolerance and rate_use <= rate_allowed
         travel = horizon_time(grid, v)
         return SolveResult(v=v, cost=best_cost, costs=costs, ok=finite and converged and within, finite=finite,
                            converged=converged, within_limits=within, current_use=use, didt_use=rate_use,
