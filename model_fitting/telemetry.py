@@ -19,14 +19,13 @@ from scipy.optimize import minimize_scalar
 from scipy.signal import savgol_filter
 
 from motion_control.telemetry_messages import FIELDS, clock_offset_ns, telemetry_records
-from motor_driver_bridge.protocol import TELEMETRY_DTYPE
+from motor_driver_bridge.protocol import ENCODER_COUNTS, TELEMETRY_DTYPE
 
 STATE_TOPIC = re.compile(r"^/motors/([^/]+)/state$")
 MOTION_SOURCES = ("observer", "position")
 SMOOTHING_SAMPLES = 21     # Savitzky-Golay window for derivatives of position (21 ms at 1 kHz)
 SMOOTHING_ORDER = 3
 ALIGN_SEARCH_S = 0.05      # how far the stream alignment looks around the host-time estimate
-ENCODER_COUNTS = 2 ** 14   # encoder_raw: the protocol's raw 14-bit reading (VERSION says 16384 counts)
 
 
 @dataclass

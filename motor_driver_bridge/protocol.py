@@ -543,6 +543,7 @@ class Version(FixedMessage):
 
 
 TELEMETRY_HEAD = struct.Struct("<IB3x")  # first_sample, count
+ENCODER_COUNTS = 1 << 14   # encoder_raw counts per revolution: the field is a 14-bit reading (VERSION says so too)
 # One bundle of seed table 5.2, the same names as motion_control_msgs/MotorState.
 TELEMETRY_DTYPE = np.dtype([
     ("timestamp_us", "<u8"),     # driver time of the sample

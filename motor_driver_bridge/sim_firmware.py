@@ -17,13 +17,12 @@ import numpy as np
 from motor_driver_bridge.device_side import BurstDetector, Command, DeviceEndpoint, SetpointStream, admit_command
 from motor_driver_bridge.protocol import (
     PROTOCOL_MAJOR, PROTOCOL_MINOR, TELEMETRY_DTYPE, ClearFaults, Configure, CurrentCommand, Disable,
-    EmergencyStop, Enable, Fault, GetVersion, Halt, Heartbeat, MAX_TELEMETRY, MeasureRL, Result, SetpointBlock,
+    ENCODER_COUNTS, EmergencyStop, Enable, Fault, GetVersion, Halt, Heartbeat, MAX_TELEMETRY, MeasureRL, Result, SetpointBlock,
     SetTelemetry, State, Status, StatusReason, Telemetry, Version)
 from motor_driver_bridge.sim_measure import Measurement
 from motor_driver_bridge.simulation.firmware import OVER_CURRENT_RATIO   # trip above 1.25 x current_limit_a (spec 9.3)
 
 SETPOINT_CAPACITY = 2048      # samples: two seconds at 1 kHz, room for a 1 s lead and the simulator's lag
-ENCODER_COUNTS = 16384
 FIRMWARE = (0, 1, 0)
 BOARD = "sim-foc"
 SUPPLY_FAULTS = Fault.UNDER_VOLTAGE | Fault.OVER_VOLTAGE

@@ -12,7 +12,7 @@ from machine_models.inverse_model import plant_from_machine
 from model_fitting.job_fit import predict
 from model_fitting.job_samples import JobSamples
 from model_fitting.recording_io import SETPOINT_TYPE, SETPOINTS_TOPIC, setpoint_chunk_messages, write_motor_states
-from model_fitting.telemetry import ENCODER_COUNTS
+from motor_driver_bridge.protocol import ENCODER_COUNTS
 from motor_driver_bridge.protocol import TELEMETRY_DTYPE
 from recording.writer import BagWriter
 

@@ -17,7 +17,8 @@ from model_fitting.job_samples import JobSamples
 from machine_models.margin import MAX_MARGIN, MIN_MARGIN, current_margin
 from model_fitting.refit_guard import judge
 from model_fitting.refit_output import fitted_machine_yaml
-from model_fitting.telemetry import ENCODER_COUNTS, MotorSeries, encoder_angle
+from model_fitting.telemetry import MotorSeries, encoder_angle
+from motor_driver_bridge.protocol import ENCODER_COUNTS
 from motor_driver_bridge.protocol import TELEMETRY_DTYPE
 from refit_fixtures import synthetic_samples
 
