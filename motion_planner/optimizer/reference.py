@@ -45,7 +45,9 @@ ARRIVAL_FRACTIONS = jnp.array([1.0, 0.9, 0.8, 0.65, 0.5, 0.3, 0.15, 0.0])   # of
 SEARCH_FRACTIONS = jnp.array([1.0, 0.99, 0.98, 0.96, 0.94, 0.92, 0.9, 0.87, 0.84, 0.8, 0.75, 0.7, 0.6,
                               0.45, 0.25, 0.0])
 SEARCH_BISECTIONS = 3
-ACCEL_SLACK = 1e-6   # m/s^2: rounding at an interval's edge is not a violation
+# Rounding at an interval's edge is not a violation: a step built to brake exactly at an edge
+# recomputes its acceleration as (y - x) / 2 ds, off by about 1e-5 relative in float32.
+ACCEL_SLACK = 1e-4   # relative (and m/s^2 near 0)
 
 
 def point_interval(plant, tangent, curvature, bound_scale, speed_squared):
@@ -99,7 +101,7 @@ def step_geometry(tangent, curvature, bound_scale):
 
 def _within(u, interval):
     lo, hi = interval
-    return (u >= lo - ACCEL_SLACK) & (u <= hi + ACCEL_SLACK)
+    return (u >= lo - ACCEL_SLACK * (1.0 + jnp.abs(lo))) & (u <= hi + ACCEL_SLACK * (1.0 + jnp.abs(hi)))
 
 
 def step_feasible(plant, length, middle, x, here_interval, y, there_interval):
