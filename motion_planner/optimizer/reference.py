@@ -190,11 +190,11 @@ def time_optimal_speeds(plant, ds, tangent, curvature, speed_limit, current_scal
             there_interval = point_interval(plant, *geometry_there, y)
             return step_feasible(plant, safe_length, geometry_middle, x, here_interval, y, there_interval)
 
-        # The fastest arrival that keeps the whole step feasible, among fractions of the range
-        # the start allows and the arrivals the backward pass verified this point's x with.
-        # None feasible (a step the model cannot take at any speed): the fastest the start
-        # allows.
-        # Most steps take the top as it is (one evaluation); only the others search.
+        # The fastest arrival that keeps the whole step feasible: the top the start allows
+        # where that is feasible (most steps: one evaluation), else the fastest feasible among
+        # fractions of the range the start allows and the arrivals the backward pass verified
+        # this point's x with. None feasible (a step the model cannot take at any speed): the
+        # top.
         def search():
             candidates = jnp.concatenate([bottom + (top - bottom) * SEARCH_FRACTIONS,
                                           jnp.minimum(reachable_next * ARRIVAL_FRACTIONS, top)])
