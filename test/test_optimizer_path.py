@@ -6,7 +6,7 @@ import pytest
 
 from machine_models.config import ConfigError, load_machine, machine_from_parameters, machine_path, read_parameters_file
 from motion_planner.ingest.moves import MoveBatch
-from motion_planner.optimizer.path import BlendedPath, GridSettings, REVERSAL_RAD, STRAIGHT_RAD
+from motion_planner.optimizer.path import BlendedPath, GridSettings, REST_STEPS, REVERSAL_RAD, STRAIGHT_RAD
 from motion_planner.trapezoid.limits import replace_limits
 
 FEED = 0.1
@@ -210,10 +210,21 @@ def test_grid_stops_at_horizon_length_or_point_count(printer):
     path = built(printer, polyline([[0, 0, 0], [0.1, 0, 0]]))
     by_length = path.horizon(0.01, 1000, GridSettings(horizon_m=0.02))
     assert by_length.s[0] == 0.01 and by_length.s[by_length.grid.count - 1] == pytest.approx(0.03)
-    assert by_length.grid.count == 41
+    assert by_length.grid.count == 41 + 2 * len(REST_STEPS)   # 0.5 mm steps, finer beside both ends
     by_points = path.horizon(0.0, 10)
     assert by_points.grid.count == 10 and by_points.grid.valid.all()
-    assert by_points.s[-1] == pytest.approx(9 * 5e-4)
+    assert by_points.s[-1] == pytest.approx((10 - 1 - len(REST_STEPS)) * 5e-4)
+
+
+def test_grid_is_finer_beside_a_rest_point(printer):
+    """A reversal rests: the steps beside it are REST_STEPS of max_ds_m, so a start from rest
+    is not capped at v1^2 / 2 ds by one long first step."""
+    path = built(printer, polyline([[0, 0, 0], [0.01, 0, 0], [0.0, 0, 0]]))
+    horizon = path.horizon(0.0, 200)
+    s = horizon.s[:horizon.grid.count]
+    beside = np.concatenate([0.01 - REST_STEPS * 5e-4, 0.01 + REST_STEPS * 5e-4])
+    assert np.all(np.min(np.abs(s[:, None] - beside[None, :]), axis=0) < 1e-12)
+    assert np.all(np.diff(s) > 0)
 
 
 def test_evaluate_agrees_with_numerical_derivatives(printer):

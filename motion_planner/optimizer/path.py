@@ -50,6 +50,11 @@ REVERSAL_RAD = math.radians(179.0)
 MIN_PIECE_M = 1e-12
 # Consecutive moves must join to this (the ingest makes them contiguous exactly).
 CONTIGUOUS_M = 1e-9
+# Extra grid points on both sides of every rest point (and the horizon's ends), as fractions
+# of max_ds_m: constant acceleration per step makes the first step from rest take 2 ds / v1, so
+# a full step would cap a start at v1^2 / (2 ds): an extruder-only move at 40 mm/s then ramps at
+# 1.6 m/s^2 against the 75 its motor allows, 12 ms lost at each end of every retraction.
+REST_STEPS = np.array([1.0 / 256.0, 1.0 / 32.0, 1.0 / 4.0])
 
 
 @dataclass
@@ -253,8 +258,9 @@ class BlendedPath:
 
     def horizon(self, s0: float, n_points: int, settings: GridSettings | None = None) -> Horizon:
         """The grid for one horizon from s0: every piece boundary and rest point a grid point,
-        steps at most max_ds_m (on arcs at most max_turn_deg of turning), up to horizon_m of
-        path or n_points, whichever comes first; padding after."""
+        steps at most max_ds_m (on arcs at most max_turn_deg of turning) and finer beside rest
+        points (REST_STEPS), up to horizon_m of path or n_points, whichever comes first;
+        padding after."""
         settings = settings or GridSettings()
         if n_points < 2:
             raise ValueError(f"n_points must be >= 2, got {n_points}")
@@ -348,7 +354,10 @@ class BlendedPath:
         owner = np.repeat(np.arange(len(span)), steps)
         k = np.arange(len(owner)) - np.repeat(np.cumsum(steps) - steps, steps)
         points = a[owner] + width[owner] * (k / np.maximum(steps[owner], 1))
-        points = np.concatenate([[s0], points, [s1]])
+        rests = np.concatenate([[s0, s1], span.s_end[span.rest_end]])
+        near_rest = (rests[:, None] + np.concatenate([-REST_STEPS, REST_STEPS]) * settings.max_ds_m).ravel()
+        near_rest = near_rest[(near_rest > s0) & (near_rest < s1)]
+        points = np.concatenate([[s0], np.sort(np.concatenate([points, near_rest])), [s1]])
         points = points[np.concatenate([[True], np.diff(points) > MIN_PIECE_M])]
         points[-1] = s1  # the end stays exact (a boundary within MIN_PIECE_M of it was kept)
         return points if len(points) > 1 else np.array([s0])
