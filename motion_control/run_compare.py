@@ -23,7 +23,6 @@ from model_fitting.refit import messages_from_bag, samples_of
 from recording.reader import BagReader
 
 MODEL_TOPIC = "/model/params"
-AT_LIMIT = 0.999        # |cur_cmd| at or above this fraction of the limit: the driver clipped it
 
 
 @dataclass
@@ -37,7 +36,7 @@ class PassFigures:
     error_in_use: CurrentError         # the model the pass was planned with, on its currents
     error_nominal: CurrentError        # the nominal model, same samples
     peak_current_a: dict               # motor -> max |cur_q|
-    samples_at_limit: dict             # motor -> samples with |cur_cmd| at the driver's limit
+    samples_at_limit: dict             # motor -> samples at the current limit (the run summary's, run_motors.current_peaks)
     tracking_rms_m: dict
     tracking_max_m: dict
 
@@ -53,16 +52,19 @@ def model_of_version(reader, version: int):
     return found[-1] if found else None
 
 
-def limit_samples(states: dict[str, list], machine: MachineConfig) -> tuple[dict, dict]:
-    """(peak |cur_q| per motor, samples with |cur_cmd| at the limit per motor) of MotorState batches."""
-    peaks, at_limit = {}, {}
-    limits = dict(zip(machine.actuator_names, np.asarray(machine.motors.current_limit_a, float)))
+def peak_currents(states: dict[str, list]) -> dict:
+    """Peak measured |cur_q| per motor of MotorState batches (nan for a motor without samples)."""
+    peaks = {}
     for motor, batches in states.items():
         measured = np.concatenate([np.asarray(m.cur_q, float) for _, m in batches]) if batches else np.zeros(0)
-        target = np.concatenate([np.asarray(m.cur_cmd, float) for _, m in batches]) if batches else np.zeros(0)
         peaks[motor] = float(np.max(np.abs(measured))) if measured.size else math.nan
-        at_limit[motor] = int(np.sum(np.abs(target) >= AT_LIMIT * limits[motor])) if motor in limits else 0
-    return peaks, at_limit
+    return peaks
+
+
+def samples_at_limit(summary: dict) -> dict:
+    """Samples at the current limit per motor, as the run summary counted them (one
+    definition: run_motors.current_peaks, cur_cmd within 1% of the exact dq bound)."""
+    return {motor: int(peak.get("samples_at_limit", 0)) for motor, peak in summary.get("motor_current_peak", {}).items()}
 
 
 def pass_figures(name: str, bag: str, machine: MachineConfig, summary: dict) -> PassFigures:
@@ -84,9 +86,9 @@ def pass_figures(name: str, bag: str, machine: MachineConfig, summary: dict) -> 
     nominal_error = current_error(predict(nominal, samples), samples.current, moving)
     use_error = (current_error(predict(in_use, samples), samples.current, moving) if in_use is not None
                  else CurrentError(math.nan, math.nan, 0))
-    peaks, at_limit = limit_samples(messages.states, machine)
     return PassFigures(name, job_id, version, margin, origin, float(summary["job_time_s"]), use_error, nominal_error,
-                       peaks, at_limit, summary.get("tracking_error_rms_m", {}), summary.get("tracking_error_max_m", {}))
+                       peak_currents(messages.states), samples_at_limit(summary),
+                       summary.get("tracking_error_rms_m", {}), summary.get("tracking_error_max_m", {}))
 
 
 def _per_motor(values: dict, form: str) -> str:

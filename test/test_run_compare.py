@@ -1,25 +1,25 @@
 """The refit run's comparison of its passes (motion_control/run_compare.py): peak measured
-current and samples at the driver's limit from MotorState batches, and the printed table."""
+current from MotorState batches, samples at the limit from the run summary, and the printed table."""
 from types import SimpleNamespace
 
 import numpy as np
 
-from machine_models.config import load_machine
 from model_fitting.job_fit import CurrentError
-from motion_control.run_compare import PassFigures, format_comparison, limit_samples
+from motion_control.run_compare import PassFigures, format_comparison, peak_currents, samples_at_limit
 
 
 def batch(cur_q, cur_cmd):
     return (0, SimpleNamespace(cur_q=np.asarray(cur_q, float), cur_cmd=np.asarray(cur_cmd, float)))
 
 
-def test_peak_current_and_samples_at_the_limit():
-    machine = load_machine("corexy_printer")          # every driver limits at 2.5 A
+def test_peak_current_from_the_states_and_samples_at_the_limit_from_the_summary():
     states = {"a": [batch([0.1, -2.3], [0.2, -2.5]), batch([1.0], [2.5])],
-              "b": [batch([0.4, 0.5], [2.49, -1.0])]}
-    peaks, at_limit = limit_samples(states, machine)
-    assert peaks == {"a": 2.3, "b": 0.5}
-    assert at_limit == {"a": 2, "b": 0}               # 2.49 A is not at the limit (0.999 x 2.5 = 2.4975)
+              "b": [batch([0.4, 0.5], [2.49, -1.0])], "z": []}
+    peaks = peak_currents(states)
+    assert peaks["a"] == 2.3 and peaks["b"] == 0.5 and np.isnan(peaks["z"])
+    summary = {"motor_current_peak": {"a": {"samples_at_limit": 2, "ratio_max": 1.0}, "b": {"ratio_max": 0.4}}}
+    assert samples_at_limit(summary) == {"a": 2, "b": 0}
+    assert samples_at_limit({}) == {}
 
 
 def figures(name, version, margin, error, at_limit):
