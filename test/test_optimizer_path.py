@@ -210,10 +210,10 @@ def test_grid_stops_at_horizon_length_or_point_count(printer):
     path = built(printer, polyline([[0, 0, 0], [0.1, 0, 0]]))
     by_length = path.horizon(0.01, 1000, GridSettings(horizon_m=0.02))
     assert by_length.s[0] == 0.01 and by_length.s[by_length.grid.count - 1] == pytest.approx(0.03)
-    assert by_length.grid.count == 41 + 2 * len(REST_STEPS)   # 0.5 mm steps, finer beside both ends
+    assert by_length.grid.count == 41   # 0.5 mm steps; no rest within (the horizon starts at speed)
     by_points = path.horizon(0.0, 10)
     assert by_points.grid.count == 10 and by_points.grid.valid.all()
-    assert by_points.s[-1] == pytest.approx((10 - 1 - len(REST_STEPS)) * 5e-4)
+    assert by_points.s[-1] == pytest.approx((10 - 1 - len(REST_STEPS)) * 5e-4)   # finer beside the job start
 
 
 def test_grid_is_finer_beside_a_rest_point(printer):

@@ -50,7 +50,7 @@ REVERSAL_RAD = math.radians(179.0)
 MIN_PIECE_M = 1e-12
 # Consecutive moves must join to this (the ingest makes them contiguous exactly).
 CONTIGUOUS_M = 1e-9
-# Extra grid points on both sides of every rest point (and the horizon's ends), as fractions
+# Extra grid points on both sides of every rest point (the job's start among them), as fractions
 # of max_ds_m: constant acceleration per step makes the first step from rest take 2 ds / v1, so
 # a full step would cap a start at v1^2 / (2 ds): an extruder-only move at 40 mm/s then ramps at
 # 1.6 m/s^2 against the 75 its motor allows, 12 ms lost at each end of every retraction.
@@ -354,7 +354,12 @@ class BlendedPath:
         owner = np.repeat(np.arange(len(span)), steps)
         k = np.arange(len(owner)) - np.repeat(np.cumsum(steps) - steps, steps)
         points = a[owner] + width[owner] * (k / np.maximum(steps[owner], 1))
-        rests = np.concatenate([[s0, s1], span.s_end[span.rest_end]])
+        # Not beside s0 unless the path rests there: a horizon starting at speed would turn
+        # any mismatch between its grid's controllable speed and the committed one into a
+        # brake over a micrometre.
+        rests = pieces.s_end[pieces.rest_end]
+        rests = np.concatenate([rests[(rests > s0 - MIN_PIECE_M) & (rests <= s1)],
+                                [s0] if s0 <= MIN_PIECE_M else []])   # the job starts at rest at s = 0
         near_rest = (rests[:, None] + np.concatenate([-REST_STEPS, REST_STEPS]) * settings.max_ds_m).ravel()
         near_rest = near_rest[(near_rest > s0) & (near_rest < s1)]
         points = np.concatenate([[s0], np.sort(np.concatenate([points, near_rest])), [s1]])
