@@ -31,7 +31,7 @@ from machine_models.config import ConfigError, MachineConfig, load_machine
 from machine_models.inverse_model import plant_from_machine
 from motion_planner import ingest, plan_figures, plan_plots, planners
 from motion_planner.ingest.moves import MoveBatch
-from motion_planner.optimizer.path import BlendedPath
+from motion_planner.optimizer.path import BlendedPath, junction_velocity_steps
 from motion_planner.optimizer.planner import OptimizingPlanner
 from motion_planner.setpoint_schedule import SampleChunk, SetpointSchedule
 from motion_planner.trapezoid import Blocks, PlannerSettings
@@ -226,7 +226,7 @@ class JobRecord:
         self.end_time_s = 0.0
         self._positions: list[np.ndarray] = []        # actuator positions, for the judge
         self._axis_positions: list[np.ndarray] = []   # for the comparison plots
-        self.bound_path = BlendedPath(machine)        # the whole job, for the bound
+        self.bound_path = BlendedPath(machine, junction_velocity_steps(machine, interval_s))   # the whole job, for the bound
 
     def add_moves(self, batch: MoveBatch) -> None:
         self.moves += len(batch)

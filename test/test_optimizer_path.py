@@ -6,7 +6,8 @@ import pytest
 
 from machine_models.config import ConfigError, load_machine, machine_from_parameters, machine_path, read_parameters_file
 from motion_planner.ingest.moves import MoveBatch
-from motion_planner.optimizer.path import BlendedPath, GridSettings, REST_STEPS, REVERSAL_RAD, STRAIGHT_RAD
+from motion_planner.optimizer.path import (BlendedPath, GridSettings, REST_STEPS, REVERSAL_RAD, STRAIGHT_RAD,
+                                         junction_velocity_steps)
 from motion_planner.trapezoid.limits import replace_limits
 
 FEED = 0.1
@@ -335,3 +336,28 @@ def test_zero_feed_is_refused_with_its_line(printer):
     with pytest.raises(ValueError, match="line 1: a move needs a feed > 0"):
         built(printer, polyline([[0, 0, 0], [0.01, 0, 0]], feed=0.0))
 
+
+
+def test_a_step_in_extrusion_per_mm_caps_the_speed_where_it_steps(printer):
+    """A priming move (12 mm of filament over 2 mm) meets a printing move (0.03 per mm) at a
+    corner: the extruder's velocity steps with the path speed where the tangent's e column
+    steps, so there the speed is capped at the axis's step / the jump; elsewhere it is not."""
+    steps = junction_velocity_steps(printer, 0.001)
+    assert steps.shape == (4,) and np.all(steps > 0)
+    points = [[0, 0, 0, 0], [0.002, 0, 0, 0.012], [0.002, 0.02, 0, 0.0126]]
+    capped = BlendedPath(printer, steps)
+    plain = BlendedPath(printer)
+    for path in (capped, plain):
+        path.add(polyline(points, feed=0.2))
+        path.finish()
+    grid = capped.horizon(0.0, 400).grid
+    count = grid.count
+    s = capped.horizon(0.0, 400).s[:count]
+    (_, before), (_, after) = capped._sides(capped.pieces, s)
+    jump = np.abs(after.tangent[:, 3] - before.tangent[:, 3])
+    stepping = jump > 1e-9
+    assert stepping.any()
+    assert np.all(grid.speed_limit[:count][stepping] * jump[stepping] <= steps[3] * (1 + 1e-9))
+    uncapped = plain.horizon(0.0, 400).grid.speed_limit[:count]
+    assert np.all(uncapped[stepping] > grid.speed_limit[:count][stepping])
+    np.testing.assert_array_equal(grid.speed_limit[:count][~stepping], uncapped[~stepping])

@@ -35,6 +35,7 @@ import numpy as np
 from machine_models.config import MachineConfig
 from motion_planner.ingest.moves import MoveBatch
 from motion_planner.optimizer.grid import PathGrid, empty_grid
+from machine_models.model_limits import model_limits
 from motion_planner.trapezoid.limits import component_limit, to_actuators
 from motion_planner.trapezoid.lookahead import MIN_XYZ_LENGTH_M
 from motion_planner.trapezoid.records import Records
@@ -113,14 +114,30 @@ class GridSettings:
             raise ValueError(f"horizon_m must be > 0, got {self.horizon_m!r}")
 
 
+def junction_velocity_steps(machine: MachineConfig, interval_s: float) -> np.ndarray:
+    """Per axis, the most its velocity may step where the path's tangent jumps (m/s): what its
+    acceleration limit (derived from the models at model_margin, or the config's) does in one
+    setpoint interval, so that the step, taken between two samples, asks no more of the motor
+    than that acceleration. The blended path is tangent-continuous in xyz, but its extrusion per
+    mm (the tangent's e column) steps where two moves of different extrusion meet; the
+    extruder's velocity then steps with the path speed there."""
+    if machine.limits.source == "models":
+        accel = model_limits(machine, machine.limits.model_margin)[1]
+    else:
+        accel = np.asarray(machine.limits.max_accel_m_s2, float)
+    return np.asarray(accel, float)[:machine.n_axes] * float(interval_s)
+
+
 class BlendedPath:
-    def __init__(self, machine: MachineConfig):
+    def __init__(self, machine: MachineConfig, junction_steps_m_s: np.ndarray | None = None):
+        """junction_steps_m_s: junction_velocity_steps(), None for no cap at tangent jumps."""
         self.machine = machine
         self.n_axes = machine.n_axes
         self.tolerance = float(machine.limits.blend_tolerance_m)
         if not self.tolerance > 0.0:
             raise ValueError(f"machine.limits.blend_tolerance_m must be > 0, got {float(self.tolerance):.9g}")
         self._actuator_velocity = np.asarray(machine.limits.actuator_max_velocity_rad_s, float)
+        self._junction_steps = None if junction_steps_m_s is None else np.asarray(junction_steps_m_s, float)
         self._final = _no_pieces(self.n_axes)
         self._final_end = 0.0                # s at the end of the final pieces
         self._open: MoveBatch | None = None  # the last move, its end blend still unknown
@@ -317,6 +334,8 @@ class BlendedPath:
         actuator = component_limit(self._actuator_velocity, _actuator_rates(self.machine, tangent))
         feed = pieces.feed[np.concatenate([left, right])]
         limit = np.minimum(feed, actuator).reshape(2, -1).min(axis=0)
+        if self._junction_steps is not None:   # where the tangent jumps (pieces meet) its step times v is a velocity step
+            limit = np.minimum(limit, component_limit(self._junction_steps, after.tangent - before.tangent))
         return np.where(self.rest_at(s), 0.0, limit)
 
     def _state(self, pieces: Pieces, index: np.ndarray, s: np.ndarray) -> PathState:

@@ -31,7 +31,7 @@ import numpy as np
 from machine_models.config import MachineConfig
 from machine_models.inverse_model import Plant, plant_from_machine
 from motion_planner.ingest.moves import MoveBatch
-from motion_planner.optimizer.path import BlendedPath, GridSettings
+from motion_planner.optimizer.path import BlendedPath, GridSettings, junction_velocity_steps
 from motion_planner.optimizer.settings import SolverSettings
 from motion_planner.optimizer.solver import Solver
 from motion_planner.optimizer.timing import PathSampler
@@ -108,7 +108,7 @@ class OptimizingPlanner:
     def __init__(self, machine: MachineConfig, options: OptimizerOptions | None = None):
         self.machine = machine
         self.options = options or OptimizerOptions()
-        self.path = BlendedPath(machine)
+        self.path = BlendedPath(machine, junction_velocity_steps(machine, self.options.sample_interval_s))
         self.grid_settings = GridSettings(self.options.max_ds_m, self.options.max_turn_deg,
                                           self.options.horizon_m)
         self.margin = float(machine.limits.model_margin)
