@@ -35,7 +35,6 @@ import numpy as np
 from machine_models.config import MachineConfig
 from motion_planner.ingest.moves import MoveBatch
 from motion_planner.optimizer.grid import PathGrid, empty_grid
-from machine_models.model_limits import model_limits
 from motion_planner.trapezoid.limits import component_limit, to_actuators
 from motion_planner.trapezoid.lookahead import MIN_XYZ_LENGTH_M
 from motion_planner.trapezoid.records import Records
@@ -116,16 +115,12 @@ class GridSettings:
 
 def junction_velocity_steps(machine: MachineConfig, interval_s: float) -> np.ndarray:
     """Per axis, the most its velocity may step where the path's tangent jumps (m/s): what its
-    acceleration limit (derived from the models at model_margin, or the config's) does in one
-    setpoint interval, so that the step, taken between two samples, asks no more of the motor
+    acceleration limit (limits.max_accel_m_s2: derived from the models at model_margin when
+    limits.source is models) does in one setpoint interval, so that the step, taken between two samples, asks no more of the motor
     than that acceleration. The blended path is tangent-continuous in xyz, but its extrusion per
     mm (the tangent's e column) steps where two moves of different extrusion meet; the
     extruder's velocity then steps with the path speed there."""
-    if machine.limits.source == "models":
-        accel = model_limits(machine, machine.limits.model_margin)[1]
-    else:
-        accel = np.asarray(machine.limits.max_accel_m_s2, float)
-    return np.asarray(accel, float)[:machine.n_axes] * float(interval_s)
+    return np.asarray(machine.limits.max_accel_m_s2, float)[:machine.n_axes] * float(interval_s)
 
 
 class BlendedPath:
@@ -373,12 +368,11 @@ class BlendedPath:
         owner = np.repeat(np.arange(len(span)), steps)
         k = np.arange(len(owner)) - np.repeat(np.cumsum(steps) - steps, steps)
         points = a[owner] + width[owner] * (k / np.maximum(steps[owner], 1))
-        # Not beside s0 unless the path rests there: a horizon starting at speed would turn
-        # any mismatch between its grid's controllable speed and the committed one into a
+        # Only beside the path's rest points, not beside a horizon's start at speed: there any
+        # mismatch between its grid's controllable speed and the committed one would become a
         # brake over a micrometre.
-        rests = pieces.s_end[pieces.rest_end]
-        rests = np.concatenate([rests[(rests > s0 - MIN_PIECE_M) & (rests <= s1)],
-                                [s0] if s0 <= MIN_PIECE_M else []])   # the job starts at rest at s = 0
+        rests = self.rest_points()
+        rests = rests[(rests > s0 - MIN_PIECE_M) & (rests <= s1)]
         near_rest = (rests[:, None] + np.concatenate([-REST_STEPS, REST_STEPS]) * settings.max_ds_m).ravel()
         near_rest = near_rest[(near_rest > s0) & (near_rest < s1)]
         points = np.concatenate([[s0], np.sort(np.concatenate([points, near_rest])), [s1]])
@@ -461,7 +455,7 @@ class _Prepared:
         self.direction1, self.direction2 = direction1, direction2
 
     def arc_pieces(self) -> Pieces:
-        """One arc per junction (rows where self.arc is False are placeholders, dropped later)."""
+        """One arc per junction (rows where self.arc is False are filled but unused, dropped later)."""
         arcs, m = self.arc, len(self.arc)
         u1, u2 = self.direction1, self.direction2
         radius, turn, trim = self.radius, self.turn, self.trim

@@ -89,9 +89,9 @@ def maximum_velocity_curve(plant, tangent, curvature, bound_scale, cap, ds):
 
 
 def step_geometry(tangent, curvature, bound_scale):
-    """(here, middle, there) geometry of every step (n - 1 rows each): its start point, the
-    middle as the hard check judges it (solver.middle_currents: tangent and curvature averaged,
-    the smaller effort scale), its end point."""
+    """(here, middle, there) geometry of every step (n - 1 rows each): its start point, its
+    middle (tangent and curvature averaged, the smaller effort scale; the one definition, which
+    the hard check takes too: solver.middle_currents), its end point."""
     here = (tangent[:-1], curvature[:-1], bound_scale[:-1])
     middle = (0.5 * (tangent[:-1] + tangent[1:]), 0.5 * (curvature[:-1] + curvature[1:]),
               jnp.minimum(bound_scale[:-1], bound_scale[1:]))

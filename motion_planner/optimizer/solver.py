@@ -38,7 +38,7 @@ from machine_models.inverse_model import Plant, required_currents
 from machine_models.motor import (apply_margin, current_use, dq_current_bounds, dq_current_rate_bounds,
                                   smooth_dq_current_bounds, soft_clip)
 from motion_planner.optimizer.grid import PathGrid
-from motion_planner.optimizer.reference import time_optimal_speeds
+from motion_planner.optimizer.reference import step_geometry, time_optimal_speeds
 from motion_planner.optimizer.settings import SolverKnobs, SolverSettings
 
 LOGIT_EDGE = 1e-3     # warm starts are held within [LOGIT_EDGE, 1 - LOGIT_EDGE] of the speed limit
@@ -187,8 +187,8 @@ def cost(theta, horizon: Horizon, v0, plant: Plant, margin, knobs: SolverKnobs, 
         current_terms.append(_masked_mean(_soft_excess(required, lower[rows], upper[rows], limit,
                                                        knobs.violation_blend), currents.mask[:, None]))
     # The middle of every step too, as the hard check judges it (step_use).
-    required, rotor = middle_currents(v, currents, horizon, plant)
-    lower, upper = smooth_dq_current_bounds(motors, rotor, jnp.minimum(scale[:-1], scale[1:])[:, None],
+    required, rotor, middle_scale = middle_currents(v, currents, horizon, plant, margin)
+    lower, upper = smooth_dq_current_bounds(motors, rotor, middle_scale[:, None],
                                             saturation, knobs.bound_width_a)
     current_terms.append(_masked_mean(_soft_excess(required, lower, upper, limit, knobs.violation_blend),
                                       currents.mask[:, None]))
@@ -205,10 +205,14 @@ def hard_use(v, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
     """(peak current use, peak dI/dt use) of speeds v against margin x scale x the hard dq
     bounds: the current at both ends and the middle of every step (step_use), dI/dt over the
     setpoint interval."""
+    return jnp.max(step_use(v, horizon, plant, margin, knobs)), rate_use_of(v, horizon, plant, margin, knobs)
+
+
+def rate_use_of(v, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
+    """Peak dI/dt use of speeds v over the setpoint interval (hard_use's second figure)."""
     currents = step_currents(v, horizon, plant, knobs)
     rate, lower, upper, mask = current_rates(currents, plant, horizon, margin, knobs.didt_interval_s)
-    rate_use = jnp.max(jnp.where(mask, current_use(rate, lower, upper), 0.0))
-    return jnp.max(step_use(v, horizon, plant, margin, knobs)), rate_use
+    return jnp.max(jnp.where(mask, current_use(rate, lower, upper), 0.0))
 
 
 def point_rotor_speeds(currents: StepCurrents):
@@ -235,22 +239,23 @@ def step_use(v, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
     currents = step_currents(v, horizon, plant, knobs)
     scale = margin * horizon.current_scale
     worst = _end_use(currents, plant, scale)
-    required, rotor = middle_currents(v, currents, horizon, plant)
-    lower, upper = dq_current_bounds(plant.motors, rotor, margin=jnp.minimum(scale[:-1], scale[1:])[:, None])
+    required, rotor, middle_scale = middle_currents(v, currents, horizon, plant, margin)
+    lower, upper = dq_current_bounds(plant.motors, rotor, margin=middle_scale[:, None])
     worst = jnp.maximum(worst, jnp.max(current_use(required, lower, upper), axis=1))
     return jnp.where(currents.mask, worst, 0.0)
 
 
-def middle_currents(v, currents: StepCurrents, horizon: Horizon, plant: Plant):
-    """(required current, rotor speed), each (n - 1, n_actuators), in the middle of every step:
-    the speed where half the step's v^2 change is done, the geometry halfway."""
+def middle_currents(v, currents: StepCurrents, horizon: Horizon, plant: Plant, margin):
+    """(required current, rotor speed, bound scale), the first two (n - 1, n_actuators), in the
+    middle of every step: the speed where half the step's v^2 change is done, the geometry and
+    scale of reference.step_geometry (the passes judge the same middle)."""
     v_mid = jnp.sqrt(0.5 * (v[:-1] ** 2 + v[1:] ** 2))
     accel = jnp.where(currents.mask, (v[1:] - v[:-1]) / jnp.where(currents.mask, currents.dt, 1.0), 0.0)
-    tangent = 0.5 * (horizon.tangent[:-1] + horizon.tangent[1:])
-    curvature = 0.5 * (horizon.curvature[:-1] + horizon.curvature[1:])
+    _, (tangent, curvature, scale), _ = step_geometry(horizon.tangent, horizon.curvature,
+                                                      margin * horizon.current_scale)
     velocity = tangent * v_mid[:, None]
     required = required_currents(plant, velocity, tangent * accel[:, None] + curvature * (v_mid ** 2)[:, None])
-    return required, kinematics.inverse_kinematics(plant.kinematics, velocity)
+    return required, kinematics.inverse_kinematics(plant.kinematics, velocity), scale
 
 
 def time_scale_of(horizon: Horizon):
@@ -323,17 +328,16 @@ def adam_solve(horizon: Horizon, v0, plant: Plant, margin, v_init, knobs: Solver
     better = last_cost < best_cost
     best_theta = jnp.where(better, theta, best_theta)
     best_cost = jnp.where(better, last_cost, best_cost)
-    v = project_onto(speeds_from_logits(best_theta, horizon, v0), v_init, horizon, plant, margin, knobs)
+    v, broken = project_onto(speeds_from_logits(best_theta, horizon, v0), v_init, horizon, plant, margin, knobs)
     # Still broken (lowering onto the warm start is stuck where Adam's slower end is already
     # below it): the fastest feasible profile under Adam's speeds, by the reference's passes.
-    v = jax.lax.cond(jnp.any(step_use(v, horizon, plant, margin, knobs) > 1.0),
+    v = jax.lax.cond(broken,
                      lambda: time_optimal_speeds(plant, horizon.ds, horizon.tangent, horizon.curvature,
                                                  jnp.minimum(horizon.speed_limit, v), horizon.current_scale,
                                                  horizon.valid, v0, margin),
                      lambda: v)
     use, rate_use = hard_use(v, horizon, plant, margin, knobs)
-    _, warm_rate_use = hard_use(v_init, horizon, plant, margin, knobs)
-    return v, best_cost, costs, use, rate_use, warm_rate_use
+    return v, best_cost, costs, use, rate_use, rate_use_of(v_init, horizon, plant, margin, knobs)
 
 
 def project_onto(v, v_safe, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
@@ -341,7 +345,8 @@ def project_onto(v, v_safe, horizon: Horizon, plant: Plant, margin, knobs: Solve
     soft cost lets a violation of about its blend width through, and Adam's last steps
     oscillate about the bound) lowered onto the warm start's speeds there, v_safe (the
     reference, hard-model feasible). A lowered point can break the step beside it, so rounds
-    repeat, PROJECTIONS at most, until no step breaks. Everywhere else Adam's speeds stand."""
+    repeat, PROJECTIONS at most, until no step breaks. Everywhere else Adam's speeds stand.
+    Returns (speeds, whether a step still breaks)."""
     def broken(v):
         return step_use(v, horizon, plant, margin, knobs) > 1.0
 
@@ -352,7 +357,8 @@ def project_onto(v, v_safe, horizon: Horizon, plant: Plant, margin, knobs: Solve
         return rounds + 1, v, broken(v)
 
     state = (jnp.asarray(0), v, broken(v))
-    return jax.lax.while_loop(lambda s: (s[0] < PROJECTIONS) & jnp.any(s[2]), lower, state)[1]
+    _, v, bad = jax.lax.while_loop(lambda s: (s[0] < PROJECTIONS) & jnp.any(s[2]), lower, state)
+    return v, jnp.any(bad)
 
 
 class Solver:
