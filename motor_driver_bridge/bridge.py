@@ -629,6 +629,20 @@ class DriverBridge:
         stop = "emergency stop, " if self.estopped else ""
         return f"holding: {stop}waiting for reset or release" if holding else f"faulted: {stop}waiting for reset"
 
+    def halt_with_peer(self, report_motor: str, values: dict[str, str], reason: str) -> bool:
+        """A peer's fault report (/motors/faults): when another motor's driver halted by itself
+        for the job this one streams (its bridge reports kind 'fault'), halt here too, at once.
+        Uncoordinated halts leave the path: on CoreXY, a stopped a with b still moving for the
+        20-30 ms until the job's FAILED arrives is a millimetre off it. The planner's liveness
+        faults (kind 'liveness') and the run layer's (no kind) come with a halt on the path and
+        are left to it. Whether it halted."""
+        job_id = values.get("job_id", "")
+        if (report_motor == self.settings.motor or values.get("kind") != "fault" or not job_id
+                or self.stream is None or self.stream.job_id != job_id):
+            return False
+        self.abort(job_id, reason)
+        return True
+
     def abort(self, job_id: str, reason: str) -> None:
         """The job failed elsewhere: stop this driver's part of it (HALT: ramp to rest)."""
         self._aborted.add(job_id)

@@ -7,7 +7,9 @@ The driver is configured from the machine's nominal motor model (motor_driver_br
 Subscribes /planner/setpoints (this motor's column of each SetpointChunk is streamed to the
 driver, ROS time mapped to driver time through the link's clock; a chunk with
 replace_from_start supersedes what was sent from its start on), /job/status (a job that is
-stopped, FAILED or CANCELLED, is halted and its setpoints refused), /emergency_stop
+stopped, FAILED or CANCELLED, is halted and its setpoints refused), /motors/faults (another
+motor's driver that halted by itself for the job streaming here: this one halts with it),
+/emergency_stop
 (std_msgs/Bool, latched: true stops the driver at once, ESTOP) and /planner/status (while a job
 streams, a planner silent past planner_deadline_s is a fault: the driver halts and holds).
 Services (std_srvs/Trigger): /motors/<motor>/reset acknowledges a fault (the bridge never sets
@@ -142,6 +144,7 @@ class DriverBridgeNode(Node):
         self.create_subscription(JobStatus, "/job/status", self._on_job_status, qos.LATCHED)
         self.create_subscription(Bool, ESTOP_TOPIC, self._on_emergency_stop, qos.LATCHED)
         self.create_subscription(PlannerStatus, "/planner/status", self._on_planner_status, qos.STATUS)
+        self.create_subscription(DiagnosticStatus, FAULTS_TOPIC, self._on_fault, qos.STATUS)
         self.create_service(Trigger, f"/motors/{self.motor}/reset", self._on_reset)
         self.create_service(Trigger, f"/motors/{self.motor}/release_hold", self._on_release_hold)
         self.create_service(Trigger, f"/motors/{self.motor}/estop", self._on_estop)
@@ -202,6 +205,11 @@ class DriverBridgeNode(Node):
             self.bridge.abort(message.job_id, message.reason or f"job state {message.state}")
 
     # ---- stops and acknowledgement ------------------------------------------------------
+
+    def _on_fault(self, message: DiagnosticStatus) -> None:
+        if message.level == ERROR:
+            self.bridge.halt_with_peer(message.name, {item.key: item.value for item in message.values},
+                                       f"motor {message.name} halted: {message.message}")
 
     def _on_emergency_stop(self, message: Bool) -> None:
         self.estop_latched = bool(message.data)

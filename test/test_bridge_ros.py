@@ -32,14 +32,17 @@ INTERVAL_S = 0.001
 CHUNK = 50
 
 
-def move_chunks(ros, job_id: str, seconds: float = 1.0, distance: float = 3.0, lead_s: float = 0.8):
-    """SetpointChunks of a smooth move of a (b opposite, z and e still), the first due in lead_s."""
+def move_chunks(ros, job_id: str, seconds: float = 1.0, distance: float = 3.0, lead_s: float = 0.8,
+                origin=(0.0, 0.0)):
+    """SetpointChunks of a smooth move of a (b opposite, z and e still) from origin (a, b rad),
+    the first due in lead_s."""
     t = np.arange(round(seconds / INTERVAL_S) + 1) * INTERVAL_S
     w = np.pi / seconds
     a = np.stack([0.5 * distance * (1 - np.cos(w * t)), 0.5 * distance * w * np.sin(w * t),
                   0.5 * distance * w * w * np.cos(w * t)])
     columns = np.zeros((3, len(t), 4))
     columns[:, :, 0], columns[:, :, 1] = a, -a
+    columns[0, :, :2] += origin
     start = ros.node.get_clock().now() + Duration(seconds=lead_s)
     messages = []
     for k, first in enumerate(range(0, len(t), CHUNK)):
@@ -119,6 +122,41 @@ def test_motor_state_and_joint_states_arrive_at_the_telemetry_rate_with_names_an
             for joint, index in matched:
                 assert joint.effort[0] == pytest.approx(kt * current[index])
         assert {tuple(j.name) for j in joints} == {("a",), ("b",)}
+
+
+def test_both_bridges_halt_when_a_peer_driver_halted_by_itself(machine_graph):
+    """A bridge's own fault report (kind fault) for the job stops the other bridges' drivers
+    at once, none of them faulted by it."""
+    with RosNode(machine_graph) as ros:
+        states = {"a": [], "b": []}
+        for motor in states:
+            ros.node.create_subscription(MotorState, f"/motors/{motor}/state", states[motor].append, qos.TELEMETRY)
+        reports = []
+        ros.node.create_subscription(DiagnosticStatus, "/motors/faults", reports.append, qos.STATUS)
+        setpoints = ros.node.create_publisher(SetpointChunk, "/planner/setpoints", qos.SETPOINTS)
+        faults = ros.node.create_publisher(DiagnosticStatus, "/motors/faults", qos.STATUS)
+        wait_ready(ros, {"a", "b"})
+        ros.spin_until(lambda: setpoints.get_subscription_count() >= 2 and faults.get_subscription_count() >= 2
+                       and all(states.values()), "both bridges subscribed and streaming telemetry")
+        origin = [states[motor][-1].obsv_position[-1] for motor in ("a", "b")]   # where earlier tests left them
+        messages, columns = move_chunks(ros, "peer-job", seconds=2.0, origin=origin)
+        for message in messages:
+            setpoints.publish(message)
+        start = messages[0].start_time
+        halt_s = start.sec + start.nanosec * 1e-9 + 0.8     # mid-move, at speed
+        ros.spin_until(lambda: ros.node.get_clock().now().nanoseconds * 1e-9 > halt_s, "mid-move")
+        peer = DiagnosticStatus(level=DiagnosticStatus.ERROR, name="e", message="planner silent: halted")
+        peer.values = [KeyValue(key="job_id", value="peer-job"), KeyValue(key="kind", value="fault"),
+                       KeyValue(key="node", value="driver_bridge_e")]
+        faults.publish(peer)
+        later = time.monotonic() + 2.0
+        ros.spin_until(lambda: time.monotonic() > later, "past the move's end")
+        for k, motor in enumerate(("a", "b")):
+            position = np.concatenate([np.asarray(m.obsv_position) for m in states[motor]])
+            assert np.ptp(position[-500:]) < 0.002                             # at rest (the last 0.5 s)
+            travelled = abs(position[-1] - origin[k])
+            assert 0.1 < travelled < 0.75 * abs(columns[0, -1, k] - origin[k])  # moved, and halted short of the end
+        assert [r.name for r in reports if r.level == DiagnosticStatus.ERROR] == ["e"]   # neither faulted
 
 
 def test_the_bridges_report_link_quality_and_the_stream_clock(machine_graph):

@@ -219,6 +219,38 @@ def test_closing_the_bridge_halts_and_z_then_holds(machine, z_line):
     assert watch.states[-1] == State.HOLDING                     # the watchdog, then HOLD_ON_FAULT
 
 
+def test_a_peer_driver_that_halted_by_itself_halts_this_one_at_once_and_nothing_else_does(machine, z_line):
+    proxy, driver = z_line
+    bridge = driver.bridge
+    watch = Watch(machine, driver)
+    peer = {"job_id": "job", "kind": "fault", "node": "driver_bridge_a"}
+    ignored = []
+
+    def peer_halts_at(k):
+        if k != 30:
+            return False
+        # none of these halt: this motor's own report, the planner's liveness fault (it halts on
+        # the path itself), the run layer's (no kind), another job's
+        ignored.extend(bridge.halt_with_peer(*case, "not this") for case in (
+            ("z", peer), ("a", {**peer, "kind": "liveness"}), ("a", {"job_id": "job"}),
+            ("a", {**peer, "job_id": "other"})))
+        assert bridge.stream is not None
+        watch.mark()
+        return not bridge.halt_with_peer("a", peer, "motor a halted: planner silent")
+
+    stream(watch, z_move(), during=peer_halts_at)
+    assert ignored == [False] * 4
+    watch.poll_for(0.4)
+    rest_s = watch.at_rest_after(watch.times[watch.fault_index])
+    stopped = watch.first_stopped()
+    print(f"\npeer halt: at rest {rest_s * 1e3:.0f} ms after it")
+    assert rest_s < 0.1 and watch.drift_after(stopped) < Z_DRIFT_M
+    assert bridge.state == READY and driver.faults() == []      # its peer's fault, not its own
+    refused = bridge.refused_chunks
+    bridge.stream_chunk(Chunk("job", 31, time.monotonic() + LEAD_S, INTERVAL_S, *(np.zeros(CHUNK),) * 3))
+    assert bridge.refused_chunks == refused + 1                   # the job's later setpoints are refused
+
+
 def test_an_emergency_stop_holds_at_once_and_only_a_reset_brings_z_back(machine, z_line):
     proxy, driver = z_line
     watch = Watch(machine, driver)
