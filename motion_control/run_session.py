@@ -96,6 +96,7 @@ class RunSession:
         self.node_lost: float | None = None   # when a node exited while the job was active
         self.ready_ns: int | None = None
         self.loaded_ns: int | None = None
+        self.load_ready_at: float | None = None   # when this pass first saw the ingest's load_job service
 
     def __enter__(self):
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -109,6 +110,8 @@ class RunSession:
         # A node's exit wakes the spin at once (the supervision pass runs then), instead of
         # waiting out spin_once's timeout: an exit is reported as a fault within milliseconds.
         self.exit_seen = self.node.create_guard_condition(lambda: None)
+        # Made before the graph starts, so that its discovery overlaps the nodes' start-up.
+        self.load_client = self.node.create_client(LoadJob, "/gcode_ingest/load_job")
         self._supervised(self.graph)
         return self
 
@@ -263,6 +266,8 @@ class RunSession:
         self.graph.start(spec, log_name=f"{RECORDER}.{len(self.bags) - 1}")
 
     def _connected(self, expected_nodes: set[str], bridges: set[str], planners: set[str]) -> bool:
+        if self.load_ready_at is None and self.load_client.service_is_ready():
+            self.load_ready_at = time.monotonic()
         names = set(self.node.get_node_names())
         if not expected_nodes <= names:
             return False
@@ -342,12 +347,16 @@ class RunSession:
                        crashed_bags=crashed, ready_ns=self.ready_ns, loaded_ns=self.loaded_ns, **flags)
 
     def _load(self, job_path: str) -> str:
-        client = self.node.create_client(LoadJob, "/gcode_ingest/load_job")
+        client = self.load_client
         if not self._spin_until(client.service_is_ready, READY_TIMEOUT_S):
             raise NodeFailed("gcode_ingest's load_job service did not appear")
         # Ready means the request topic matched; the response topic may match a moment later,
-        # and a response sent before that is lost (a DDS discovery race). Give it that moment.
-        self._spin_until(lambda: False, RESPONSE_MATCH_S)
+        # and a response sent before that is lost (a DDS discovery race). Give it that moment,
+        # counted from when the service appeared: usually long past, during the start-up (the
+        # fixed wait here cost every run a second).
+        if self.load_ready_at is None:
+            self.load_ready_at = time.monotonic()
+        self._spin_until(lambda: time.monotonic() - self.load_ready_at >= RESPONSE_MATCH_S, RESPONSE_MATCH_S)
         future = client.call_async(LoadJob.Request(path=job_path, start=True))
         self._spin_until(future.done, READY_TIMEOUT_S)
         response = future.result()

@@ -25,6 +25,7 @@ always finite (a non-finite solve returns rest after v0, and says so).
 from __future__ import annotations
 
 import math
+import os
 import time
 from typing import NamedTuple
 
@@ -33,10 +34,13 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+import machine_models
 from machine_models import kinematics
 from machine_models.inverse_model import Plant, required_currents
+from machine_models.params import AxisParams, KinematicParams, MotorParams
 from machine_models.motor import (apply_margin, current_use, dq_current_bounds, dq_current_rate_bounds,
                                   smooth_dq_current_bounds, soft_clip)
+from motion_planner.optimizer import program_cache
 from motion_planner.optimizer.grid import PathGrid
 from motion_planner.optimizer.reference import step_geometry, time_optimal_speeds
 from motion_planner.optimizer.settings import SolverKnobs, SolverSettings
@@ -59,6 +63,12 @@ class Horizon(NamedTuple):
     current_scale: jax.Array
     didt_scale: jax.Array
     valid: jax.Array
+
+
+program_cache.register(Horizon, SolverKnobs, Plant, MotorParams, AxisParams, KinematicParams)
+
+# The packages a solver's trace runs through (its kept lowering is traced again when they change).
+TRACED_SOURCES = [os.path.dirname(machine_models.__file__), os.path.dirname(os.path.abspath(__file__))]
 
 
 class StepCurrents(NamedTuple):
@@ -400,10 +410,10 @@ class Solver:
         knobs = SolverKnobs(*(shape() for _ in SolverKnobs._fields))
         arguments = [horizon, shape(), self._plant_shapes(), shape()]
         arguments += [shape(n), knobs] if with_v_init else [knobs, jax.ShapeDtypeStruct((), jnp.int32)]
-        return jax.jit(function).lower(*arguments).compile()
+        return program_cache.compiled(function.__name__.lstrip("_"), function, arguments, repr(self.settings),
+                                      TRACED_SOURCES)
 
     def _plant_shapes(self):
-        from machine_models.params import AxisParams, KinematicParams, MotorParams
         act = jax.ShapeDtypeStruct((self.n_actuators,), self._dtype)
         axis = jax.ShapeDtypeStruct((self.n_axes,), self._dtype)
         return Plant(MotorParams(*(act for _ in MotorParams._fields)), AxisParams(*(axis for _ in AxisParams._fields)),
