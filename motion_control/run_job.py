@@ -12,6 +12,7 @@ import argparse
 import os
 import signal
 import sys
+import threading
 import time
 
 from machine_models.config import ConfigError, load_machine, machine_path
@@ -25,13 +26,29 @@ EXIT_INTERRUPTED = 130
 
 class Interrupts:
     """Counts SIGINT and SIGTERM. While the session runs it polls the count; after it (the
-    report), an interrupt ends the process quietly with 130: never a traceback."""
+    report), an interrupt ends the process quietly with 130: never a traceback.
+
+    Python runs a signal's handler only once the main thread is back from C, and the session
+    waits in rcl for up to 50 ms at a time: the signal's wakeup byte (signal.set_wakeup_fd)
+    wakes a thread that calls `wake` (the session triggers its wait's guard condition), so an
+    interrupt is acted on at once."""
 
     def __init__(self):
         self.count = 0
         self.stage = "start"          # start -> session -> report
+        self.wake = None              # called from a thread at each signal
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, self._on_signal)
+        read_end, write_end = os.pipe()
+        os.set_blocking(write_end, False)
+        signal.set_wakeup_fd(write_end, warn_on_full_buffer=False)
+        threading.Thread(target=self._relay, args=(read_end,), name="interrupt_wakeup", daemon=True).start()
+
+    def _relay(self, read_end: int) -> None:
+        while os.read(read_end, 64):
+            wake = self.wake
+            if wake is not None:
+                wake()
 
     def _on_signal(self, *_):
         self.count += 1

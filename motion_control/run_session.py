@@ -110,8 +110,13 @@ class RunSession:
         # A node's exit wakes the spin at once (the supervision pass runs then), instead of
         # waiting out spin_once's timeout: an exit is reported as a fault within milliseconds.
         self.exit_seen = self.node.create_guard_condition(lambda: None)
-        # Made before the graph starts, so that its discovery overlaps the nodes' start-up.
+        # Made before the graph starts, so that their discovery overlaps the nodes' start-up
+        # instead of delaying a load, a halt or an emergency stop.
         self.load_client = self.node.create_client(LoadJob, "/gcode_ingest/load_job")
+        self.cancel_client = self.node.create_client(Trigger, "/gcode_ingest/cancel")
+        self.estop_publisher = self.node.create_publisher(Bool, "/emergency_stop", qos.LATCHED)
+        if hasattr(self.interrupts, "wake"):
+            self.interrupts.wake = self._wake
         self._supervised(self.graph)
         return self
 
@@ -373,7 +378,7 @@ class RunSession:
     def _halt_job(self, job_id: str) -> None:
         """The halt of an interrupted run: the ingest's cancel, so the planner stops the machine
         on its path (JobStatus STOPPING), then waits until the stop is executed (CANCELLED)."""
-        client = self.node.create_client(Trigger, "/gcode_ingest/cancel")
+        client = self.cancel_client
         if not self._spin_until(client.service_is_ready, 1.0):
             raise NodeFailed("gcode_ingest's cancel service is gone: the drivers hold when their setpoints end")
         future = client.call_async(Trigger.Request())
@@ -383,6 +388,5 @@ class RunSession:
     def _emergency_stop(self) -> None:
         """The emergency stop of a second interrupt: /emergency_stop, latched; every bridge
         stops its driver at once (held position, full current) until a reset."""
-        publisher = self.node.create_publisher(Bool, "/emergency_stop", qos.LATCHED)
-        publisher.publish(Bool(data=True))
+        self.estop_publisher.publish(Bool(data=True))
         self._spin_until(lambda: False, 0.2)   # let the latched sample reach the bridges

@@ -52,6 +52,11 @@ from motor_driver_bridge.liveness import Deadlines
 
 PLANNER = "planner"   # the watched /planner/status stream
 WATCH_STALL_S = 0.05  # the pump runs every 10 ms; a longer gap: this node stalled, skip that check
+# The planner reports on a job only once it has its first chunk: still reporting on another
+# this long after that chunk went out, it did not get it (a reader matched late, so DDS dropped
+# what came before: volatile QoS keeps nothing for it, and the writer's match count does not
+# say whether the reader has matched the writer too). Then the window goes out again.
+START_RESEND_S = 0.2
 
 SPECS = [
     ParamSpec("machine", "corexy_printer", "machine name (config/machines) or machine YAML path"),
@@ -60,6 +65,9 @@ SPECS = [
     ParamSpec("chunk_segments", 200, "segments per TargetTrajectory message", at_least(1)),
     ParamSpec("window_chunks", 4, "chunks sent beyond the newest one the planner has taken in",
               at_least(1)),
+    ParamSpec("resend_s", 1.0, "chunks the planner has not acknowledged this long after they went out (or "
+              "since its last acknowledgement) are sent again; it drops what it has. It acknowledges "
+              "what it took in, after a solve of up to 0.4 s and a status period, s", above(0.0)),
     ParamSpec("chordal_tolerance_m", 2e-6, "arc linearisation tolerance, m", above(0.0)),
     ParamSpec("homing", "start", "G28: 'start' = rapid to the machine's start position (closed-loop "
               "drivers know where they are), 'error' = refuse jobs that home", one_of("start", "error")),
@@ -104,6 +112,9 @@ class GcodeIngestNode(Node):
         self.held_back = None         # the pause point whose stop row ends what was sent
         self.sent_sequence = -1
         self.acked_sequence = -1
+        self.unacked: list[TargetTrajectory] = []   # sent, not acknowledged by the planner yet
+        self.progress_at = 0.0        # when the planner last acknowledged (or the first chunk went out)
+        self.planner_elsewhere_at = 0.0   # when the planner last reported on another job while ours had begun
         self.last_status_time = 0.0
         self.liveness = Deadlines()
         self.last_watch_s = time.monotonic()
@@ -178,6 +189,7 @@ class GcodeIngestNode(Node):
         self.next_chunk, self.held_back = None, None
         self.sent_sequence = -1
         self.acked_sequence = -1
+        self.unacked = []
         self.status.state = JobStatus.RUNNING
 
     def _refuse(self, reason: str) -> JobStatus:
@@ -211,13 +223,20 @@ class GcodeIngestNode(Node):
         self.load_points(positions, source="/job/path")
 
     def _on_planner_status(self, message: PlannerStatus) -> None:
-        if message.job_id != self.status.job_id or self.status.state not in job_states.ACTIVE:
+        if self.status.state not in job_states.ACTIVE:
+            return
+        if message.job_id != self.status.job_id:
+            if self.unacked and self.unacked[0].sequence == 0:
+                self.planner_elsewhere_at = time.monotonic()
             return
         now = time.monotonic()
         if not self.liveness.watching(PLANNER):
             self.liveness.watch(PLANNER, self.values["planner_deadline_s"], now)
         self.liveness.heard(PLANNER, now)
-        self.acked_sequence = max(self.acked_sequence, message.last_trajectory_sequence)
+        if message.last_trajectory_sequence > self.acked_sequence:
+            self.acked_sequence = message.last_trajectory_sequence
+            self.unacked = [m for m in self.unacked if m.sequence > self.acked_sequence]
+            self.progress_at = now
         self.status.current_line = message.executing_line
         if self.status.total_lines:
             self.status.progress = min(1.0, message.executing_line / self.status.total_lines)
@@ -327,6 +346,7 @@ class GcodeIngestNode(Node):
     def _pump(self) -> None:
         if self.stream is not None:
             self._send_window()
+        self._resend_unacked()
         self._watch_planner()
         if (self.status.state == JobStatus.STOPPING
                 and time.monotonic() - self.stopping_since > self.values["stop_timeout_s"]):
@@ -335,6 +355,20 @@ class GcodeIngestNode(Node):
         now = time.monotonic()
         if now - self.last_status_time >= self.values["status_period_s"]:
             self._publish_status()
+
+    def _resend_unacked(self) -> None:
+        now = time.monotonic()
+        if not self.unacked or self.status.state not in job_states.ACTIVE:
+            return
+        missed_start = self.planner_elsewhere_at - self.progress_at >= START_RESEND_S
+        if not missed_start and now - self.progress_at < self.values["resend_s"]:
+            return
+        why = ("the planner reports on another job" if missed_start else
+               f"the planner has not acknowledged chunk {self.unacked[0].sequence} within {self.values['resend_s']:g} s")
+        self.get_logger().warning(f"job {self.status.job_id}: {why}: sending {len(self.unacked)} chunk(s) again")
+        for message in self.unacked:
+            self.trajectory_publisher.publish(message)
+        self.progress_at = now
 
     def _watch_planner(self) -> None:
         """The planner, once it has reported on the active job, must go on reporting."""
@@ -373,6 +407,9 @@ class GcodeIngestNode(Node):
                                  self.machine.axis_names)
             message.header.stamp = self.get_clock().now().to_msg()
             self.trajectory_publisher.publish(message)
+            if not self.unacked:
+                self.progress_at = time.monotonic()
+            self.unacked.append(message)
             self.sent_sequence = chunk.sequence
             if chunk.end_of_job:
                 self.stream = None

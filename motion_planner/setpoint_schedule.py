@@ -172,13 +172,18 @@ class SetpointSchedule:
         self._expected_sequence = 0
         self._released: deque = deque()  # (start_time_s, interval_s, lines) of released chunks
 
-    def offer(self, sequence: int, moves: MoveBatch, end_of_job: bool) -> None:
-        """A trajectory chunk arrived. Chunks must come in order; a gap is an error, not a skip."""
+    def offer(self, sequence: int, moves: MoveBatch, end_of_job: bool) -> bool:
+        """A trajectory chunk arrived. Chunks must come in order; a gap is an error, not a skip.
+        One that arrived before is dropped (the ingest sends again what the planner has not
+        acknowledged in time). Whether it was taken."""
         with self.lock:
+            if sequence < self._expected_sequence:
+                return False
             if sequence != self._expected_sequence:
                 raise ValueError(f"trajectory chunk {sequence} arrived, expected {self._expected_sequence}")
             self._expected_sequence += 1
             self.inbox.append((sequence, moves, end_of_job))
+            return True
 
     def plan(self, job_time_s: float | None = None, lead_s: float = math.inf, cycle_s: float = 0.0) -> None:
         """One planning cycle: what arrived goes into the planner, the planner commits motion up

@@ -130,20 +130,68 @@ def test_ingest_keeps_a_bounded_window_ahead_of_the_planner(tmp_path):
             ros.node.create_subscription(JobStatus, "/job/status", statuses.append, qos.LATCHED)
             planner = ros.node.create_publisher(PlannerStatus, "/planner/status", qos.STATUS)
             ros.spin_until(lambda: len(received) >= 3, "the first window (sent once we subscribe)")
-            for _ in range(20):
+            for _ in range(10):        # half of resend_s (1 s): no more, and nothing sent again yet
                 ros.executor.spin_once(timeout_sec=0.05)
             assert [m.sequence for m in received] == [0, 1, 2]
             job_id = received[0].job_id
             acked = -1
-            while not received[-1].end_of_job:
-                acked = received[-1].sequence - 1
+            newest = lambda: max(m.sequence for m in received)
+            while newest() < 14:
+                acked = newest() - 1
                 planner.publish(PlannerStatus(job_id=job_id, last_trajectory_sequence=acked))
-                ros.spin_until(lambda: received[-1].sequence >= min(acked + 3, 14), "the next chunks")
-                assert received[-1].sequence <= acked + 3
-            assert [m.sequence for m in received] == list(range(15))
-            assert sum(len(m.feed_limit) for m in received) == 3000
+                ros.spin_until(lambda: newest() >= min(acked + 3, 14), "the next chunks")
+                assert newest() <= acked + 3
+            chunks = {m.sequence: m for m in received}     # a slow acknowledgement may bring a resend
+            assert sorted(chunks) == list(range(15)) and chunks[14].end_of_job
+            assert sum(len(m.feed_limit) for m in chunks.values()) == 3000
             planner.publish(PlannerStatus(job_id=job_id, last_trajectory_sequence=14, job_finished=True))
             ros.spin_until(lambda: statuses and statuses[-1].state == JobStatus.DONE, "job done")
+    finally:
+        assert stop_process(process) == 0
+
+
+def test_the_ingest_sends_again_what_the_planner_did_not_acknowledge(tmp_path):
+    """A reader that matched late (or lost a chunk) gets the unacknowledged window again after
+    resend_s; what is acknowledged is not sent again."""
+    domain = fresh_domain_id()
+    job = long_job(tmp_path / "long.gcode")
+    process = start_node(INGEST, {"job": str(job), "window_chunks": 3}, domain, tmp_path / "ingest.log")
+    try:
+        with RosNode(domain) as ros:
+            received: list[TargetTrajectory] = []
+            ros.node.create_subscription(TargetTrajectory, "/job/trajectory", received.append, qos.TRAJECTORY)
+            planner = ros.node.create_publisher(PlannerStatus, "/planner/status", qos.STATUS)
+            ros.spin_until(lambda: len(received) >= 6, "the first window, then the same again", timeout_s=10)
+            assert [m.sequence for m in received[:6]] == [0, 1, 2, 0, 1, 2]
+            assert received[3].header.stamp == received[0].header.stamp      # the same messages
+            # the planner goes on reporting (the ingest watches it), still at chunk 1
+            status = PlannerStatus(job_id=received[0].job_id, last_trajectory_sequence=1)
+            ros.node.create_timer(0.1, lambda: planner.publish(status))
+            ros.spin_until(lambda: any(m.sequence == 4 for m in received), "the window after the acknowledgement")
+            acknowledged_at = len(received)
+            ros.spin_until(lambda: len(received) >= acknowledged_at + 3, "the unacknowledged chunks again",
+                           timeout_s=10)
+            assert {m.sequence for m in received[acknowledged_at:]} <= {2, 3, 4}   # never 0 or 1 again
+    finally:
+        assert stop_process(process) == 0
+
+
+def test_a_planner_that_reports_on_another_job_gets_the_first_chunks_again_at_once(tmp_path):
+    """resend_s is a minute here: only the planner's status, still on another job, brings the
+    first window again."""
+    domain = fresh_domain_id()
+    job = long_job(tmp_path / "long.gcode")
+    process = start_node(INGEST, {"job": str(job), "window_chunks": 3, "resend_s": 60.0}, domain,
+                         tmp_path / "ingest.log")
+    try:
+        with RosNode(domain) as ros:
+            received: list[TargetTrajectory] = []
+            ros.node.create_subscription(TargetTrajectory, "/job/trajectory", received.append, qos.TRAJECTORY)
+            planner = ros.node.create_publisher(PlannerStatus, "/planner/status", qos.STATUS)
+            ros.spin_until(lambda: len(received) >= 3, "the first window")
+            ros.node.create_timer(0.1, lambda: planner.publish(PlannerStatus(job_id="an-earlier-job")))
+            ros.spin_until(lambda: len(received) >= 6, "the first window again", timeout_s=10)
+            assert [m.sequence for m in received[:6]] == [0, 1, 2, 0, 1, 2]
     finally:
         assert stop_process(process) == 0
 

@@ -55,6 +55,19 @@ def test_chunks_out_of_order_are_an_error(machine):
         schedule.offer(2, square(4), end_of_job=False)
 
 
+def test_a_chunk_sent_again_is_dropped_and_the_path_is_planned_once(machine):
+    schedule = schedule_for(machine)
+    assert schedule.offer(0, square(40), end_of_job=False)
+    assert not schedule.offer(0, square(40), end_of_job=False)      # the ingest's resend
+    assert schedule.offer(1, square(40), end_of_job=True)
+    assert not schedule.offer(1, square(40), end_of_job=True)
+    chunks = drain(schedule)
+    once = schedule_for(machine)
+    once.offer(0, square(40), end_of_job=False)
+    once.offer(1, square(40), end_of_job=True)
+    assert sum(len(c.line) for c in chunks) == sum(len(c.line) for c in drain(once))
+
+
 def test_a_starved_planner_stops_at_rest_then_continues(machine):
     """The second chunk of the path arrives late: the planner brings the machine to rest at the
     end of what it has, counts an underrun, and the rest of the job starts from rest."""
