@@ -71,12 +71,15 @@ def before(series: SetpointSeries, end_ns: int) -> SetpointSeries:
 
 
 def path_length(trajectory_messages) -> float:
-    """Length (xyz) of the recorded target path: the polylines of every TargetTrajectory chunk."""
+    """Length (xyz) of the recorded target path: the polylines of every TargetTrajectory chunk,
+    each once (the ingest sends again what the planner did not acknowledge in time)."""
     total = 0.0
+    seen = set()
     for message in trajectory_messages:
         names = list(message.axis_names)
-        if not len(message.feed_limit):
+        if not len(message.feed_limit) or (message.job_id, message.sequence) in seen:
             continue
+        seen.add((message.job_id, message.sequence))
         vertices = np.asarray(message.points, float).reshape(-1, len(names))[:, :3]
         total += float(np.sum(np.linalg.norm(np.diff(vertices, axis=0), axis=1)))
     return total

@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from motion_control.run_summary import before, format_summary, planner_summary, series_from_chunks
+from motion_control.run_summary import before, format_summary, path_length, planner_summary, series_from_chunks
 
 START_NS = 1_797_000_000_000_000_000
 
@@ -46,6 +46,17 @@ def test_a_failure_before_the_first_setpoint_is_said():
 def test_a_chunk_recorded_in_two_bags_counts_once():
     series = series_from_chunks([chunk(0), chunk(1), chunk(1), chunk(2)])
     assert series.chunks == 3 and series.sequence_gaps == 0 and len(series.time_s) == 150
+
+
+def trajectory(sequence: int, job_id: str = "job"):
+    """A TargetTrajectory chunk of one 3-4-5 mm segment (x y z e)."""
+    return SimpleNamespace(job_id=job_id, sequence=sequence, axis_names=["x", "y", "z", "e"], feed_limit=[0.1],
+                           points=[0.0, 0.0, 0.0, 0.0, 0.003, 0.004, 0.0, 0.0])
+
+
+def test_a_trajectory_chunk_sent_again_counts_once_in_the_path_length():
+    messages = [trajectory(0), trajectory(1), trajectory(0), trajectory(1), trajectory(0, job_id="next")]
+    assert path_length(messages) == pytest.approx(3 * 0.005)
 
 
 def test_a_replacing_chunk_drops_the_samples_it_replaces():
