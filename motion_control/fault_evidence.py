@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from machine_models.config import MachineConfig
+from motion_control.telemetry_messages import sample_times_ns
 from motion_planner import job_states
 
 REST_SPEED_M_S = 1e-3
@@ -69,11 +70,10 @@ class Telemetry:
     def from_messages(cls, messages) -> Telemetry:
         parts: dict[str, list] = {}
         for message in messages:
-            times = np.asarray(message.timestamp_us, dtype=np.int64)
-            if not len(times):
+            if not len(message.timestamp_us):
                 continue
-            # The batch's stamp is when its last sample was received: earlier samples by driver time.
-            t_ns = stamp_ns(message.header.stamp) - (times[-1] - times) * 1000
+            # The batch's stamp is when its last sample was received: the fallback without a clock offset.
+            t_ns = sample_times_ns(message, stamp_ns(message.header.stamp))
             maxl = getattr(message, "maxl_position", message.obsv_position)
             parts.setdefault(message.actuator_name, []).append(
                 (t_ns, np.asarray(message.obsv_position, float), np.asarray(message.obsv_velocity, float),

@@ -46,3 +46,16 @@ def clock_offset_ns(message) -> int | None:
     if not getattr(message, "clock_offset_known", False):
         return None
     return int(message.clock_offset_ns)
+
+
+def sample_times_ns(message, received_ns: int) -> np.ndarray:
+    """ROS time (ns) of each sample of one MotorState: driver time plus the bridge's clock
+    offset where it is known (exact); else counted back by driver time from received_ns, when
+    the last sample was received (off by the batch's delivery delay, which differs per bridge:
+    on CoreXY, x and y from two bridges' receipt times left the path by 0.6 mm while a halt kept
+    the bridges busy)."""
+    times = np.asarray(message.timestamp_us, dtype=np.int64)
+    offset = clock_offset_ns(message)
+    if offset is not None:
+        return times * 1000 + offset
+    return received_ns - (times[-1] - times) * 1000 if len(times) else times

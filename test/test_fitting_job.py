@@ -11,7 +11,7 @@ from machine_models import kinematics
 from machine_models.config import machine_from_yaml
 from machine_models.inverse_model import plant_from_machine
 from motion_control.setpoint_messages import chunk_arrays
-from motion_control.telemetry_messages import clock_offset_ns, state_columns, telemetry_records
+from motion_control.telemetry_messages import clock_offset_ns, sample_times_ns, state_columns, telemetry_records
 from model_fitting.job_fit import FitSettings, NotIdentifiable, current_error, fit_job, flat_velocity_weights, predict
 from model_fitting.job_samples import JobSamples
 from machine_models.margin import MAX_MARGIN, MIN_MARGIN, current_margin
@@ -173,8 +173,11 @@ def test_telemetry_converter_round_trips_a_motor_state():
     state = MotorState(actuator_name="a", **state_columns(records, python_arrays=True))
     assert np.array_equal(telemetry_records(state), records)
     assert clock_offset_ns(state) is None
+    received_ns = 9_000_000
+    assert list(sample_times_ns(state, received_ns)) == [received_ns - 4000 + 1000 * k for k in range(5)]
     state.clock_offset_known, state.clock_offset_ns = True, -42
     assert clock_offset_ns(state) == -42
+    assert list(sample_times_ns(state, received_ns)) == [1000 * (k + 1) - 42 for k in range(5)]   # receipt ignored
     state.cur_q = state.cur_q[:3]
     with pytest.raises(ValueError, match="arrays differ in length"):
         telemetry_records(state)
