@@ -49,6 +49,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"motion-control: unknown command {name!r}\n\n{usage()}", file=sys.stderr)
         return 2
     module_name, function_name, _ = COMMANDS[name]
+    # Every command that jits (plan, fit, models, characterise) loads what an earlier one
+    # compiled: a second `plan` of the optimizer warms up in about 2 s instead of about 25.
+    from motion_control.jax_cache import enable_compilation_cache
+    enable_compilation_cache()
     module = __import__(module_name, fromlist=[function_name])
     return getattr(module, function_name)(rest)
 

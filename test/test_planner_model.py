@@ -215,3 +215,25 @@ def test_the_optimizer_plans_with_the_margin_it_is_given(machine):
     assert planner.current_margin == 0.9 and planner.model_version == 3 and "margin 0.900" in note
     planner.adopt_model(plant, 4)
     assert planner.current_margin == 0.9                             # no margin given: kept
+
+
+def test_the_optimizer_takes_its_junction_caps_from_the_adopted_model(machine):
+    """The velocity steps allowed where the path's tangent jumps follow the adopted model's
+    acceleration limits (derived in the background, applied by a later step)."""
+    from motion_planner.optimizer.path import junction_velocity_steps
+    from motion_planner.optimizer.planner import OptimizingPlanner
+    from motion_planner.trapezoid.limits import with_model
+    planner = OptimizingPlanner(machine)
+    interval = planner.options.sample_interval_s
+    assert np.allclose(planner.path.junction_steps, junction_velocity_steps(machine, interval))
+    weak = weaker(plant_from_message(nominal_model_message(machine)))
+    planner.adopt_model(weak, 2)
+    assert planner.model_version == 2                                # the model itself at once
+    deadline = time.monotonic() + 300.0
+    while planner.deriving_junction_caps and time.monotonic() < deadline:
+        planner.step(0.0)
+        time.sleep(0.01)
+    assert not planner.deriving_junction_caps
+    expected = junction_velocity_steps(with_model(machine, weak), interval)
+    assert np.allclose(planner.path.junction_steps, expected)
+    assert np.all(expected[:2] < junction_velocity_steps(machine, interval)[:2])   # weaker x, y motors

@@ -1,5 +1,8 @@
 """The persistent compilation cache is set for a process that imported JAX before, and for one
-that imports it after (through the environment JAX reads at import)."""
+that imports it after (through the environment JAX reads at import); the command line's
+commands use it."""
+import json
+import os
 import subprocess
 import sys
 
@@ -21,3 +24,14 @@ def test_the_cache_is_set_when_jax_was_imported_first():
 
 def test_the_cache_is_set_for_a_later_import_of_jax():
     assert settings_seen(jax_first=False) == [CACHE_DIR, "0.0", "0"]
+
+
+def test_the_command_line_keeps_its_compiled_programs(tmp_path):
+    job = tmp_path / "square.gcode"
+    job.write_text("G21\nG90\nG1 F6000 X50 Y50\nG1 X60\nG1 Y60\nG1 X50\nG1 Y50\n")
+    completed = subprocess.run([sys.executable, "-m", "motion_control.cli", "plan", str(job), "--planner", "trapezoid",
+                                "--json"], env=dict(os.environ, HOME=str(tmp_path)), capture_output=True, text=True)
+    assert completed.returncode == 0, completed.stderr
+    assert json.loads(completed.stdout)["bound_time_s"] > 0     # the bound's reference was jitted
+    cache = tmp_path / ".cache" / "motion_control" / "jax"
+    assert cache.is_dir() and any(path.is_file() for path in cache.iterdir())

@@ -7,6 +7,8 @@ from __future__ import annotations
 import signal
 import time
 
+import numpy as np
+
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from motion_control_msgs.msg import MotorState, PlannerStatus, SetpointChunk
 
@@ -65,14 +67,20 @@ class Watcher:
 
 def planner_falls_silent(ros: RosNode) -> None:
     """A job streams while PlannerStatus comes at 10 Hz, then the planner falls silent before
-    its last chunk: every bridge faults the job after planner_deadline_s (1.0 s) and halts."""
+    its last chunk: the first bridge to notice (after planner_deadline_s, 1.0 s) faults the job
+    and halts, and the others halt with it at once (its fault report), so a and b come to rest
+    together, short of the move's end."""
     faults = []
+    positions = {"a": [], "b": []}
     ros.node.create_subscription(DiagnosticStatus, "/motors/faults", faults.append, qos.STATUS)
+    for motor, seen in positions.items():
+        ros.node.create_subscription(MotorState, f"/motors/{motor}/state",
+                                     lambda m, seen=seen: seen.append(np.asarray(m.obsv_position)), qos.TELEMETRY)
     setpoints = ros.node.create_publisher(SetpointChunk, "/planner/setpoints", qos.SETPOINTS)
     status = ros.node.create_publisher(PlannerStatus, "/planner/status", qos.STATUS)
     ros.spin_until(lambda: setpoints.get_subscription_count() >= 3 and status.get_subscription_count() >= 3,
                    "the bridges subscribed")
-    messages, _ = move_chunks(ros, "watched", seconds=3.0, lead_s=0.8)
+    messages, columns = move_chunks(ros, "watched", seconds=3.0, lead_s=0.8)
     for message in messages[:-1]:           # the job's end is still to come: the planner matters
         setpoints.publish(message)
     for k in range(5):
@@ -81,10 +89,15 @@ def planner_falls_silent(ros: RosNode) -> None:
             ros.spin_until(lambda: time.monotonic() > later, "the status period")
         status.publish(PlannerStatus(planner="test", job_id="watched"))
     silent_since = time.monotonic()
-    ros.spin_until(lambda: {f.name for f in faults if "planner silent" in f.message} == set(MOTORS),
-                   "every bridge's planner fault")
+    ros.spin_until(lambda: any("planner silent" in f.message for f in faults), "a bridge's planner fault")
     noticed = time.monotonic() - silent_since
     print(f"planner silence noticed {noticed * 1e3:.0f} ms after its last status (deadline 1000 ms)")
+    later = time.monotonic() + 0.6
+    ros.spin_until(lambda: time.monotonic() > later, "the halts")
+    for k, motor in enumerate(positions):
+        position = np.concatenate(positions[motor])
+        assert np.ptp(position[-300:]) < 0.002, motor                        # at rest
+        assert abs(position[-1]) < 0.75 * abs(columns[0, -1, k]), motor      # short of the move's end
     assert all(f.level == DiagnosticStatus.ERROR for f in faults if "planner silent" in f.message)
 
 

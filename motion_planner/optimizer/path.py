@@ -143,6 +143,16 @@ class BlendedPath:
         self._finished = False
         self._pieces: Pieces | None = None   # final + provisional tail, rebuilt on change
 
+    @property
+    def junction_steps(self) -> np.ndarray | None:
+        """Per axis, the most its velocity may step where the tangent jumps (m/s); None: no cap."""
+        return None if self._junction_steps is None else self._junction_steps.copy()
+
+    def set_junction_steps(self, junction_steps_m_s: np.ndarray) -> None:
+        """New caps at tangent jumps (junction_velocity_steps of an adopted model): every speed
+        limit read from now on takes them."""
+        self._junction_steps = np.asarray(junction_steps_m_s, float)
+
     # ---- streaming input ------------------------------------------------------------------
 
     def add(self, batch: MoveBatch) -> None:

@@ -35,6 +35,7 @@ from motion_planner.optimizer.path import BlendedPath, GridSettings, junction_ve
 from motion_planner.optimizer.settings import SolverSettings
 from motion_planner.optimizer.solver import Solver
 from motion_planner.optimizer.timing import PathSampler
+from motion_planner.trapezoid.limits import derive_in_background
 
 # Where a solution ends at rest before its horizon end (the end of a horizon that is not the end
 # of the path), the previous solution braked: it is not a warm start there. This much of the
@@ -126,6 +127,7 @@ class OptimizingPlanner:
         self.last_fallback = ""
         self._cost = 0.0
         self._violation: float | None = None
+        self._junction_derivation = None     # a Future: the adopted model's axis limits, for the junction caps
 
     # ---- the Planner protocol ---------------------------------------------------------------
     @property
@@ -194,11 +196,31 @@ class OptimizingPlanner:
         if margin is not None:
             self.margin = float(margin)
         self._previous = None      # solved for the old model: the reference restarts the warm start
+        if self.machine.limits.source == "models":   # the junction caps follow the model's acceleration limits
+            self._junction_derivation = derive_in_background(self.machine, plant, self.margin)
         return f"optimizer: model version {version} at margin {self.margin:.3f} from the next horizon on"
+
+    @property
+    def deriving_junction_caps(self) -> bool:
+        """Whether the adopted model's junction caps are still being derived (the model itself
+        is in use from the next horizon on already)."""
+        return self._junction_derivation is not None
+
+    def _apply_junction_caps(self) -> None:
+        """Once derived, the adopted model's acceleration limits cap the velocity steps where the
+        path's tangent jumps, for every horizon from then on (the speed limits are read from the
+        path at each horizon); until then the previous caps stand."""
+        derivation = self._junction_derivation
+        if derivation is None or not derivation.done():
+            return
+        self._junction_derivation = None
+        machine = derivation.result()    # a failed derivation raises here: the job fails loudly
+        self.path.set_junction_steps(junction_velocity_steps(machine, self.options.sample_interval_s))
 
     def step(self, need_until_s: float) -> Stretch:
         """One cycle: commit motion until job time need_until_s where the path allows (offline:
         need_until_s = inf, one horizon's commit per call)."""
+        self._apply_junction_caps()
         parts, self._flushed = self._flushed, []
         parts.append(self._commit_until(need_until_s, everything=False))
         return self._joined([p for p in parts if len(p) or p.end_of_job])

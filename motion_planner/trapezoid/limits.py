@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import threading
+from concurrent.futures import Future
 
 import jax
 import numpy as np
@@ -43,6 +45,21 @@ def with_model(machine: MachineConfig, plant, margin: float | None = None) -> Ma
         machine = replace_limits(machine, model_margin=float(margin))
     velocity, accel = model_limits(machine, machine.limits.model_margin)
     return replace_limits(machine, max_velocity_m_s=velocity, max_accel_m_s2=accel)
+
+
+def derive_in_background(machine: MachineConfig, plant, margin: float | None) -> Future:
+    """with_model(machine, plant, margin) in a daemon thread (seconds of JAX work: a planning
+    cycle must not wait for it; a node that stops mid-derivation does not either), its result
+    or exception in the future."""
+    future = Future()
+
+    def derive():
+        try:
+            future.set_result(with_model(machine, plant, margin))
+        except Exception as error:
+            future.set_exception(error)
+    threading.Thread(target=derive, name="model_limits", daemon=True).start()
+    return future
 
 
 def component_limit(maximum: np.ndarray, unit: np.ndarray) -> np.ndarray:

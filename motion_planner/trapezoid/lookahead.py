@@ -18,16 +18,14 @@ moves are cut into batches.
 """
 from __future__ import annotations
 
-import threading
 import time
-from concurrent.futures import Future
 
 import numpy as np
 
 from machine_models.config import MachineConfig
 from motion_planner.ingest.moves import MoveBatch
 from motion_planner.trapezoid.junction import JunctionModel
-from motion_planner.trapezoid.limits import DirectionLimits, with_model
+from motion_planner.trapezoid.limits import DirectionLimits, derive_in_background, with_model
 from motion_planner.trapezoid.profile import Blocks, Moves
 from motion_planner.trapezoid.settings import PlannerSettings
 
@@ -164,7 +162,7 @@ class TrapezoidPlanner:
             self._use_machine(with_model(self.machine, plant, margin))
             self._model_version = version
             return f"model version {version}: trapezoid limits derived from it before the first move"
-        self._adoption = (version, _derive_in_background(self.machine, plant, margin))
+        self._adoption = (version, derive_in_background(self.machine, plant, margin))
         return f"model version {version}: deriving the trapezoid limits from it"
 
     @property
@@ -327,20 +325,6 @@ class TrapezoidPlanner:
         final = (junction + self.buffer_size - 1 <= n) | (speed2 < later2) | (speed2 == cap2)
         final[0], final[n] = True, False  # the first is fixed; the tail's rest is provisional
         return int(np.argmin(final)) - 1
-
-
-def _derive_in_background(machine: MachineConfig, plant, margin: float | None) -> Future:
-    """with_model(machine, plant, margin) in a daemon thread (a node that stops mid-derivation does not
-    wait for it), its result or exception in the future."""
-    future = Future()
-
-    def derive():
-        try:
-            future.set_result(with_model(machine, plant, margin))
-        except Exception as error:
-            future.set_exception(error)
-    threading.Thread(target=derive, name="model_limits", daemon=True).start()
-    return future
 
 
 def plan_moves(machine: MachineConfig, batches, settings: PlannerSettings | None = None) -> Blocks:
