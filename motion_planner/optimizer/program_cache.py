@@ -6,8 +6,8 @@ CPU (quiet), more while the graph's other nodes start beside it. jax.export keep
 program (StableHLO) itself, so a start that finds it skips the trace and the lowering and
 compiles the deserialised program, which the compilation cache then answers.
 
-The key holds everything a trace depends on: the JAX version, the program's name and static
-settings, the arguments' structure, shapes and dtypes, and the source of the packages the
+The key holds everything a trace depends on: the JAX version and backend (an export is for
+one platform), the program's name and static settings, the arguments' structure, shapes and dtypes, and the source of the packages the
 trace runs through, so an edited model or solver is traced again. Nothing is kept where the
 compilation cache is off (jax_compilation_cache_dir unset): that process compiles as usual.
 """
@@ -66,7 +66,7 @@ def _directory() -> pathlib.Path | None:
 def _key(name: str, arguments: list, static: str, sources: list[str]) -> str:
     digest = hashlib.sha256()
     leaves, structure = jax.tree.flatten(arguments)
-    for part in (jax.__version__, name, static, str(structure),
+    for part in (jax.__version__, jax.default_backend(), name, static, str(structure),
                  *(f"{leaf.shape}:{leaf.dtype}" for leaf in leaves)):
         digest.update(part.encode())
         digest.update(b"\0")
