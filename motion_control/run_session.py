@@ -88,6 +88,7 @@ class RunSession:
     def _reset_pass(self) -> None:
         self.status: JobStatus | None = None
         self.bridge_states: dict[str, str] = {}   # driver_bridge node -> its diagnostics message
+        self.node_values: dict[str, dict] = {}    # node -> its latest diagnostics values
         self.seen_interrupts = 0
         self.bags: list[str] = []
         self.crashed_bags: list[str] = []
@@ -148,6 +149,7 @@ class RunSession:
     def _on_diagnostics(self, message: DiagnosticArray) -> None:
         for status in message.status:
             self.bridge_states[status.name] = status.message
+            self.node_values[status.name] = {item.key: item.value for item in status.values}
 
     def _spin_until(self, condition, timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
@@ -279,9 +281,21 @@ class RunSession:
         # The recorder, the planner and every bridge must be listening before the first chunk
         # goes out, every bridge's driver must be ready to take it, and the planner warmed up
         # (the optimizer compiles its solver first), so the job's clock starts with the motion.
+        # The graph's view is not the endpoints' own: a bridge listed as subscribed had, at times,
+        # not matched the planner's writer yet and lost the job's first chunks. Each side's
+        # matched count (diagnostics) must cover the other.
         return (self.node.count_subscribers("/job/trajectory") >= 2
                 and self.node.count_subscribers("/planner/setpoints") >= 1 + len(bridges)
-                and all(self.bridge_states.get(name) == "ready" for name in bridges | planners))
+                and all(self.bridge_states.get(name) == "ready" for name in bridges | planners)
+                and all(self._matched(name, "setpoint_writers", 1) for name in bridges)
+                and all(self._matched(name, "setpoint_readers", len(bridges) + (self.recorder is not None)) and
+                        self._matched(name, "trajectory_writers", 1) for name in planners))
+
+    def _matched(self, node: str, key: str, at_least: int) -> bool:
+        """A node's matched-endpoint count from its diagnostics; a node that does not report it
+        (an older one) is taken at the graph's word."""
+        value = self.node_values.get(node, {}).get(key)
+        return value is None or int(value) >= at_least
 
     def _not_ready(self, bridges: set[str]) -> str:
         waiting = sorted(f"{name} ({self.bridge_states.get(name, 'silent')})" for name in bridges

@@ -129,7 +129,8 @@ class PlannerNode(Node):
         self.machine = load_machine(self.values["machine"])
         self.setpoint_publisher = self.create_publisher(SetpointChunk, "/planner/setpoints", qos.SETPOINTS)
         self.status_publisher = self.create_publisher(PlannerStatus, "/planner/status", qos.STATUS)
-        self.create_subscription(TargetTrajectory, "/job/trajectory", self._on_trajectory, qos.TRAJECTORY)
+        self.trajectory_subscription = self.create_subscription(TargetTrajectory, "/job/trajectory",
+                                                                self._on_trajectory, qos.TRAJECTORY)
         self.create_subscription(JobStatus, "/job/status", self._on_job_status, qos.LATCHED)
         self.diagnostics = DiagnosticsPublisher(self)
         # The nominal model, latched on the exchange topic (and so recorded); refits publish newer ones.
@@ -522,7 +523,10 @@ class PlannerNode(Node):
                   "planned_time_s": status.planned_time_s, "lead_s": status.lead_s,
                   "solve_time_s": status.solve_time_s, "underruns": status.underruns,
                   "fallbacks": status.fallbacks, "last_fallback": status.last_fallback,
-                  "model_refused": self.model_refusal}
+                  "model_refused": self.model_refusal,
+                  # matched endpoints, for `run`'s start: DDS drops what goes out before both sides matched
+                  "setpoint_readers": self.setpoint_publisher.get_subscription_count(),
+                  "trajectory_writers": self.trajectory_subscription.get_publisher_count()}
         if status.error:
             level, message = ERROR, status.error
         elif self.warm_up_s is None:

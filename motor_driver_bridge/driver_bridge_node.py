@@ -140,7 +140,8 @@ class DriverBridgeNode(Node):
         self.state_publisher = self.create_publisher(MotorState, f"/motors/{self.motor}/state", qos.TELEMETRY)
         self.joint_publisher = self.create_publisher(JointState, "/joint_states", 10)
         self.fault_publisher = self.create_publisher(DiagnosticStatus, FAULTS_TOPIC, qos.STATUS)
-        self.create_subscription(SetpointChunk, "/planner/setpoints", self._on_setpoints, qos.SETPOINTS)
+        self.setpoint_subscription = self.create_subscription(SetpointChunk, "/planner/setpoints", self._on_setpoints,
+                                                             qos.SETPOINTS)
         self.create_subscription(JobStatus, "/job/status", self._on_job_status, qos.LATCHED)
         self.create_subscription(Bool, ESTOP_TOPIC, self._on_emergency_stop, qos.LATCHED)
         self.create_subscription(PlannerStatus, "/planner/status", self._on_planner_status, qos.STATUS)
@@ -158,6 +159,7 @@ class DriverBridgeNode(Node):
         self.last_joint_s = 0.0
         self.last_diagnostics_s = 0.0
         self.reported_state = ""
+        self.reported_writers = 0
         self.create_timer(POLL_S, self._poll)
 
     def _tuning(self) -> DriverTuning:
@@ -297,7 +299,8 @@ class DriverBridgeNode(Node):
             self.samples = []
         while self.bridge.reports:
             self._publish_fault(self.bridge.reports.popleft())
-        changed = self.bridge.service_state() != self.reported_state
+        changed = (self.bridge.service_state() != self.reported_state
+                   or self.setpoint_subscription.get_publisher_count() != self.reported_writers)
         if changed or now - self.last_diagnostics_s >= self.values["diagnostics_period_s"]:
             self._publish_diagnostics(now)
 
@@ -338,8 +341,12 @@ class DriverBridgeNode(Node):
             self.get_logger().info(f"driver {self.motor}: {state}" + (f" on {self.bridge.port_name}"
                                                                        if self.bridge.port_name else ""))
         self.reported_state = state
+        # Writers this bridge's reader has matched: DDS drops what a reader gets from a writer it
+        # has not matched yet, so `run` starts a job only once every bridge has the planner's.
+        self.reported_writers = self.setpoint_subscription.get_publisher_count()
         level = OK if state == READY else ERROR if self.bridge.state == FAULTED else WARN
-        figures = dict(self.bridge.figures(), motor=self.motor, mode=self.values["mode"])
+        figures = dict(self.bridge.figures(), motor=self.motor, mode=self.values["mode"],
+                       setpoint_writers=self.reported_writers)
         self.diagnostics.publish(level, state, figures)
 
     def close(self) -> None:
