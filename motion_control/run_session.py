@@ -116,8 +116,7 @@ class RunSession:
         self.load_client = self.node.create_client(LoadJob, "/gcode_ingest/load_job")
         self.cancel_client = self.node.create_client(Trigger, "/gcode_ingest/cancel")
         self.estop_publisher = self.node.create_publisher(Bool, "/emergency_stop", qos.LATCHED)
-        if hasattr(self.interrupts, "wake"):
-            self.interrupts.wake = self._wake
+        self.interrupts.wake = self._wake
         self._supervised(self.graph)
         return self
 
@@ -281,21 +280,18 @@ class RunSession:
         # The recorder, the planner and every bridge must be listening before the first chunk
         # goes out, every bridge's driver must be ready to take it, and the planner warmed up
         # (the optimizer compiles its solver first), so the job's clock starts with the motion.
-        # The graph's view is not the endpoints' own: a bridge listed as subscribed had, at times,
-        # not matched the planner's writer yet and lost the job's first chunks. Each side's
-        # matched count (diagnostics) must cover the other.
+        # Listening is judged by each endpoint's own matched count (its diagnostics), not by the
+        # graph's view: a bridge listed as subscribed had, at times, not matched the planner's
+        # writer yet and lost the job's first chunks.
         return (self.node.count_subscribers("/job/trajectory") >= 2
-                and self.node.count_subscribers("/planner/setpoints") >= 1 + len(bridges)
                 and all(self.bridge_states.get(name) == "ready" for name in bridges | planners)
                 and all(self._matched(name, "setpoint_writers", 1) for name in bridges)
                 and all(self._matched(name, "setpoint_readers", len(bridges) + (self.recorder is not None)) and
                         self._matched(name, "trajectory_writers", 1) for name in planners))
 
     def _matched(self, node: str, key: str, at_least: int) -> bool:
-        """A node's matched-endpoint count from its diagnostics; a node that does not report it
-        (an older one) is taken at the graph's word."""
-        value = self.node_values.get(node, {}).get(key)
-        return value is None or int(value) >= at_least
+        """Whether a node's diagnostics report at least at_least matched endpoints under key."""
+        return int(self.node_values.get(node, {}).get(key, -1)) >= at_least
 
     def _not_ready(self, bridges: set[str]) -> str:
         waiting = sorted(f"{name} ({self.bridge_states.get(name, 'silent')})" for name in bridges
