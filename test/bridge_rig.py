@@ -78,16 +78,16 @@ class Driver:
             self.poll()
             time.sleep(0.005)
 
-    def stream(self, columns, job: str = "job", during=None) -> None:
-        """Stream in chunks, each LEAD_S before it is due (as the planner publishes);
+    def stream(self, columns, job: str = "job", during=None, lead_s: float = LEAD_S) -> None:
+        """Stream in chunks, each lead_s before it is due (as the planner publishes);
         during(k) runs before chunk k goes out."""
-        start = time.monotonic() + LEAD_S + 0.05
+        start = time.monotonic() + lead_s + 0.05
         total = len(columns[0])
         for k, first in enumerate(range(0, total, CHUNK)):
             part = slice(first, first + CHUNK)
             chunk = Chunk(job, k, start + first * INTERVAL_S, INTERVAL_S, *(c[part] for c in columns),
                           end_of_job=first + CHUNK >= total)
-            self.poll_until(lambda: time.monotonic() >= chunk.start_time_s - LEAD_S, f"chunk {k}'s time")
+            self.poll_until(lambda: time.monotonic() >= chunk.start_time_s - lead_s, f"chunk {k}'s time")
             if during is not None:
                 during(k)
             self.bridge.stream_chunk(chunk)

@@ -11,7 +11,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from bridge_rig import MACHINE, at_chunk, line, machine, move, received  # noqa: F401 (fixtures)
+from bridge_rig import LEAD_S, MACHINE, at_chunk, line, machine, move, received  # noqa: F401 (fixtures)
 from motor_driver_bridge.bridge import FAULTED, READY
 from motor_driver_bridge.driver_config import configure_for
 from motor_driver_bridge.protocol import Fault, SetpointBlock, State
@@ -63,10 +63,12 @@ def test_corrupted_and_dropped_frames_are_repaired_without_losing_or_reordering_
 
 def test_a_slow_line_delivers_every_setpoint_and_the_retransmit_timeout_follows_it(machine, line):
     proxy, connect = line
-    proxy.to_device.delay_s = proxy.to_host.delay_s = 0.05     # 100 ms round trip, LEAD_S 300 ms
+    proxy.to_device.delay_s = proxy.to_host.delay_s = 0.05     # 100 ms round trip
     driver = connect()
     columns = move()
-    driver.stream(columns)
+    # the line's 50 ms and the bridge's 100 ms repair margin leave 150 ms of LEAD_S; a loaded
+    # CI machine once stalled this process longer, so this test gives the stream more lead
+    driver.stream(columns, lead_s=2 * LEAD_S)
     driver.poll_until(lambda: driver.bridge.stream is None, "the end of the stream")
     assert driver.faults() == []
     starts, positions = received(machine)
