@@ -119,7 +119,8 @@ def _truth(machine, fit) -> dict:
 
 
 def summary_lines(results: dict, outcomes: dict) -> list[str]:
-    lines = [f"refit of {results['origin']} ({results['motion_source']} motion, clock: {results['clock']}, "
+    lines = [f"refit of {results['origin']} ({results['motion_source']} motion, {results['current_source']} current, "
+             f"clock: {results['clock']}, "
              f"{results['samples_fitted']} samples fitted)",
              f"{'parameter':<40} {'fitted':>12} {'std':>10} {'nominal':>12} {'sim truth':>12}"]
     for name, std in results["uncertainty"].items():

@@ -2,7 +2,10 @@
 Coulomb friction, axis Coulomb and viscous friction, by least squares through the inverse model
 the planner uses (machine_models.inverse_model.required_currents, CoreXY mixing included).
 
-    minimise  sum_n,k  w_nk (I_model(theta; v_n, a_n)_k - I_measured_nk)^2  [+ prior terms]
+    minimise  sum_n,k  w_nk (K * I_model(theta; v, a)_nk - K * I_measured_nk)^2  [+ prior terms]
+
+K: the triangle kernel the acceleration estimate applies (job_samples.ACCEL_SPAN); the measured
+current and the model's friction are filtered by it too (filtered_currents).
 
 - Samples: every (time, motor) pair where the motor turns faster than min_speed_rad_s (at rest
   the current is whatever static friction and the position loop leave: the model's tanh
@@ -112,6 +115,7 @@ class JobFit:
     clock: str
     singular_values: list[float] = field(default_factory=list)
     condition: float = float("nan")
+    current_source: str = "cur_q"                    # which telemetry current was fitted (JobSamples')
 
     @property
     def identified(self) -> bool:
@@ -194,21 +198,39 @@ def _axis_motion(plant: Plant, samples: JobSamples):
     return velocity, acceleration
 
 
+def filtered_currents(plant: Plant, velocity, acceleration, kernel):
+    """Model currents (n, k) as the samples see them: the acceleration is already filtered by
+    kernel (the second difference of position is), the measured current is filtered alike, and
+    so is the friction here, evaluated at each sample's own speed and then filtered along time.
+    Friction at a filtered speed is not filtered friction: at every reversal the two differ, and
+    a fit read the difference as Coulomb and viscous terms. Exact for a model linear in the
+    acceleration (the rigid machine of inverse_model: inertia times acceleration plus friction
+    and gravity at the speed), which is what lets a long kernel filter the belts' resonance out."""
+    friction = required_currents(plant, velocity, jnp.zeros_like(acceleration))
+    inertial = required_currents(plant, velocity, acceleration) - friction
+    filtered = jax.vmap(lambda column: jnp.convolve(column, kernel, mode="same"), in_axes=1, out_axes=1)(friction)
+    return inertial + filtered
+
+
 def predict(plant: Plant, samples: JobSamples) -> np.ndarray:
-    """Model currents (n, k) at the samples' motion, float64."""
+    """Model currents (n, k) at the samples' motion (filtered_currents), float64."""
     velocity, acceleration = _axis_motion(plant, samples)
     with jax.enable_x64(True):
         wide = jax.tree.map(lambda a: jnp.asarray(np.asarray(a), dtype=jnp.float64), plant)
-        return np.array(_currents(wide, velocity, acceleration))
+        return np.array(_filtered_currents(wide, velocity, acceleration, jnp.asarray(samples.kernel)))
 
 
-_currents = jax.jit(required_currents)
+_filtered_currents = jax.jit(filtered_currents)
 
 
 def usable(samples: JobSamples, min_speed_rad_s: float) -> np.ndarray:
-    """(n, k): finite motion and current, and the motor turning."""
+    """(n, k): finite motion and current, the motor turning, and every speed the filtered
+    friction takes known (no gap within the kernel)."""
     finite = np.isfinite(samples.speed) & np.isfinite(samples.acceleration) & np.isfinite(samples.current)
-    return finite & (np.abs(np.nan_to_num(samples.speed)) > min_speed_rad_s)
+    known = np.isfinite(samples.speed).all(axis=1).astype(float)
+    width = len(samples.kernel)
+    whole = np.convolve(known, np.ones(width), mode="same") > width - 0.5
+    return finite & whole[:, None] & (np.abs(np.nan_to_num(samples.speed)) > min_speed_rad_s)
 
 
 def fit_job(prior: Plant, actuator_names, axis_names, samples: JobSamples, settings: FitSettings = FitSettings(),
@@ -238,14 +260,14 @@ def fit_job(prior: Plant, actuator_names, axis_names, samples: JobSamples, setti
 
     with jax.enable_x64(True):
         wide = jax.tree.map(lambda a: jnp.asarray(np.asarray(a), dtype=jnp.float64), prior)
-        v64, a64 = jnp.asarray(velocity[rows[0]]), jnp.asarray(acceleration[rows[0]])
-        motor_of = jnp.asarray(rows[1])
+        v64, a64 = jnp.asarray(velocity), jnp.asarray(acceleration)
+        kernel = jnp.asarray(samples.kernel)
+        sample_of, motor_of = jnp.asarray(rows[0]), jnp.asarray(rows[1])
 
         def model(x_scaled, active):
             values = jnp.asarray(start).at[active].set(x_scaled * jnp.asarray(scale)[active])
             trial = with_values(wide, entries, values)
-            currents = required_currents(trial, v64, a64)
-            return jnp.take_along_axis(currents, motor_of[:, None], axis=1)[:, 0]
+            return filtered_currents(trial, v64, a64, kernel)[sample_of, motor_of]
 
         model = jax.jit(model)
         model_jacobian = jax.jit(jax.jacfwd(model))
@@ -331,7 +353,7 @@ def fit_job(prior: Plant, actuator_names, axis_names, samples: JobSamples, setti
     return JobFit(fitted_plant, prior, fitted, held, degenerate, not_excited, weak, before, after,
                   float(np.sqrt(np.mean((data_residual / root_w) ** 2))),
                   int(train.sum()), samples.source, samples.clock, [float(s) for s in singular],
-                  float(singular[0] / singular[-1]) if len(singular) else float("nan"))
+                  float(singular[0] / singular[-1]) if len(singular) else float("nan"), samples.current_source)
 
 
 def _covariance(hessian, jac, residual, clusters, n_params) -> np.ndarray:

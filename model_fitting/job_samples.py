@@ -30,17 +30,21 @@ laying each driver's maxl_position over the commanded stream (fit_recording.alig
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from motion_control.setpoint_messages import ChunkArrays
 from model_fitting.motor_fit import position_acceleration
-from model_fitting.telemetry import (MotorSeries, aligned_current, encoder_angle, segments, smoothed_derivatives,
-                                    stream_due_time)
+from model_fitting.telemetry import (MotorSeries, central_speed, encoder_angle, segments, stream_due_time,
+                                    torque_current)
 
 MOTION_SOURCES = ("setpoint", "encoder", "observer")
-ACCEL_SPAN = 2          # samples: the second difference's half span (a 3-tap triangle; docs/refitting.md: why 2)
+# samples: the second difference's half span (a 39-tap triangle, 20 ms either side). The fit
+# filters the model's friction by the same kernel (job_fit.filtered_currents), so a long span
+# costs the friction nothing and keeps the belts' resonance and the position loop's ringing,
+# which the rigid model lacks, out of the fit (docs/refitting.md: the span table).
+ACCEL_SPAN = 20
 
 
 @dataclass(frozen=True)
@@ -90,9 +94,12 @@ class JobSamples:
     time_s: np.ndarray              # (n,) s from the stream's sample 0
     speed: np.ndarray               # (n, k) rad/s
     acceleration: np.ndarray        # (n, k) rad/s^2
-    current: np.ndarray             # (n, k) A, measured (aligned cur_q)
+    current: np.ndarray             # (n, k) A, measured (telemetry.torque_current), kernel-filtered
     source: str
     clock: str                      # "scheduled" (MotorState.clock_offset_ns) or "stream alignment"
+    kernel: np.ndarray = field(default_factory=lambda: np.ones(1))   # what acceleration and current were
+    #                                 filtered by; the fit filters the model's friction by it too
+    current_source: str = "cur_q"   # cur_q_avg (protocol 1.3) or cur_q, for every motor
 
     def __len__(self) -> int:
         return len(self.time_s)
@@ -148,7 +155,7 @@ def job_samples(actuator_names, series: dict[str, MotorSeries], stream: Setpoint
         raise ValueError(f"the setpoint stream has no column for motor(s) {', '.join(absent)}")
     grid = stream.times_s - stream.start_s
     columns = {"speed": [], "acceleration": [], "current": []}
-    clocks = set()
+    clocks, currents = set(), set()
     for name in actuator_names:
         data = series[name]
         times, clock = motor_stream_times(data, stream)
@@ -156,21 +163,22 @@ def job_samples(actuator_names, series: dict[str, MotorSeries], stream: Setpoint
         inside = (grid >= times[0]) & (grid <= times[-1])
         angle = encoder_angle(data)
         encoder_accel, kernel = position_acceleration(angle, data.timestamp_us, ACCEL_SPAN)
-        current = kernel_smoothed(data.timestamp_us, aligned_current(data.cur_q, data.timestamp_us), kernel)
+        paired, which = torque_current(data)
+        currents.add(which)
+        current = kernel_smoothed(data.timestamp_us, paired, kernel)
         current = np.where(inside, np.interp(grid, times, current), np.nan)
+        # speed as it is (the fit filters the friction it drives), acceleration through the kernel
         if source == "setpoint":
             k = stream.actuator_names.index(name)
-            speed, acceleration = (grid_smoothed(values[:, k], kernel) for values in (stream.velocities,
-                                                                                       stream.accelerations))
+            speed, acceleration = stream.velocities[:, k], grid_smoothed(stream.accelerations[:, k], kernel)
         else:
             if source == "encoder":
-                measured = (smoothed_derivatives(data.timestamp_us, angle)[0], encoder_accel)
+                measured = (central_speed(data.timestamp_us, angle), encoder_accel)
             else:
-                measured = tuple(kernel_smoothed(data.timestamp_us, values, kernel)
-                                 for values in (data.obsv_velocity, data.obsv_accel))
+                measured = (data.obsv_velocity, kernel_smoothed(data.timestamp_us, data.obsv_accel, kernel))
             speed, acceleration = (np.where(inside, np.interp(grid, times, values), np.nan) for values in measured)
         for key, value in (("speed", speed), ("acceleration", acceleration), ("current", current)):
             columns[key].append(np.asarray(value, dtype=float))
     stacked = {key: np.stack(values, axis=1) for key, values in columns.items()}
     return JobSamples(tuple(actuator_names), grid, stacked["speed"], stacked["acceleration"], stacked["current"],
-                      source, " and ".join(sorted(clocks)))
+                      source, " and ".join(sorted(clocks)), kernel, " and ".join(sorted(currents)))

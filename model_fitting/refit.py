@@ -61,13 +61,22 @@ def samples_of(machine: MachineConfig, messages: Messages, source: str) -> JobSa
 def concatenate(parts: list[JobSamples]) -> JobSamples:
     if len(parts) == 1:
         return parts[0]
-    times, offset = [], 0.0
-    for part in parts:
+    # a kernel's length of unknown rows between jobs: the fit's filtered friction never reaches across
+    pad = len(parts[0].kernel)
+    times, columns, offset = [], {key: [] for key in ("speed", "acceleration", "current")}, 0.0
+    for number, part in enumerate(parts):
+        if number:
+            times.append(offset - JOB_GAP_S + np.linspace(0.0, JOB_GAP_S, pad + 2)[1:-1])
+            for values in columns.values():
+                values.append(np.full((pad, len(part.actuator_names)), np.nan))
         times.append(part.time_s - part.time_s[0] + offset)
+        for key, values in columns.items():
+            values.append(getattr(part, key))
         offset = times[-1][-1] + JOB_GAP_S
-    stack = lambda key: np.concatenate([getattr(p, key) for p in parts])
-    return JobSamples(parts[0].actuator_names, np.concatenate(times), stack("speed"), stack("acceleration"),
-                      stack("current"), parts[0].source, " and ".join(sorted({p.clock for p in parts})))
+    stacked = {key: np.concatenate(values) for key, values in columns.items()}
+    return JobSamples(parts[0].actuator_names, np.concatenate(times), stacked["speed"], stacked["acceleration"],
+                      stacked["current"], parts[0].source, " and ".join(sorted({p.clock for p in parts})),
+                      parts[0].kernel, " and ".join(sorted({p.current_source for p in parts})))
 
 
 def refit(machine: MachineConfig, prior: Plant, messages: Messages, source: str = "encoder",

@@ -42,7 +42,7 @@ def fit_results(fit: JobFit, origin: str) -> dict:
     """Plain values: params (fitted and held), uncertainty, current_error_a {before, after}."""
     def error(e):
         return {"mae": e.mae_a, "rms": e.rms_a, "samples": e.samples}
-    return {"origin": origin, "motion_source": fit.source, "clock": fit.clock,
+    return {"origin": origin, "motion_source": fit.source, "current_source": fit.current_source, "clock": fit.clock,
             "params": {**{name: value for name, (value, _) in fit.fitted.items()}, **fit.held},
             "uncertainty": {name: std for name, (_, std) in fit.fitted.items()},
             "fitted": list(fit.fitted), "held": sorted(fit.held), "degenerate": fit.degenerate,
@@ -61,7 +61,7 @@ def plot_currents(fit: JobFit, samples: JobSamples, actuator_names, block_s: flo
     panels = figure.subplots(len(actuator_names), 1, sharex=True, squeeze=False)[:, 0]
     for k, (panel, name) in enumerate(zip(panels, actuator_names)):
         t = samples.time_s
-        panel.plot(t, samples.current[:, k], color="black", linewidth=0.6, label="measured (cur_q)")
+        panel.plot(t, samples.current[:, k], color="black", linewidth=0.6, label=f"measured ({samples.current_source})")
         panel.plot(t, np.where(moving[:, k], before[:, k], np.nan), color="tab:orange", linewidth=0.8,
                    label="model before")
         panel.plot(t, np.where(moving[:, k], after[:, k], np.nan), color="tab:blue", linewidth=0.8, label="model after")

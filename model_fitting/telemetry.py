@@ -48,6 +48,7 @@ class MotorSeries:
     cur_cmd: np.ndarray
     cur_d: np.ndarray
     cur_q: np.ndarray
+    cur_q_avg: np.ndarray            # NaN from a protocol 1.2 driver or a recording made before it
     clock_scheduled: bool = False    # host_time_s is the bridge's stream mapping (ROS time of the setpoints)
 
     @property
@@ -123,6 +124,27 @@ def aligned_current(current, timestamp_us=None) -> np.ndarray:
     return out
 
 
+def torque_current(series: MotorSeries) -> tuple[np.ndarray, str]:
+    """(current, which) paired with sample k's centred motion, as aligned_current does for cur_q:
+    from cur_q_avg where the driver reports it (protocol 1.3), the mean of samples k-1 and k (the
+    tick averages either side of k); else aligned_current of cur_q.
+
+    Why cur_q_avg: cur_q is one reading at the start of a period, when the position loop has
+    just moved the current target, so the mean of two readings is not the current the period
+    ran at; on the simulated machine the job refit read that as kt 2-4% high on a and b and 10%
+    on e (the q current settles within the first current ticks: the period's mean lies nearer
+    its end's reading than its start's). The tick average is what made the torque."""
+    averaged = np.asarray(series.cur_q_avg, dtype=float)
+    if not (len(averaged) and np.all(np.isfinite(averaged))):
+        return aligned_current(series.cur_q, series.timestamp_us), "cur_q"
+    out = averaged.copy()
+    for run in segments(series.timestamp_us):
+        part = averaged[run]
+        if len(part) > 1:
+            out[run] = 0.5 * (part + np.concatenate([part[:1], part[:-1]]))
+    return out, "cur_q_avg"
+
+
 def encoder_angle(series: MotorSeries) -> np.ndarray:
     """The rotor angle as the encoder read it (rad, unwrapped): encoder_raw x q is known modulo
     one revolution, so each reading is placed on the revolution obsv_position is in (the
@@ -155,6 +177,22 @@ def motion_states(series: MotorSeries, source: str = "observer") -> tuple[np.nda
     if source != "position":
         raise ValueError(f"motion source must be one of {', '.join(MOTION_SOURCES)}, got {source!r}")
     return smoothed_derivatives(series.timestamp_us, series.obsv_position)
+
+
+def central_speed(timestamp_us, position) -> np.ndarray:
+    """(x[k+1] - x[k-1]) / 2 Ts, run by run (NaN at a run's ends): the speed at each sample with
+    no smoothing of its own. The job refit filters the friction this speed drives by its kernel;
+    a Savitzky-Golay speed, smoothed once more by that kernel, fitted kt 2-3% low."""
+    position = np.asarray(position, dtype=float)
+    speed = np.full(len(position), np.nan)
+    times = np.asarray(timestamp_us, dtype=np.float64) * 1e-6
+    for run in segments(timestamp_us):
+        if run.stop - run.start >= 3:
+            part, stamps = position[run], times[run]
+            inner = np.full(len(part), np.nan)
+            inner[1:-1] = (part[2:] - part[:-2]) / (stamps[2:] - stamps[:-2])
+            speed[run] = inner
+    return speed
 
 
 def smoothed_derivatives(timestamp_us, position) -> tuple[np.ndarray, np.ndarray]:

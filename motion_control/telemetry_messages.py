@@ -30,13 +30,15 @@ def state_columns(records: np.ndarray, python_arrays: bool = False) -> dict:
 
 
 def telemetry_records(message) -> np.ndarray:
-    """The TELEMETRY_DTYPE records of one MotorState (rclpy or rosbags)."""
-    lengths = {name: len(getattr(message, name)) for name in FIELDS}
+    """The TELEMETRY_DTYPE records of one MotorState (rclpy or rosbags). A recording made before
+    a field existed (cur_q_avg) reads with that field NaN."""
+    present = [name for name in FIELDS if hasattr(message, name)]
+    lengths = {name: len(getattr(message, name)) for name in present}
     if len(set(lengths.values())) > 1:
         raise ValueError(f"MotorState of {message.actuator_name!r}: arrays differ in length: {lengths}")
     records = np.zeros(lengths[FIELDS[0]], dtype=TELEMETRY_DTYPE)
     for name in FIELDS:
-        records[name] = np.asarray(getattr(message, name))
+        records[name] = np.asarray(getattr(message, name)) if name in lengths else np.nan
     return records
 
 

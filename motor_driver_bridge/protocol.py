@@ -19,7 +19,8 @@ from machine_models.loop_tuning import current_loop_gains
 from motor_driver_bridge import framing
 
 PROTOCOL_MAJOR = 1
-PROTOCOL_MINOR = 2              # 1.1: CONFIGURE's control_flags; 1.2: stops (sections 7.6, 8.5, 9.2)
+PROTOCOL_MINOR = 3              # 1.1: CONFIGURE's control_flags; 1.2: stops (sections 7.6, 8.5, 9.2);
+                                # 1.3: TELEMETRY records end with cur_q_avg
 
 HEADER = struct.Struct("<BBHH")  # type, flags, seq, ack
 assert HEADER.size == framing.HEADER_SIZE
@@ -561,7 +562,10 @@ TELEMETRY_DTYPE = np.dtype([
     ("cur_cmd", "<f4"),          # A
     ("cur_d", "<f4"),            # A
     ("cur_q", "<f4"),            # A
-])
+    ("cur_q_avg", "<f4"),        # A, mean of the current loop's q readings over the position tick
+])                               # that starts at the sample (1.3): the current that made its torque
+# A 1.2 driver's records lack cur_q_avg; Telemetry.parse reads them with it NaN.
+TELEMETRY_1_2_DTYPE = np.dtype(TELEMETRY_DTYPE.descr[:-1])
 MAX_TELEMETRY = ((framing.MAX_PAYLOAD - HEADER.size - TELEMETRY_HEAD.size)
                  // TELEMETRY_DTYPE.itemsize)
 
@@ -598,6 +602,13 @@ class Telemetry(Message):
         if len(body) < TELEMETRY_HEAD.size:
             check_length(cls, body, TELEMETRY_HEAD.size)
         first, count = TELEMETRY_HEAD.unpack_from(body)
+        if len(body) == TELEMETRY_HEAD.size + count * TELEMETRY_1_2_DTYPE.itemsize and count:
+            old = np.frombuffer(body, TELEMETRY_1_2_DTYPE, count, TELEMETRY_HEAD.size)
+            samples = np.zeros(count, dtype=TELEMETRY_DTYPE)
+            for name in TELEMETRY_1_2_DTYPE.names:
+                samples[name] = old[name]
+            samples["cur_q_avg"] = np.nan
+            return cls(first, samples)
         check_length(cls, body, TELEMETRY_HEAD.size + count * TELEMETRY_DTYPE.itemsize)
         return cls(first, np.frombuffer(body, TELEMETRY_DTYPE, count, TELEMETRY_HEAD.size).copy())
 

@@ -82,6 +82,8 @@ def write_synthetic_bag(path, duration_s: float = 8.0, seed: int = 1) -> object:
                                   ("maxl_accel", accel[:, k]), ("obsv_accel", accel[:, k]),
                                   ("cur_cmd", current[:, k]), ("cur_q", current[:, k])):
                 records[field] = values
+            # the mean over the tick that starts at sample k: the current at k + 1/2
+            records["cur_q_avg"] = 0.5 * (current[:, k] + np.append(current[1:, k], current[-1, k]))
             records["encoder_raw"] = np.mod(np.rint(theta[:, k] / ENCODER_STEP_RAD), ENCODER_COUNTS)
             records["vcc_rails"] = 24.0
             write_motor_states(writer, motor, records, offset_ns)

@@ -2,6 +2,7 @@
 models: recovery of known parameters, the velocity weighting, identifiability, the guard, the
 margin rule, the fitted machine YAML and the data-contract converters."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,11 +14,11 @@ from machine_models.inverse_model import plant_from_machine
 from motion_control.setpoint_messages import chunk_arrays
 from motion_control.telemetry_messages import clock_offset_ns, sample_times_ns, state_columns, telemetry_records
 from model_fitting.job_fit import FitSettings, NotIdentifiable, current_error, fit_job, flat_velocity_weights, predict
-from model_fitting.job_samples import JobSamples
+from model_fitting.job_samples import JobSamples, kernel_smoothed
 from machine_models.margin import MAX_MARGIN, MIN_MARGIN, current_margin
 from model_fitting.refit_guard import judge
 from model_fitting.refit_output import fitted_machine_yaml
-from model_fitting.telemetry import MotorSeries, encoder_angle
+from model_fitting.telemetry import MotorSeries, encoder_angle, torque_current
 from motor_driver_bridge.protocol import ENCODER_COUNTS
 from motor_driver_bridge.protocol import TELEMETRY_DTYPE
 from refit_fixtures import synthetic_samples
@@ -214,3 +215,47 @@ def test_encoder_angle_is_the_raw_reading_on_the_observers_revolution():
                          **fields)
     angle = encoder_angle(series)
     assert np.max(np.abs(angle - true[keep])) <= step / 2 + 1e-9
+
+
+def test_friction_is_filtered_with_the_current_not_taken_at_a_filtered_speed():
+    """With acceleration and current seen through a long kernel (the refit's 39 taps), the model's
+    friction must be filtered the same way (job_fit.filtered_currents): then the fit is exact;
+    friction evaluated at the filtered speed misreads every reversal (tens of % on Coulomb and
+    viscous terms here)."""
+    samples, machine = synthetic_samples(duration_s=8.0, noise_a=0.0)
+    kernel = np.convolve(np.ones(20), np.ones(20)) / 400
+    stamps = np.arange(len(samples.time_s)) * 1000
+    smooth = lambda x: np.stack([kernel_smoothed(stamps, x[:, k], kernel) for k in range(x.shape[1])], axis=1)
+    filtered = replace(samples, acceleration=smooth(samples.acceleration), current=smooth(samples.current),
+                       kernel=kernel)
+    at_filtered_speed = replace(filtered, speed=smooth(samples.speed), kernel=np.ones(1))
+    truth = plant_from_machine(machine, truth=True)
+
+    def worst_error(fitted_samples) -> float:
+        fit = fit_job(plant_from_machine(machine), machine.actuator_names, machine.axis_names, fitted_samples)
+        errors = []
+        for i, axis in enumerate(("x", "y")):
+            for term in ("coulomb_friction_n", "viscous_friction_n_s_per_m"):
+                true = float(getattr(truth.axes, term)[i])
+                errors.append(abs(fit.fitted[f"axes.{axis}.{term}"][0] / true - 1.0))
+        return max(errors)
+
+    assert worst_error(filtered) < 1e-3
+    assert worst_error(at_filtered_speed) > 0.1
+
+
+def test_torque_current_pairs_tick_averages_and_falls_back_to_cur_q():
+    """cur_q_avg[k] is the mean over the tick that starts at sample k; sample k's centred motion
+    spans ticks k-1 and k, so their mean goes with it (within runs without gaps). Without
+    cur_q_avg (a protocol 1.2 driver, an older recording) the pairing of cur_q is used."""
+    stamps = np.array([0, 1000, 2000, 3000, 10000, 11000], dtype=np.int64)
+    fields = {name: np.zeros(len(stamps)) for name in TELEMETRY_DTYPE.names if name != "timestamp_us"}
+    fields["cur_q_avg"] = np.array([1.0, 2.0, 4.0, 8.0, 16.0, 32.0])
+    fields["cur_q"] = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
+    series = MotorSeries(name="a", host_time_s=stamps * 1e-6, timestamp_us=stamps, **fields)
+    current, which = torque_current(series)
+    assert which == "cur_q_avg"
+    np.testing.assert_allclose(current, [1.0, 1.5, 3.0, 6.0, 16.0, 24.0])
+    current, which = torque_current(replace(series, cur_q_avg=np.full(len(stamps), np.nan)))
+    assert which == "cur_q"
+    np.testing.assert_allclose(current, [0.5, 1.5, 2.5, 3.0, 4.5, 5.0])

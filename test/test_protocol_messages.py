@@ -105,8 +105,9 @@ def test_fixed_body_sizes_match_the_specification(msg_type):
 
 def test_variable_sizes_match_the_specification():
     assert protocol.SETPOINT_HEAD.size == 20 and protocol.SETPOINT_DTYPE.itemsize == 16
-    assert protocol.TELEMETRY_HEAD.size == 8 and TELEMETRY_DTYPE.itemsize == 70
-    assert (MAX_SETPOINTS, MAX_TELEMETRY) == (62, 14)
+    assert protocol.TELEMETRY_HEAD.size == 8 and TELEMETRY_DTYPE.itemsize == 74
+    assert protocol.TELEMETRY_1_2_DTYPE.itemsize == 70
+    assert (MAX_SETPOINTS, MAX_TELEMETRY) == (62, 13)
     full = SetpointBlock(0, 0, 1000, np.zeros(MAX_SETPOINTS), np.zeros(MAX_SETPOINTS),
                          np.zeros(MAX_SETPOINTS))
     assert len(pack(full, 1)) + framing.CRC_SIZE <= framing.MAX_FRAME
@@ -118,10 +119,22 @@ def test_variable_sizes_match_the_specification():
 def test_telemetry_fields_are_the_motor_state_bundle():
     names = ["timestamp_us", "encoder_raw", "maxl_position", "maxl_velocity", "maxl_accel",
              "maxl_jerk", "obsv_position", "obsv_velocity", "obsv_accel", "vcc_rails", "vcc_d",
-             "vcc_q", "cur_cmd", "cur_d", "cur_q"]
+             "vcc_q", "cur_cmd", "cur_d", "cur_q", "cur_q_avg"]
     assert list(TELEMETRY_DTYPE.names) == names
     offsets = [TELEMETRY_DTYPE.fields[n][1] for n in names]
-    assert offsets == [0, 8, 10, 18, 22, 26, 30, 38, 42, 46, 50, 54, 58, 62, 66]
+    assert offsets == [0, 8, 10, 18, 22, 26, 30, 38, 42, 46, 50, 54, 58, 62, 66, 70]
+
+
+def test_a_protocol_1_2_telemetry_batch_reads_with_cur_q_avg_unknown():
+    """1.2 records end at cur_q; the host still reads them, cur_q_avg NaN."""
+    old = np.zeros(3, dtype=protocol.TELEMETRY_1_2_DTYPE)
+    old["timestamp_us"], old["cur_q"] = [1000, 2000, 3000], [0.5, 0.6, 0.7]
+    body = protocol.TELEMETRY_HEAD.pack(7, 3) + old.tobytes()
+    batch = protocol.Telemetry.parse(body)
+    assert batch.first_sample == 7 and list(batch.samples["timestamp_us"]) == [1000, 2000, 3000]
+    assert np.allclose(batch.samples["cur_q"], [0.5, 0.6, 0.7]) and np.all(np.isnan(batch.samples["cur_q_avg"]))
+    new = protocol.Telemetry(7, np.zeros(3, dtype=TELEMETRY_DTYPE))
+    assert protocol.Telemetry.parse(new.body()).samples.tobytes() == new.samples.tobytes()
 
 
 def test_worked_examples_of_the_specification():

@@ -90,7 +90,7 @@ def test_the_handshake_answers_ack_then_version(rig):
 def test_configure_chooses_the_current_loop_s_decoupling(rig):
     host = Host(rig)
     _, version = host.send(GetVersion())
-    assert (version.protocol_major, version.protocol_minor) == (PROTOCOL_MAJOR, PROTOCOL_MINOR) == (1, 2)
+    assert (version.protocol_major, version.protocol_minor) == (PROTOCOL_MAJOR, PROTOCOL_MINOR) == (1, 3)
     index = rig.sim.driver_index("a")
     sent = replace(configure_for(MACHINE, "a", DriverTuning(decoupling=False)))
     assert sent.control_flags == ControlFlag.NO_DECOUPLING and not sent.decoupling

@@ -148,6 +148,19 @@ def test_the_observer_stays_within_counts_in_steady_motion(bare_extruder):
     assert np.max(np.abs(error)) > COUNT      # it does see the calibration error
 
 
+def test_cur_q_avg_is_the_tick_mean_current_that_made_the_torque(square_run):
+    """cur_q_avg (protocol 1.3) follows the q current averaged over the tick that starts at the
+    sample (the truth's current_q_mean) to within the sensor noise averaged over the tick's
+    readings; the single reading cur_q at the tick's start does not (the position loop has just
+    moved the current target)."""
+    _, telemetry, truth, _ = square_run
+    moving = np.abs(truth.actuator_speed[:, :2]) > 1.0
+    averaged = telemetry.cur_q_avg[:, :2][moving] - truth.current_q_mean[:, :2][moving]
+    single = telemetry.cur_q[:, :2][moving] - truth.current_q_mean[:, :2][moving]
+    rms = lambda x: float(np.sqrt(np.mean(x * x)))
+    assert rms(averaged) < 0.01 and rms(averaged) < 0.5 * rms(single)
+
+
 def test_a_smooth_move_is_tracked_within_tens_of_microns(square_run, printer):
     _, telemetry, truth, _ = square_run
     belt_m_per_rad = 1.0 / abs(printer.rads_per_m[0])

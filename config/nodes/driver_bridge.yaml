@@ -6,7 +6,7 @@
     sim_port_dir: /tmp/motion_control_sim
     baud: 921600
     telemetry_rate_hz: 1000.0 # MotorState samples per second
-    telemetry_batch: 14       # samples per TELEMETRY frame (the most a frame holds: fewer frames)
+    telemetry_batch: 13       # samples per TELEMETRY frame (the most a frame holds: fewer frames)
     setpoint_interval_s: 0.001   # must equal the planner's sample_interval_s
     lead_s: 0.05              # a chunk arriving later than this before it is due is a fault (a halt on the
                               # path replaces from halt_latency_s = 0.08 s after the request: it must pass)

@@ -65,6 +65,7 @@ class SubCarry(NamedTuple):
     voltage_q: jnp.ndarray
     peak_current2: jnp.ndarray  # largest measured |i|^2 of the position tick so far, A^2
     sum_q: jnp.ndarray          # sum of the current ticks' mean q currents, A (the tick's torque)
+    sum_measured_q: jnp.ndarray  # sum of the firmware's q readings of the tick, A (telemetry cur_q_avg)
 
 
 class TickStart(NamedTuple):
@@ -125,7 +126,8 @@ def current_tick(constants: LoopConstants, config: fw.FirmwareConfig, plan: fw.T
         energy = pl.EnergyLedger(energy.supplied + winding.supplied, energy.copper + winding.copper,
                                  energy.rotor_friction + rotor_loss, energy.axis_friction + axis_loss)
     return SubCarry(pl.PlantState(position, velocity, angle, speed, winding.current_d, winding.current_q), energy,
-                    integral_d, integral_q, voltage_d, voltage_q, peak, carry.sum_q + winding.mean_q)
+                    integral_d, integral_q, voltage_d, voltage_q, peak, carry.sum_q + winding.mean_q,
+                    carry.sum_measured_q + measured_q)
 
 
 def settle(firmware: fw.FirmwareState, config: fw.FirmwareConfig, sub: SubCarry) -> fw.FirmwareState:
@@ -158,14 +160,15 @@ def position_tick(constants: LoopConstants, config: fw.FirmwareConfig, window: f
     firmware, plan = fw.position_tick(state.firmware, config, window, tick, count * constants.encoder.count_rad,
                                       constants.supply_v, contact & (tick == 0), constants.period_s)
     sub = SubCarry(plant, state.energy, firmware.integral_d, firmware.integral_q, firmware.voltage_d,
-                   firmware.voltage_q, jnp.zeros_like(theta), jnp.zeros_like(theta))
+                   firmware.voltage_q, jnp.zeros_like(theta), jnp.zeros_like(theta), jnp.zeros_like(theta))
     for k in range(statics.sub_ticks):
         sub = current_tick(constants, config, plan, start, statics, sub, noise[k])
     reference, observer = firmware.reference, firmware.observer
     telemetry = jnp.stack([
         enc.raw_reading(constants.encoder, count), reference.position, reference.velocity, reference.accel,
         reference.jerk, observer.position, observer.velocity, observer.accel, constants.supply_v,
-        state.firmware.voltage_d, state.firmware.voltage_q, plan.target_q, measured_d, measured_q])
+        state.firmware.voltage_d, state.firmware.voltage_q, plan.target_q, measured_d, measured_q,
+        sub.sum_measured_q / statics.sub_ticks])
     truth = jnp.concatenate([theta, speed, plant.current_d, plant.current_q, sub.sum_q / statics.sub_ticks,
                              plant.position, plant.velocity])
     return SimState(sub.plant, sub.energy, settle(firmware, config, sub)), telemetry, truth

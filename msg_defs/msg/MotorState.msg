@@ -22,3 +22,5 @@ float32[] vcc_q              # voltage applied on the q axis, V
 float32[] cur_cmd            # current target from the position/velocity loop, A
 float32[] cur_d              # measured d-axis current, A
 float32[] cur_q              # measured q-axis current, A
+float32[] cur_q_avg          # mean q current over the position tick that starts at the sample, A
+                             # (what made the torque; NaN from a protocol 1.2 driver)
