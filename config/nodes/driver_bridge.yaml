@@ -21,7 +21,7 @@
     link_timeout_s: 2.0
     reconnect_period_s: 0.5
     state_period_s: 0.05      # MotorState period (each a batch of every sample since the last)
-    joint_state_period_s: 0.01   # least JointState period (the latest sample; telemetry frames come every 14 ms)
+    joint_state_period_s: 0.01   # least JointState period (the latest sample; telemetry frames come every 13 ms)
     diagnostics_period_s: 1.0
     planner_deadline_s: 1.0   # while a job streams, /planner/status (10 Hz) silent this long is a fault (generous:
                               # on a loaded 2-core machine the whole graph stalls for 0.5 s at times)
