@@ -1,28 +1,29 @@
 """What an ordinary job's recording offers the refit: every motor's measured current beside the
 motion that current drove, on the setpoint stream's time grid.
 
-The current is the driver's measured q current (cur_q: i_q in the encoder's frame plus sensor
-noise, sampled at the start of each control period; telemetry.aligned_current pairs it with
-the motion it drove). cur_cmd would be the position loop's request, not what flowed. cur_q
-also holds the position loop's ringing (around 150 Hz after every acceleration step) and
-sensor noise, which no smoothed derivative of position can follow. So the current is seen
+The current is the driver's measured q current over each position tick (cur_q_avg, protocol
+1.3; cur_q, one reading per period, from an older driver), paired with the motion it drove by
+telemetry.torque_current. cur_cmd would be the position loop's request, not what flowed. The
+current also holds the position loop's ringing (around 150 Hz after every acceleration step)
+and sensor noise, which no smoothed derivative of position can follow. So the current is seen
 through exactly the kernel the acceleration estimate applies: the second difference of
 position over ACCEL_SPAN samples is the true acceleration filtered by a triangle kernel
 (motor_fit.position_acceleration), and the model is linear in the acceleration, so filtering
 the measured current by that triangle keeps the two paired (a Savitzky-Golay smoothing of the
 current beside a Savitzky-Golay second derivative does not: their passbands differ, and the
-fit read the difference as a kt 14% low).
+fit read the difference as a kt 14% low); the fit filters the model's friction alike
+(job_fit.filtered_currents), so the speed here is each sample's own, unfiltered.
 
 The motion (speed and acceleration of each actuator) comes from one of three sources, because
 which one fits better is a measured question (docs/refitting.md gives the figures):
-- setpoint: the stream the planner sent (SetpointChunk velocities and accelerations, smoothed
+- setpoint: the stream the planner sent (SetpointChunk velocities, and accelerations smoothed
   alike), exactly what the planner's own model is evaluated on, but blind to tracking error;
 - encoder: the encoder's readings (encoder_raw, telemetry.encoder_angle) differentiated (the
-  motion that happened): speed by Savitzky-Golay, acceleration by the second difference over
+  motion that happened): speed by a central difference, acceleration by the second difference over
   ACCEL_SPAN samples. Not obsv_position: the driver's Kalman estimate amplifies the transients
   by a few percent (telemetry.encoder_angle), which read as kt that much high;
-- observer: the driver's Kalman estimates (obsv_velocity, obsv_accel, smoothed alike; they lag
-  a little).
+- observer: the driver's Kalman estimates (obsv_velocity, and obsv_accel smoothed alike; they
+  lag a little).
 
 Time: a motor's samples are placed on ROS time by the clock mapping its bridge scheduled the
 stream with (MotorState.clock_offset_ns); a recording made before that field falls back to
