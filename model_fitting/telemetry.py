@@ -112,16 +112,23 @@ def segments(timestamp_us) -> list[slice]:
     return [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
 
 
+def neighbour_mean(values, timestamp_us=None, after: bool = True) -> np.ndarray:
+    """Mean of each sample and its next one (after) or its previous one, within runs without
+    gaps; a run's end sample without that neighbour keeps its own value."""
+    values = np.asarray(values, dtype=float)
+    out = values.copy()
+    for run in segments(np.arange(len(values)) if timestamp_us is None else timestamp_us):
+        part = values[run]
+        if len(part) > 1:
+            other = np.concatenate([part[1:], part[-1:]]) if after else np.concatenate([part[:1], part[:-1]])
+            out[run] = 0.5 * (part + other)
+    return out
+
+
 def aligned_current(current, timestamp_us=None) -> np.ndarray:
     """The current that drives the motion estimated at each sample: mean of samples k, k+1
     (within a run without gaps; a run's last sample keeps its own)."""
-    current = np.asarray(current, dtype=float)
-    out = current.copy()
-    for run in segments(np.arange(len(current)) if timestamp_us is None else timestamp_us):
-        part = current[run]
-        if len(part) > 1:
-            out[run] = 0.5 * (part + np.concatenate([part[1:], part[-1:]]))
-    return out
+    return neighbour_mean(current, timestamp_us, after=True)
 
 
 def torque_current(series: MotorSeries) -> tuple[np.ndarray, str]:
@@ -137,12 +144,7 @@ def torque_current(series: MotorSeries) -> tuple[np.ndarray, str]:
     averaged = np.asarray(series.cur_q_avg, dtype=float)
     if not (len(averaged) and np.all(np.isfinite(averaged))):
         return aligned_current(series.cur_q, series.timestamp_us), "cur_q"
-    out = averaged.copy()
-    for run in segments(series.timestamp_us):
-        part = averaged[run]
-        if len(part) > 1:
-            out[run] = 0.5 * (part + np.concatenate([part[:1], part[:-1]]))
-    return out, "cur_q_avg"
+    return neighbour_mean(averaged, series.timestamp_us, after=False), "cur_q_avg"
 
 
 def encoder_angle(series: MotorSeries) -> np.ndarray:
