@@ -71,9 +71,10 @@ COMMON_SPECS = (
               "halts the job on its path (it publishes every 0.5 s), s", above(0.0)),
     ParamSpec("halt_latency_s", 0.03, "a stop replaces the setpoints from this long after the request "
               "on (the way to the drivers), s", above(0.0)),
-    ParamSpec("pause_latency_s", 0.25, "a pause, a resume and a start after a rest (an underrun, a pause "
-              "point) replace the setpoints from this long on: they have no deadline, and on a loaded "
-              "machine a replacement due within 80 ms is not always acknowledged in time, s", above(0.0)),
+    ParamSpec("start_latency_s", 0.25, "a resume and a start after a rest (an underrun, a pause point) "
+              "replace the setpoints from this long on (a pause is a stop: halt_latency_s): they have no "
+              "deadline, and on a loaded machine a start that reaches a bridge late loses its first "
+              "samples, s", above(0.0)),
     ParamSpec("margin_rule", "fixed", "current margin of an adopted model: fixed (limits.model_margin) or "
               "model_error (1 - margin_sigmas x its held-out RMS current error / the smallest driver "
               "current limit, clipped to [0.5, 0.95]; machine_models/margin.py)", one_of(*RULES)),
@@ -110,8 +111,8 @@ def check_common(values: dict) -> str | None:
         return "chunk_duration_s: must be at least one sample_interval_s"
     if values["lead_s"] < 2 * values["chunk_duration_s"]:
         return "lead_s: must be at least two chunk_duration_s, or chunks arrive late"
-    if values["pause_latency_s"] >= values["lead_s"]:
-        return "pause_latency_s: must be less than lead_s (a pause replaces setpoints already sent)"
+    if values["start_latency_s"] >= values["lead_s"]:
+        return "start_latency_s: must be less than lead_s (a start replaces setpoints already sent)"
     if values["replan_period_s"] > values["lead_s"] / 2:
         return "replan_period_s: must be at most half of lead_s, or the planner cannot keep the lead"
     return None
@@ -203,7 +204,7 @@ class PlannerNode(Node):
                 self.job_id, self.error = message.job_id, ""
                 self.schedule, self.job_start = SetpointSchedule(planner, sampler, chunk_samples), None
                 self.control = StreamControl(self.values["sample_interval_s"], self.values["stop_time_s"],
-                                             self.values["halt_latency_s"], self.values["pause_latency_s"])
+                                             self.values["halt_latency_s"], self.values["start_latency_s"])
                 self.sequence = 0
                 # Watched only once the ingest reports on the job: a planner driven without an
                 # ingest (a test, a replay) has nobody to miss.

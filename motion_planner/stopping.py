@@ -187,16 +187,17 @@ class StreamControl:
     sent beyond the earliest time the drivers can take it."""
 
     def __init__(self, interval_s: float, stop_time_s: float = 0.15, latency_s: float = 0.03,
-                 pause_latency_s: float | None = None):
-        """latency_s: a halt (a fault, a cancel) replaces the samples from this long after the
-        request; pause_latency_s (default latency_s): a pause, a resume and a start after a rest,
-        which have no deadline, from this long on: more time for the replacement to reach the
-        drivers on a loaded machine."""
-        pause_latency_s = latency_s if pause_latency_s is None else pause_latency_s
-        if not (stop_time_s > 0 and latency_s >= 0 and pause_latency_s >= 0 and interval_s > 0):
-            raise ValueError("stop_time_s and interval_s must be > 0, latency_s and pause_latency_s >= 0")
+                 start_latency_s: float | None = None):
+        """latency_s: a stop (a fault, a cancel, a pause) replaces the samples from this long
+        after the request; start_latency_s (default latency_s): a resume and a start after a
+        rest, which have no deadline, from this long on, and an underrun is caught when less
+        than this is left: more time for the replacement to reach the drivers on a loaded
+        machine, where a start that arrives late would lose its first samples (a speed step)."""
+        start_latency_s = latency_s if start_latency_s is None else start_latency_s
+        if not (stop_time_s > 0 and latency_s >= 0 and start_latency_s >= 0 and interval_s > 0):
+            raise ValueError("stop_time_s and interval_s must be > 0, latency_s and start_latency_s >= 0")
         self.interval_s, self.stop_time_s, self.latency_s = interval_s, stop_time_s, latency_s
-        self.pause_latency_s = pause_latency_s
+        self.start_latency_s = start_latency_s
         self.shift_s = 0.0
         self.released = ReleasedSamples()
         self.mode = RUNNING
@@ -224,7 +225,7 @@ class StreamControl:
         if self.resting:   # on from the rest, or as planned if the machine has not reached it yet
             start = chunk.start_time_s + self.shift_s
             if execution_now_s is not None:
-                start = max(start, self._grid(execution_now_s + self.pause_latency_s))
+                start = max(start, self._grid(execution_now_s + self.start_latency_s))
             start = min(start, self.sent_until_s)
             replace = start < self.sent_until_s - 1e-9
             self.shift_s = round((start - chunk.start_time_s) / self.interval_s) * self.interval_s
@@ -238,10 +239,12 @@ class StreamControl:
         self.sent_until_s = out.start_s + out.chunk.interval_s * len(out.chunk)
         return out
 
-    def halt(self, execution_now_s: float, end_job: bool, urgent: bool | None = None) -> list[Outgoing]:
-        """Stop on the path as soon as the drivers can take it: the job ends there (end_job) or
-        holds there until resume(). Nothing to send when nothing moves after now. urgent
-        (default: end_job) replaces from latency_s on, else from pause_latency_s on."""
+    def halt(self, execution_now_s: float, end_job: bool) -> list[Outgoing]:
+        """Stop on the path as soon as the drivers can take it (latency_s on): the job ends
+        there (end_job) or holds there until resume(). Nothing to send when nothing moves after
+        now. A pause, too, is as prompt as a halt: a feed hold is what an operator reaches for
+        when something is about to go wrong, and a replacement that reaches a bridge late loses
+        only its first samples there (bridge._on_time_part), it does not fault the job."""
         if self.mode != RUNNING:
             self.starved = False   # a pause or a cancel owns the rest now: no resume by itself
             if end_job and self.mode == PAUSED:  # a paused job is cancelled: it rests already
@@ -251,8 +254,7 @@ class StreamControl:
         if self.resting and end_job:
             self.mode, self.resting = STOPPED, False
             return self._end_at_rest(execution_now_s)
-        latency = self.latency_s if (end_job if urgent is None else urgent) else self.pause_latency_s
-        start = self._grid(self.plan_time(execution_now_s + latency))
+        start = self._grid(self.plan_time(execution_now_s + self.latency_s))
         self.mode = STOPPED if end_job else PAUSED
         self.resting = False
         tail = self.released.since(start)
@@ -286,14 +288,14 @@ class StreamControl:
 
     def underrun(self, execution_now_s: float, lead_s: float, chunk_samples: int) -> list[Outgoing]:
         """RUNNING with nothing to release: once the samples sent run short (less than
-        pause_latency_s left), the drivers must not meet a gap. A plan that ends at rest
+        start_latency_s left), the drivers must not meet a gap. A plan that ends at rest
         (the planners flush to rest when the path is late; a pause point is a stop row) is held
         there (resting); one still moving (a planner that fell behind) stops on the path within
         what was sent and resumes by itself once the schedule has samples again (starved)."""
         if self.mode != RUNNING or self.sent_until_s is None or self.job_end_released:
             return []
         if not self.resting:
-            if self.sent_until_s - execution_now_s > self.pause_latency_s:
+            if self.sent_until_s - execution_now_s > self.start_latency_s:
                 return []
             last = self.released.since(self.released.end_time_s - self.interval_s)
             if _ends_at_rest(last, self.interval_s):
@@ -301,7 +303,7 @@ class StreamControl:
                 self.rest = _last_sample(last)
                 self.rest_plan_s = last.start_time_s
             else:
-                out = self.halt(execution_now_s, end_job=False, urgent=True)
+                out = self.halt(execution_now_s, end_job=False)
                 self.starved = True
                 return out + self.hold_more(execution_now_s, lead_s, chunk_samples)
         return self.hold_more(execution_now_s, lead_s, chunk_samples)
@@ -324,7 +326,7 @@ class StreamControl:
         if self.mode != PAUSED:
             return []
         self.mode, self.starved = RUNNING, False
-        start = self._grid(execution_now_s + self.pause_latency_s)
+        start = self._grid(execution_now_s + self.start_latency_s)
         plan = self.released.since(self.rest_plan_s - self.interval_s / 2)
         if plan is None or len(plan) < 2:
             self.resting = True

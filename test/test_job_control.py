@@ -88,6 +88,21 @@ def test_pause_hold_resume_runs_to_the_end_as_the_bridges_accept_it():
     assert np.all(velocities[round(0.8 / INTERVAL):round(3.0 / INTERVAL)] == 0.0), "held while paused"
 
 
+def test_a_pause_replaces_as_promptly_as_a_halt_and_a_resume_from_start_latency_on():
+    """A feed hold is a stop: it replaces from latency_s on, not from the (longer) start latency
+    that a resume, which has no deadline, waits for."""
+    control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.08, start_latency_s=0.25)
+    outs = []
+    _release_until(control, 1.5, outs)
+    stop = control.halt(0.5, end_job=False)
+    assert len(stop) == 1 and stop[0].replace
+    assert stop[0].start_s == pytest.approx(0.58)
+    for now in np.arange(0.5, 1.0, 0.01):
+        control.hold_more(now, lead_s=1.0, chunk_samples=50)
+    start = control.resume(1.0)
+    assert start[0].replace and start[0].start_s == pytest.approx(1.25)
+
+
 def test_a_pause_during_the_last_chunks_resumes_to_the_job_end():
     control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.08)
     outs = []
@@ -174,8 +189,8 @@ def test_cancel_while_resting_ends_at_the_rest():
 def test_a_rest_begins_where_the_plan_ends_and_a_path_soon_after_goes_on_from_it():
     """The hold is queued before the machine reaches the plan's end: the job's time goes on until
     it gets there (the ingest judges a pause point by it); a chunk that comes meanwhile starts
-    pause_latency_s after it came, replacing the rest samples queued from there."""
-    control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.08, pause_latency_s=0.25)
+    start_latency_s after it came, replacing the rest samples queued from there."""
+    control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.08, start_latency_s=0.25)
     outs = []
     _release_until(control, 1.0, outs)
     outs.append(control.release(_decelerating_chunk(1.0)))
@@ -224,7 +239,7 @@ def test_a_pause_point_rests_at_its_stop_row_and_the_job_goes_on_to_its_end(tmp_
     assert parts[0].pause is not None and parts[0].pause.line == 6
     planner, sampler = planners.load_planner("trapezoid", machine, {"sample_interval_s": INTERVAL})
     schedule = SetpointSchedule(planner, sampler, 50)
-    control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.08, pause_latency_s=0.25)
+    control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.08, start_latency_s=0.25)
     lead, outs, now = 1.0, [], -1.0
     schedule.offer(0, parts[0].moves, parts[0].end_of_job)
 

@@ -66,7 +66,7 @@ def test_planner_node_parameters_common_and_own():
     names = [spec.name for spec in TrapezoidPlannerNode.specs()]
     assert names == ["machine", "sample_interval_s", "chunk_duration_s", "lead_s", "replan_period_s",
                      "status_period_s", "stop_time_s", "bridge_deadline_s", "ingest_deadline_s",
-                     "halt_latency_s", "pause_latency_s", "margin_rule", "margin_sigmas", "buffer_blocks"]
+                     "halt_latency_s", "start_latency_s", "margin_rule", "margin_sigmas", "buffer_blocks"]
 
     class TenHertz(PlannerNode):
         node_name, planner_name = "ten_hertz", "trapezoid"

@@ -5,7 +5,7 @@ optimizing_planner:
     chunk_duration_s: 0.05    # time covered by one /planner/setpoints message
     lead_s: 1.0               # a chunk goes out this long before its first sample is due
     replan_period_s: 0.1      # the receding horizon is re-solved at 10 Hz (seed 5.6.2), in a worker thread
-    halt_latency_s: 0.08      # a halt replaces the setpoints from this long on: more than the bridges' lead_s (0.05)
+    halt_latency_s: 0.08      # a halt or a pause replaces the setpoints from this long on: more than the bridges' lead_s (0.05)
     status_period_s: 0.1
     margin_rule: fixed        # current margin of an adopted model: fixed (limits.model_margin) or model_error
     margin_sigmas: 3.0        # model_error: 1 - margin_sigmas x fit_error_a / current limit, in [0.5, 0.95]

@@ -6,7 +6,7 @@ trapezoid_planner:
     lead_s: 1.0               # a chunk goes out this long before its first sample is due (bridges need >= 0.05;
                               # the rest is slack for a busy computer)
     replan_period_s: 0.01     # planning cycle (a worker thread); at most lead_s / 2
-    halt_latency_s: 0.08      # a halt replaces the setpoints from this long on: more than the bridges' lead_s (0.05)
+    halt_latency_s: 0.08      # a halt or a pause replaces the setpoints from this long on: more than the bridges' lead_s (0.05)
     buffer_blocks: 64         # look-ahead planner buffer (GRBL: 16-36; more costs nothing here)
     status_period_s: 0.1
     margin_rule: fixed        # current margin of an adopted model: fixed (limits.model_margin) or model_error
