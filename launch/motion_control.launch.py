@@ -1,6 +1,6 @@
 """Launch the motion_control graph on a full ROS 2 install:
 
-    ros2 launch motion_control motion_control.launch.py machine:=cartesian_mill planner:=trapezoid
+    ros2 launch motion_control motion_control.launch.py machine:=cartesian_mill [planner:=trapezoid]
 
 It starts the nodes of config/graphs/motion_control.yaml for the machine, the same graph
 `motion-control run` starts (both expand it through motion_control.graph.load_graph: one
@@ -46,7 +46,7 @@ def _nodes(context):
 def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument("machine", default_value="corexy_printer"),
-        DeclareLaunchArgument("planner", default_value="trapezoid"),
+        DeclareLaunchArgument("planner", default_value="optimizer"),   # as motion-control run
         DeclareLaunchArgument("bag", default_value=""),
         OpaqueFunction(function=_nodes),
     ])

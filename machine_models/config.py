@@ -92,6 +92,9 @@ class MachineConfig:
     # actuators gravity would move unpowered: their drivers hold on a fault until released
     gravity_loaded: tuple[str, ...] = ()
     brakes: tuple[str, ...] = ()          # actuators with a power-off brake
+    # actuators whose drivers share the machine's fault line (protocol 1.4): one that faults
+    # stops the others; machine.fault_line, every actuator when absent
+    fault_line: tuple[str, ...] = ()
     gcode: GcodeSettings = field(default_factory=GcodeSettings)
 
     @property
@@ -349,6 +352,7 @@ def machine_from_parameters(parameters: Mapping[str, Any], source: str = "") -> 
     return MachineConfig(
         gravity_loaded=_gravity_loaded(read, actuator_names, matrix, axes),
         brakes=_optional_actuators(read, "brakes", actuator_names, ()),
+        fault_line=_optional_actuators(read, "fault_line", actuator_names, tuple(actuator_names)),
         name=read.string("name"), kinematics=kind, axis_names=axis_names,
         actuator_names=actuator_names, rads_per_m=rads_per_m,
         kinematic_params=KinematicParams(matrix=matrix),

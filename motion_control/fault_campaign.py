@@ -28,7 +28,7 @@ START_S = 240.0          # to the job's first motion: the simulator may compile 
 END_S = 120.0            # after the fault, for run to end (a job that goes on runs to its end)
 GONE_WITHIN_S = 1.0      # issue 9 section 2: no node outlives run by more than this
 PAUSE_S = 1.0            # pause then resume: held this long
-SIGSTOP_S = 2.0          # the planner stopped this long (past its 1 s deadline), then SIGCONT
+SIGSTOP_S = 2.0          # a node stopped this long (past its watcher's 1 s deadline), then SIGCONT
 
 
 @dataclass
@@ -105,11 +105,14 @@ class Operator:
         self.rclpy.try_shutdown(context=self.context)
 
 
-def _sigstop_then_cont(ctx: Context) -> None:
-    name = _planner(ctx)
-    ctx.signal_node(name, signal.SIGSTOP)
-    time.sleep(SIGSTOP_S)
-    ctx.signal_node(name, signal.SIGCONT)
+def _stopped_then_continued(node: Callable[[Context], str]) -> Callable[[Context], None]:
+    """A node frozen (SIGSTOP) for SIGSTOP_S, then let go on: silent, not dead."""
+    def inject(ctx: Context) -> None:
+        name = node(ctx)
+        ctx.signal_node(name, signal.SIGSTOP)
+        time.sleep(SIGSTOP_S)
+        ctx.signal_node(name, signal.SIGCONT)
+    return inject
 
 
 def _pause_then_resume(ctx: Context) -> None:
@@ -155,7 +158,10 @@ FAULTS = {f.name: f for f in [
           deadline_s=BRIDGE_DEADLINE_S),
     Fault("simulator killed", lambda c: c.signal_node("sim_machine", signal.SIGKILL), deadline_s=BRIDGE_DEADLINE_S),
     Fault("planner killed", lambda c: c.signal_node(_planner(c), signal.SIGKILL), deadline_s=PLANNER_DEADLINE_S),
-    Fault("planner SIGSTOP/SIGCONT", _sigstop_then_cont, deadline_s=PLANNER_DEADLINE_S),
+    Fault("planner SIGSTOP/SIGCONT", _stopped_then_continued(_planner), deadline_s=PLANNER_DEADLINE_S),
+    # A frozen bridge: its driver runs out of host frames while the other motors go on.
+    Fault("bridge b SIGSTOP/SIGCONT", _stopped_then_continued(lambda c: bridge_of(c.machine, 1)),
+          deadline_s=BRIDGE_DEADLINE_S),
     Fault("ingest killed", lambda c: c.signal_node("gcode_ingest", signal.SIGKILL), deadline_s=INGEST_DEADLINE_S),
     Fault("recorder killed", lambda c: c.signal_node("bag_recorder", signal.SIGKILL), job_goes_on=True),
     Fault("run SIGKILL", lambda c: c.run.send_signal(signal.SIGKILL), graph_dies=True),

@@ -323,7 +323,8 @@ class DriverBridge:
         if self.state == CONNECTING and self._clearing:
             self._cleared |= bits
         else:
-            self._fault(f"driver fault {fault_names(bits)}", now, bits)
+            line = " (held by the fault line: another driver of the machine faulted)" if bits & Fault.FAULT_LINE else ""
+            self._fault(f"driver fault {fault_names(bits)}{line}", now, bits)
 
     def _follow_stream(self, now: float) -> None:
         """The stream is over once its last sample is past due and the driver no longer

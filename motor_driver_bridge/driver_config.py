@@ -39,8 +39,11 @@ def halt_deceleration(machine: MachineConfig) -> np.ndarray:
 def control_flags(machine: MachineConfig, actuator: str, tuning: DriverTuning) -> int:
     """NO_DECOUPLING unless the tuning wants the decoupling; BRAKE where the machine has one;
     HOLD_ON_FAULT on a gravity-loaded actuator without a brake (protocol 1.2): its driver must
-    never let go by itself (with a brake it may: the brake holds once it is disabled)."""
+    never let go by itself (with a brake it may: the brake holds once it is disabled);
+    FAULT_LINE where the machine wires the driver to its fault line (protocol 1.4)."""
     flags = 0 if tuning.decoupling else int(ControlFlag.NO_DECOUPLING)
+    if actuator in machine.fault_line:
+        flags |= int(ControlFlag.FAULT_LINE)
     if actuator in machine.brakes:
         flags |= int(ControlFlag.BRAKE)
     elif actuator in machine.gravity_loaded:

@@ -19,8 +19,8 @@ from machine_models.loop_tuning import current_loop_gains
 from motor_driver_bridge import framing
 
 PROTOCOL_MAJOR = 1
-PROTOCOL_MINOR = 3              # 1.1: CONFIGURE's control_flags; 1.2: stops (sections 7.6, 8.5, 9.2);
-                                # 1.3: TELEMETRY records end with cur_q_avg
+PROTOCOL_MINOR = 4              # 1.1: CONFIGURE's control_flags; 1.2: stops (sections 7.6, 8.5, 9.2);
+                                # 1.3: TELEMETRY records end with cur_q_avg; 1.4: the fault line
 
 HEADER = struct.Struct("<BBHH")  # type, flags, seq, ack
 assert HEADER.size == framing.HEADER_SIZE
@@ -97,13 +97,17 @@ class Fault(IntFlag):
     CRC_BURST = 1 << 6
     NOT_CONFIGURED = 1 << 7
     EMERGENCY_STOP = 1 << 8    # protocol 1.2: ESTOP received; cleared only by CLEAR_FAULTS
+    FAULT_LINE = 1 << 9        # protocol 1.4: another driver pulled the machine's fault line while this one moved
 
 
 # Hardware faults disable the bridges at once; communication faults hold position first.
 DISABLE_AT_ONCE = (Fault.OVER_CURRENT | Fault.ENCODER_ERROR | Fault.UNDER_VOLTAGE
                    | Fault.OVER_VOLTAGE)
 HOLD_THEN_DISABLE = (Fault.WATCHDOG_TIMEOUT | Fault.SETPOINT_GAP | Fault.CRC_BURST
-                     | Fault.EMERGENCY_STOP)
+                     | Fault.EMERGENCY_STOP | Fault.FAULT_LINE)
+# A driver wired to the fault line (ControlFlag.FAULT_LINE) pulls it while it has one of its own
+# faults: every fault but the line's own, so the line never holds itself.
+PULLS_FAULT_LINE = (DISABLE_AT_ONCE | HOLD_THEN_DISABLE) & ~Fault.FAULT_LINE
 
 
 # CRC burst: this many rejected frames within one fixed window of driver time is a fault.
@@ -265,6 +269,7 @@ class ControlFlag(IntFlag):
     NO_DECOUPLING = 0x01   # current PI without the d-q decoupling and back-EMF feedforward
     HOLD_ON_FAULT = 0x02   # 1.2: a holding fault holds until CLEAR_FAULTS or DISABLE (gravity axes)
     BRAKE = 0x04           # 1.2: the motor has a power-off brake: it holds the rotor while DISABLED
+    FAULT_LINE = 0x08      # 1.4: wired to the machine's shared fault line (section 9.4)
 
 
 @fixed(MsgType.CONFIGURE, pad=1)
@@ -301,6 +306,12 @@ class Configure(FixedMessage):
     def has_brake(self) -> bool:
         """The driver engages its brake whenever it is DISABLED (protocol 1.2)."""
         return bool(self.control_flags & ControlFlag.BRAKE)
+
+    @property
+    def on_fault_line(self) -> bool:
+        """The driver pulls the machine's fault line on its own faults and holds when another
+        driver pulls it while this one moves (protocol 1.4)."""
+        return bool(self.control_flags & ControlFlag.FAULT_LINE)
 
     @property
     def decoupling(self) -> bool:
@@ -341,6 +352,9 @@ def configure_unsupported(config: Configure, protocol_minor: int) -> str | None:
     if config.control_flags & (ControlFlag.HOLD_ON_FAULT | ControlFlag.BRAKE) and protocol_minor < 2:
         return (f"CONFIGURE control_flags HOLD_ON_FAULT and BRAKE need protocol 1.2; the driver speaks "
                 f"1.{protocol_minor} and would disable a gravity-loaded axis after its hold time")
+    if config.control_flags & ControlFlag.FAULT_LINE and protocol_minor < 4:
+        return (f"CONFIGURE control_flags FAULT_LINE needs protocol 1.4; the driver speaks 1.{protocol_minor} "
+                f"and would neither pull the machine's fault line nor stop when another driver does")
     return None
 
 

@@ -108,7 +108,8 @@ class SimulatedDriver:
             supply_max_v=config.supply_max_v, halt_decel_rad_s2=config.halt_decel_rad_s2,
             setpoint_interval_us=config.setpoint_interval_us, watchdog_timeout_ms=config.watchdog_timeout_ms,
             hold_time_ms=config.hold_time_ms, hold_on_fault=config.hold_on_fault,
-            brake=config.has_brake, loop_mode=config.loop_mode, decoupling=config.decoupling)
+            brake=config.has_brake, fault_line=config.on_fault_line, loop_mode=config.loop_mode,
+            decoupling=config.decoupling)
         self.configured = True
         self.stream = SetpointStream(self.capacity, config.setpoint_interval_us)
         self._set_telemetry(config.telemetry_interval_us, config.telemetry_batch)

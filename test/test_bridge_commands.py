@@ -75,16 +75,22 @@ def test_the_bridge_configures_the_decoupling_its_tuning_asks_for(machine, line)
 
 
 def test_a_1_0_driver_is_not_configured_with_control_flags_it_would_ignore():
+    from machine_models.config import machine_from_parameters
+    unwired = machine_from_parameters({**MACHINE.parameters, "machine.fault_line": []})
     sent = []
     link = SimpleNamespace(version=SimpleNamespace(protocol_minor=0), configure=sent.append)
-    bridge = DriverBridge(BridgeSettings("a"), configure_for(MACHINE, "a", DriverTuning(decoupling=False)), lambda: None)
+    bridge = DriverBridge(BridgeSettings("a"), configure_for(unwired, "a", DriverTuning(decoupling=False)), lambda: None)
     bridge.link = link
     with pytest.raises(LinkError, match="need protocol 1.1"):
         bridge._send_configure()
     assert sent == []
-    bridge.configure = configure_for(MACHINE, "a")          # flags 0: what a 1.0 driver does anyway
+    bridge.configure = configure_for(unwired, "a")          # flags 0: what a 1.0 driver does anyway
     bridge._send_configure()
     link.version.protocol_minor = 1
-    bridge.configure = configure_for(MACHINE, "a", DriverTuning(decoupling=False))
+    bridge.configure = configure_for(unwired, "a", DriverTuning(decoupling=False))
     bridge._send_configure()
     assert [c.control_flags for c in sent] == [0, 1]
+    link.version.protocol_minor = 3                          # the machine's fault line needs 1.4
+    bridge.configure = configure_for(MACHINE, "a")
+    with pytest.raises(LinkError, match="FAULT_LINE needs protocol 1.4"):
+        bridge._send_configure()

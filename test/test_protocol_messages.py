@@ -218,6 +218,19 @@ def test_configure_control_flags_carry_the_decoupling_in_a_byte_1_0_reserved():
     assert protocol.configure_unsupported(off, 1) is None
 
 
+def test_the_fault_line_flag_needs_a_1_4_driver():
+    """A 1.3 driver would neither pull the fault line nor stop on it: the host refuses to rely
+    on it; a fault on the line holds first, like the other communication faults."""
+    wired = valid_configure(control_flags=protocol.ControlFlag.FAULT_LINE)
+    assert wired.on_fault_line and not valid_configure().on_fault_line
+    assert "1.4" in protocol.configure_unsupported(wired, 3)
+    assert protocol.configure_unsupported(wired, 4) is None
+    assert protocol.Fault.FAULT_LINE & protocol.HOLD_THEN_DISABLE
+    assert not protocol.Fault.FAULT_LINE & protocol.PULLS_FAULT_LINE
+    assert protocol.Fault.WATCHDOG_TIMEOUT & protocol.PULLS_FAULT_LINE
+    assert protocol.Fault.OVER_CURRENT & protocol.PULLS_FAULT_LINE
+
+
 def test_current_gains_are_derived_when_not_given():
     kp, ki = valid_configure().current_gains()
     assert kp == pytest.approx(2 * math.pi * 1000.0 * 2.5e-3)

@@ -90,15 +90,15 @@ def test_the_handshake_answers_ack_then_version(rig):
 def test_configure_chooses_the_current_loop_s_decoupling(rig):
     host = Host(rig)
     _, version = host.send(GetVersion())
-    assert (version.protocol_major, version.protocol_minor) == (PROTOCOL_MAJOR, PROTOCOL_MINOR) == (1, 3)
+    assert (version.protocol_major, version.protocol_minor) == (PROTOCOL_MAJOR, PROTOCOL_MINOR) == (1, 4)
     index = rig.sim.driver_index("a")
     sent = replace(configure_for(MACHINE, "a", DriverTuning(decoupling=False)))
-    assert sent.control_flags == ControlFlag.NO_DECOUPLING and not sent.decoupling
+    assert sent.control_flags == ControlFlag.NO_DECOUPLING | ControlFlag.FAULT_LINE and not sent.decoupling
     host.ready(control_flags=sent.control_flags)
     assert rig.sim.settings[index].decoupling is False
     host.send(Disable())
-    host.ready()                                       # the machine's default: flags 0, decoupling on
-    assert configure_for(MACHINE, "a").control_flags == 0
+    host.ready()                                       # flags 0: decoupling on
+    assert configure_for(MACHINE, "a").control_flags == ControlFlag.FAULT_LINE   # the machine's default
     assert rig.sim.settings[index].decoupling is True
     # the trip the firmware applies is the specification's, 1.25 x the configured limit
     assert rig.sim.settings[index].over_current_a == pytest.approx(1.25 * configure_for(MACHINE, "a").current_limit_a)

@@ -208,6 +208,64 @@ def test_heartbeats_keep_the_watchdog_quiet(printer):
     assert sim.state_of("e") == State.IDLE and not sim.faults_of("e")
 
 
+def silenced_mid_move(printer, fault_line: bool):
+    """A diagonal move (a and b at different speeds) whose b driver loses its host 0.1 s in
+    (its watchdog: 20 ms) while the others keep theirs: (truth, the move's start and end)."""
+    sim = simulator(printer, **QUIET)
+    for driver in range(sim.n_drivers):
+        sim.configure(driver, watchdog_timeout_ms=20, fault_line=fault_line)
+    start, end = np.array([0.0, 0.0, 0.0, 0.0]), np.array([0.06, 0.03, 0.0, 0.0])
+    axes = stream_axes(sim, printer, [start, end])
+    truths = []
+    for step in range(round(len(axes.positions) * sim.period_s / 0.005)):
+        for driver in range(sim.n_drivers):
+            if driver != 1 or step * 0.005 < 0.1:
+                sim.heartbeat(driver)
+        truths.append(sim.advance_with_truth(0.005)[1])
+    return sim, truths, start, end
+
+
+def off_the_line_mm(truths, start, end) -> float:
+    xy = np.concatenate([t.axis_position[:, :2] for t in truths])
+    direction = (end - start)[:2] / np.linalg.norm((end - start)[:2])
+    relative = xy - start[:2]
+    return float(np.max(np.abs(relative[:, 0] * direction[1] - relative[:, 1] * direction[0]))) * 1e3
+
+
+def test_a_driver_that_stops_by_itself_stops_the_others_over_the_fault_line(printer):
+    """Protocol 1.4: b's host falls silent mid-move and b holds after its watchdog; over the
+    fault line a, z and e hold within a tick, so the tool stays on its line. Unwired, a runs
+    its stream on while b stands, and the CoreXY tool leaves the line by millimetres."""
+    sim, truths, start, end = silenced_mid_move(printer, fault_line=True)
+    assert sim.faults_of("b") & Fault.WATCHDOG_TIMEOUT
+    assert sim.faults_of("a") == Fault.FAULT_LINE   # held, then disabled after its hold time
+    wired = off_the_line_mm(truths, start, end)
+    _, truths, _, _ = silenced_mid_move(printer, fault_line=False)
+    unwired = off_the_line_mm(truths, start, end)
+    print(f"off the line: {wired:.3f} mm wired, {unwired:.1f} mm unwired")
+    assert wired <= 0.5 and unwired > 5.0, (wired, unwired)
+
+
+def test_a_driver_at_rest_ignores_the_fault_line(printer):
+    """Cleared and enabled while another driver is still faulted, a driver holds still without
+    a fault; it holds on the line only once it moves."""
+    sim = simulator(printer, **QUIET)
+    for driver in range(sim.n_drivers):
+        sim.configure(driver, watchdog_timeout_ms=20, fault_line=True)
+        sim.enable(driver)
+    for _ in range(10):               # b's host is silent: WATCHDOG_TIMEOUT, the line pulled
+        for driver in (0, 2, 3):
+            sim.heartbeat(driver)
+        sim.advance(0.005)
+    assert sim.faults_of("b") & Fault.WATCHDOG_TIMEOUT and not sim.faults_of("a")
+    assert sim.state_of("a") == State.IDLE
+    here = sim.truth()["actuator_angle"][0]
+    sim.push_setpoints("a", 0, here + np.linspace(0.0, 0.5, 50), np.full(50, 10.0), np.zeros(50))
+    sim.heartbeat(0)
+    sim.advance(0.01)
+    assert sim.faults_of("a") == Fault.FAULT_LINE and sim.state_of("a") == State.HOLDING
+
+
 def test_a_starved_stream_is_a_setpoint_gap(printer):
     sim = simulator(printer)
     sim.configure("e", hold_time_ms=20)

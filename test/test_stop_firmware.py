@@ -161,3 +161,15 @@ def test_brakes_come_from_the_machine_config_and_a_braked_gravity_axis_needs_no_
     assert none.gravity_loaded == ()
     with pytest.raises(ValueError, match="machine.brakes: q not in actuator_names"):
         machine_from_parameters({**MACHINE.parameters, "machine.brakes": ["q"]})
+
+
+def test_every_driver_is_on_the_fault_line_unless_the_machine_config_says_otherwise():
+    from machine_models.config import machine_from_parameters
+    from motor_driver_bridge.driver_config import configure_for
+    assert MACHINE.fault_line == tuple(MACHINE.actuator_names)
+    assert all(configure_for(MACHINE, name).control_flags & ControlFlag.FAULT_LINE for name in MACHINE.actuator_names)
+    apart = machine_from_parameters({**MACHINE.parameters, "machine.fault_line": ["a", "b"]})
+    assert configure_for(apart, "a").control_flags & ControlFlag.FAULT_LINE
+    assert not configure_for(apart, "e").control_flags & ControlFlag.FAULT_LINE
+    with pytest.raises(ValueError, match="machine.fault_line: q not in actuator_names"):
+        machine_from_parameters({**MACHINE.parameters, "machine.fault_line": ["q"]})

@@ -24,8 +24,8 @@ from machine_models.inverse_model import Plant
 from machine_models.loop_tuning import actuator_inertia, current_loop_gains, position_loop_gains
 from machine_models.motor import dq_current_bounds
 from machine_models.params import MotorParams
-from motor_driver_bridge.protocol import (DISABLE_AT_ONCE, HOLD_THEN_DISABLE, SUPPLY_MAX_FRACTION, SUPPLY_MIN_FRACTION,
-                                          Fault, LoopMode, State)
+from motor_driver_bridge.protocol import (DISABLE_AT_ONCE, HOLD_THEN_DISABLE, PULLS_FAULT_LINE, SUPPLY_MAX_FRACTION,
+                                          SUPPLY_MIN_FRACTION, Fault, LoopMode, State)
 from motor_driver_bridge.simulation.observer import ObserverState, observe, steady_state_gain
 from motor_driver_bridge.simulation.phasor import rotate_back
 from motor_driver_bridge.simulation.spline import Reference, interpolate
@@ -68,6 +68,7 @@ class DriverSettings:
     hold_time_ms: int = 500            # fault reaction: hold this long, then disable
     hold_on_fault: bool = False        # protocol 1.2 HOLD_ON_FAULT: hold until cleared (gravity axes)
     brake: bool = False                # protocol 1.2 BRAKE: a power-off brake holds the rotor while DISABLED
+    fault_line: bool = False           # protocol 1.4 FAULT_LINE: wired to the machine's shared fault line
     loop_mode: int = LoopMode.POSITION
     observer_bandwidth_hz: float = 250.0   # the Kalman filter's natural frequency (observer.py)
     decoupling: bool = True            # feed forward -w_e L i_q*, w_e L i_d* + ke w (section on current_loop)
@@ -178,6 +179,7 @@ class FirmwareConfig(NamedTuple):
     hold_ticks: jnp.ndarray
     hold_forever: jnp.ndarray      # bool: HOLD_ON_FAULT, HOLDING ends only when the faults are cleared
     brake: jnp.ndarray             # bool: the motor has a power-off brake
+    fault_line: jnp.ndarray        # bool: wired to the machine's fault line
     velocity_loop: jnp.ndarray     # bool
     decoupling: jnp.ndarray        # 1.0 or 0.0
     observer_gain: jnp.ndarray     # (n_drivers, 3)
@@ -207,6 +209,7 @@ def firmware_config(settings: list[DriverSettings], position_period_s: float) ->
         hold_ticks=jnp.asarray([math.ceil(s.hold_time_ms / period_ms) for s in settings]),
         hold_forever=jnp.asarray([bool(s.hold_on_fault) for s in settings]),
         brake=jnp.asarray([bool(s.brake) for s in settings]),
+        fault_line=jnp.asarray([bool(s.fault_line) for s in settings]),
         velocity_loop=jnp.asarray([s.loop_mode == LoopMode.VELOCITY for s in settings]),
         decoupling=jnp.asarray([1.0 if s.decoupling else 0.0 for s in settings]),
         observer_gain=jnp.asarray(np.array([steady_state_gain(position_period_s, s.observer_bandwidth_hz)
@@ -306,12 +309,25 @@ class TickPlan(NamedTuple):
 
 
 def new_faults(state: FirmwareState, config: FirmwareConfig, supply_v, since_contact):
-    """Fault bits raised this tick by the supply and the watchdog (latched with the old ones)."""
+    """Fault bits raised this tick by the supply, the watchdog and the fault line (latched with
+    the old ones)."""
     faults = state.faults | jnp.where(supply_v < config.supply_min_v, Fault.UNDER_VOLTAGE, 0)
     faults = faults | jnp.where(supply_v > config.supply_max_v, Fault.OVER_VOLTAGE, 0)
     silent = ((state.mode != State.DISABLED) & (config.watchdog_ticks > 0)
               & (since_contact >= config.watchdog_ticks))
-    return faults | jnp.where(silent, Fault.WATCHDOG_TIMEOUT, 0)
+    return faults | jnp.where(silent, Fault.WATCHDOG_TIMEOUT, 0) | line_faults(state, config)
+
+
+def line_faults(state: FirmwareState, config: FirmwareConfig):
+    """FAULT_LINE for every wired driver that moves while another wired driver has a fault of
+    its own (as of the last tick: the line's 1 ms). On a machine whose axes mix several motors
+    (CoreXY) one motor stopping by itself while the others go on leaves the path at once: a
+    driver whose host fell silent holds after its watchdog, and nobody could tell the others
+    before their own deadlines (a second). A driver at rest ignores the line, so a driver can
+    be cleared and enabled while another is still faulted; it then holds as soon as it moves."""
+    pulled = jnp.any(config.fault_line & ((state.faults & PULLS_FAULT_LINE) != 0))
+    moving = (state.mode == State.STREAMING) | (state.mode == State.STOPPING)
+    return jnp.where(config.fault_line & moving & pulled, Fault.FAULT_LINE, 0)
 
 
 def follow_stream(mode, faults, hold_position, window: StreamWindow, tick):
