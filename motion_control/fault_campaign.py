@@ -22,6 +22,7 @@ from typing import Callable
 
 from machine_models.config import load_machine
 from motion_control.fault_evidence import StopEvidence, evidence, read_bag_groups
+from motion_control.graph import BRIDGE_NODE_PREFIX
 from motion_planner import job_states
 
 START_S = 240.0          # to the job's first motion: the simulator may compile for tens of seconds
@@ -46,7 +47,7 @@ class Context:
 
 
 def bridge_of(machine: str, index: int) -> str:
-    return f"driver_bridge_{load_machine(machine).actuator_names[index]}"
+    return BRIDGE_NODE_PREFIX + load_machine(machine).actuator_names[index]
 
 
 class Operator:

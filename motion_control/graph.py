@@ -36,6 +36,8 @@ PLANNER_EXECUTABLES = {
 DEFAULT_GRAPH = "motion_control.yaml"
 # A ROS name token: the bridge's node name and its /motors/<actuator>/... topics must be valid.
 ROS_TOKEN = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+# The bridge nodes of config/graphs/motion_control.yaml are named this + the actuator.
+BRIDGE_NODE_PREFIX = "driver_bridge_"
 
 
 class GraphError(RuntimeError):

@@ -27,7 +27,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from motion_control.graph import NodeSpec, RunningGraph
+from motion_control.graph import BRIDGE_NODE_PREFIX, NodeSpec, RunningGraph
 from motion_control.ros import qos
 from motion_control.run_drivers import bridge_names
 
@@ -36,7 +36,6 @@ RESPONSE_MATCH_S = 1.0
 HALT_TIMEOUT_S = 5.0      # a halt on the path the ingest has not confirmed by then: stop the graph anyway
 SETTLE_S = 1.0            # after the end, for the recorder to take the last messages
 RECORDER = "bag_recorder"
-BRIDGE_PREFIX = "driver_bridge_"
 ACTIVE_STATES = (JobStatus.RUNNING, JobStatus.PAUSED, JobStatus.STOPPING)
 RECORDER_RESTARTS = 5
 
@@ -255,8 +254,8 @@ class RunSession:
         planner (whichever runs: the ingest fails the job at once), else the node (the planner
         halts on the path when that is the ingest)."""
         executable = next((spec.executable for spec, _ in self.graph.processes if spec.name == name), "")
-        if name.startswith(BRIDGE_PREFIX):
-            return name[len(BRIDGE_PREFIX):]
+        if name.startswith(BRIDGE_NODE_PREFIX):
+            return name[len(BRIDGE_NODE_PREFIX):]
         return "planner" if executable.endswith("_planner") else name
 
     def _restart_recorder(self, code: int) -> None:
