@@ -36,8 +36,10 @@ PLANNER_EXECUTABLES = {
 DEFAULT_GRAPH = "motion_control.yaml"
 # A ROS name token: the bridge's node name and its /motors/<actuator>/... topics must be valid.
 ROS_TOKEN = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-# The bridge nodes of config/graphs/motion_control.yaml are named this + the actuator.
-BRIDGE_NODE_PREFIX = "driver_bridge_"
+# The bridge executable's node (driver_bridge); config/graphs/motion_control.yaml names each
+# bridge BRIDGE_NODE_PREFIX + its actuator.
+BRIDGE_NODE = "driver_bridge"
+BRIDGE_NODE_PREFIX = BRIDGE_NODE + "_"
 
 
 class GraphError(RuntimeError):

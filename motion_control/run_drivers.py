@@ -4,10 +4,10 @@ driver_bridge per motor and the sim_machine; this sets their modes and ports, an
 sim_machine out when the drivers are real."""
 from __future__ import annotations
 
+from motion_control.graph import BRIDGE_NODE as BRIDGE
 from motion_control.graph import NodeSpec
 
 SIM_MACHINE = "sim_machine"
-BRIDGE = "driver_bridge"
 DRIVERS = ("sim", "serial")
 
 

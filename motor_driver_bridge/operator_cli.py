@@ -15,7 +15,9 @@ import sys
 import time
 
 DISCOVERY_S = 20.0         # the graph's services become visible within this
-STABLE_S = 3.0             # no new bridge this long: all are found (discovery is slow on a busy machine)
+# No new bridge this long: all are found. Longer than Fast DDS's 3 s participant announcement
+# period: a bridge that missed this process's first announcements shows only at its next one.
+STABLE_S = 5.0
 CALL_TIMEOUT_S = 5.0
 LATCH_CLEAR_RETRIES = 10   # a bridge may get the reset before the false on /emergency_stop
 RETRY_S = 0.2
@@ -24,11 +26,11 @@ RETRY_S = 0.2
 def bridge_motors(node, wanted: str | None, service: str) -> list[str]:
     """Motors whose bridge offers /motors/<m>/<service> (std_srvs/srv/Trigger): the named one
     as soon as it shows, else every one found once the set stayed the same for STABLE_S
-    (discovery brings the bridges in one by one) and every bridge node seen
-    (driver_bridge_<m>) offers it, within DISCOVERY_S: on a loaded machine a node's services
-    can show seconds after the node, and a reset must not leave one bridge out."""
+    (discovery brings the bridges in one by one) and every bridge node seen (driver_bridge_<m>,
+    or an unnamed driver_bridge) offers it, within DISCOVERY_S: on a loaded machine a node's
+    services can show seconds after the node, and a reset must not leave one bridge out."""
     import rclpy
-    from motion_control.graph import BRIDGE_NODE_PREFIX
+    from motion_control.graph import BRIDGE_NODE, BRIDGE_NODE_PREFIX
     start = changed = time.monotonic()
     found: list[str] = []
     while True:
@@ -39,12 +41,12 @@ def bridge_motors(node, wanted: str | None, service: str) -> list[str]:
             now_found = [m for m in now_found if m == wanted]
             if now_found:
                 return now_found
-        bridges = {name[len(BRIDGE_NODE_PREFIX):] for name, _ in node.get_node_names_and_namespaces()
-                   if name.startswith(BRIDGE_NODE_PREFIX)}
+        bridges = [name for name, _ in node.get_node_names_and_namespaces() if name.startswith(BRIDGE_NODE)]
         now = time.monotonic()
         if now_found != found:
             found, changed = now_found, now
-        complete = bridges <= set(found)
+        named = {name[len(BRIDGE_NODE_PREFIX):] for name in bridges if name.startswith(BRIDGE_NODE_PREFIX)}
+        complete = named <= set(found) and len(bridges) <= len(found)
         if (found and complete and now - changed >= STABLE_S) or now - start >= DISCOVERY_S:
             return found
         rclpy.spin_once(node, timeout_sec=0.1)

@@ -40,3 +40,17 @@ def test_without_every_bridge_the_search_ends_at_the_discovery_limit(monkeypatch
     monkeypatch.setattr(rclpy, "spin_once", lambda node, timeout_sec: clock.__setitem__(0, clock[0] + timeout_sec))
     assert operator_cli.bridge_motors(SlowGraph(), None, "estop") == ["b"]
     assert clock[0] >= operator_cli.DISCOVERY_S
+
+
+class UnnamedBridges(SlowGraph):
+    """Three bridges started without a node name (all driver_bridge), a's service late."""
+
+    def get_node_names_and_namespaces(self):
+        return [("driver_bridge", "/")] * 3
+
+
+def test_unnamed_bridge_nodes_are_counted(monkeypatch):
+    clock = [0.0]
+    monkeypatch.setattr(operator_cli.time, "monotonic", lambda: clock[0])
+    monkeypatch.setattr(rclpy, "spin_once", lambda node, timeout_sec: clock.__setitem__(0, clock[0] + timeout_sec))
+    assert operator_cli.bridge_motors(UnnamedBridges(), None, "reset") == ["a", "b", "z"]
