@@ -21,6 +21,20 @@ from rclpy.signals import SignalHandlerOptions
 from motion_control.graph import parameter_argument
 
 WAIT_S = 30.0  # bound on any single wait (the machine may be busy: only a hang should hit it)
+
+
+def _graph_watchdog() -> dict:
+    """The driver watchdog of the graph's bridges (config/nodes/driver_bridge.yaml): a bridge
+    started by a test with the node's defaults (0.25 s) trips it whenever a busy CI machine
+    stalls the bridge process that long."""
+    import yaml
+    from motion_control.paths import config_dir
+    with open(os.path.join(config_dir(), "nodes", "driver_bridge.yaml")) as handle:
+        values = yaml.safe_load(handle)["/**"]["ros__parameters"]
+    return {key: values[key] for key in ("watchdog_timeout_s", "heartbeat_interval_s")}
+
+
+GRAPH_WATCHDOG = _graph_watchdog()
 _domains = itertools.count(1)
 
 

@@ -21,7 +21,7 @@ from motion_control.ros import qos
 from motion_planner import ingest
 from motion_planner.job_stream import chunks
 from motion_planner.trajectory_messages import to_message
-from ros_helpers import RosNode, fresh_domain_id, run_module, start_node, stop_process
+from ros_helpers import GRAPH_WATCHDOG, RosNode, fresh_domain_id, run_module, start_node, stop_process
 
 SIM = "motor_driver_bridge.sim_machine_node"
 BRIDGE = "motor_driver_bridge.driver_bridge_node"
@@ -63,9 +63,10 @@ def machine_graph(tmp_path_factory):
     domain = fresh_domain_id()
     port_dir = str(logs / "sim")
     processes = [start_node(SIM, {"port_dir": port_dir, "start_when_enabled": "a,b"}, domain, logs / "sim.log"),
-                 start_node(BRIDGE, {"motor": "a", "mode": "sim", "sim_port_dir": port_dir}, domain, logs / "a.log"),
-                 start_node(BRIDGE, {"motor": "b", "mode": "serial", "port": f"{port_dir}/ttyMC_b"}, domain,
-                            logs / "b.log")]
+                 start_node(BRIDGE, {"motor": "a", "mode": "sim", "sim_port_dir": port_dir, **GRAPH_WATCHDOG}, domain,
+                            logs / "a.log"),
+                 start_node(BRIDGE, {"motor": "b", "mode": "serial", "port": f"{port_dir}/ttyMC_b", **GRAPH_WATCHDOG},
+                            domain, logs / "b.log")]
     yield domain
     codes = [stop_process(process) for process in reversed(processes)]
     assert codes == [0, 0, 0]

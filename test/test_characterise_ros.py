@@ -18,7 +18,7 @@ from machine_models.config import load_machine
 from model_fitting.fit_recording import read_recording
 from model_fitting.recording_io import SETPOINTS_TOPIC
 from recording.reader import BagReader
-from ros_helpers import fresh_domain_id, run_module, start_node, stop_process
+from ros_helpers import GRAPH_WATCHDOG, fresh_domain_id, run_module, start_node, stop_process
 
 SIM = "motor_driver_bridge.sim_machine_node"
 BRIDGE = "motor_driver_bridge.driver_bridge_node"
@@ -43,8 +43,8 @@ def chirp_run(tmp_path_factory):
     port_dir = str(base / "sim")
     # only a and b have bridges: the machine starts once those two are enabled
     processes = [start_node(SIM, {"port_dir": port_dir, "start_when_enabled": "a,b"}, domain, base / "sim.log")]
-    processes += [start_node(BRIDGE, {"motor": motor, "mode": "sim", "sim_port_dir": port_dir}, domain,
-                             base / f"{motor}.log") for motor in ("a", "b")]
+    processes += [start_node(BRIDGE, {"motor": motor, "mode": "sim", "sim_port_dir": port_dir, **GRAPH_WATCHDOG},
+                             domain, base / f"{motor}.log") for motor in ("a", "b")]
     try:
         done = run_module(RUNNER, ["chirp", "--axis", "x", "--amplitude", "0.01", "--start-hz", "1", "--end-hz", "6",
                                    "--duration", "3", "--sim-truth", "--motor-fit",

@@ -14,7 +14,7 @@ from motion_control_msgs.msg import MotorState, PlannerStatus, SetpointChunk
 
 from machine_models.config import load_machine
 from motion_control.ros import qos
-from ros_helpers import RosNode, fresh_domain_id, run_module, start_node, stop_process
+from ros_helpers import GRAPH_WATCHDOG, RosNode, fresh_domain_id, run_module, start_node, stop_process
 from test_bridge_ros import move_chunks
 
 SIM = "motor_driver_bridge.sim_machine_node"
@@ -35,7 +35,8 @@ class Graph:
             self.start_bridge(motor)
 
     def start_bridge(self, motor: str, generation: int = 0):
-        self.processes[motor] = start_node(BRIDGE, {"motor": motor, "mode": "sim", "sim_port_dir": self.port_dir},
+        self.processes[motor] = start_node(BRIDGE, {"motor": motor, "mode": "sim", "sim_port_dir": self.port_dir,
+                                                    **GRAPH_WATCHDOG},
                                            self.domain, self.logs / f"{motor}{generation}.log")
 
     def stop(self) -> list[int]:
