@@ -67,7 +67,11 @@ class Planner(Protocol):
     step(need_until_s) is one cycle of work: a receding-horizon planner solves and commits motion
     so that its sampler can produce samples up to at least job time need_until_s (as far as the
     path it has allows); a streaming look-ahead (the trapezoid) just hands over what became final
-    and ignores the argument. Every call from the schedule comes from one thread."""
+    and ignores the argument. Every call from the schedule comes from one thread.
+
+    The properties are also read by the node's status timer, from another thread, while a cycle
+    runs: they must return values the planning thread stored, never compute on state that thread
+    is changing."""
 
     @property
     def name(self) -> str: ...

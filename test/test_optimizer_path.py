@@ -1,5 +1,6 @@
 """The optimizing planner's blended path: corner arcs, rests, speed limits, grids, streaming."""
 import math
+import threading
 
 import numpy as np
 import pytest
@@ -269,6 +270,44 @@ def test_streaming_in_batches_equals_all_at_once(printer):
     for final_s, positions in finals:
         np.testing.assert_allclose(streamed.evaluate(np.linspace(0, final_s, 50)).position, positions,
                                    atol=1e-15)
+
+
+def test_reading_the_path_changes_none_of_its_state(printer):
+    """The node's status timer and the sampler read paths from their own threads: a read must
+    not write (a lazily filled cache, written from a reader's thread while the planner extended
+    the path, once held stale pieces and cut a stretch past the final end)."""
+    path = BlendedPath(printer)
+    path.add(polyline(turn_points(60.0)))
+    state = dict(vars(path))
+    s = np.linspace(path.start_s, path.end_s, 30)
+    path.pieces, path.start_s, path.end_s, path.final_s, path.finished, path.junction_steps
+    path.evaluate(s), path.speed_limit(s), path.rest_at(s), path.rest_points(), path.dwell_at(s)
+    path.horizon(0.0, 64)
+    assert vars(path).keys() == state.keys()
+    assert all(vars(path)[name] is value for name, value in state.items())
+
+
+def test_a_path_read_from_another_thread_while_it_grows_is_never_stale(printer):
+    rng = np.random.default_rng(5)
+    moves = polyline(np.cumsum(rng.uniform(-0.003, 0.003, (400, 4)), axis=0))
+    read, alone = BlendedPath(printer), BlendedPath(printer)
+    stop = threading.Event()
+
+    def reader():
+        while not stop.is_set():
+            read.pieces, read.final_s, read.end_s
+
+    thread = threading.Thread(target=reader)
+    thread.start()
+    try:
+        for begin in range(0, len(moves), 3):
+            for path in (read, alone):
+                path.add(moves.slice(begin, begin + 3))
+            assert read.final_s == alone.final_s
+            np.testing.assert_array_equal(read.pieces.s_end, alone.pieces.s_end)
+    finally:
+        stop.set()
+        thread.join()
 
 
 def test_the_tail_rests_until_more_moves_arrive(printer):

@@ -141,7 +141,10 @@ class BlendedPath:
         self._end = self._start.copy()       # where the last move added ends
         self._started = False
         self._finished = False
-        self._pieces: Pieces | None = None   # final + provisional tail, rebuilt on change
+        # The final pieces and the provisional tail, rebuilt where they change, never on a read:
+        # a reader in another thread (the node's status timer) then cannot fill it with a stale
+        # mix of old and new state, as a lazy cache let it do once.
+        self._pieces = self._final
 
     @property
     def junction_steps(self) -> np.ndarray | None:
@@ -209,21 +212,23 @@ class BlendedPath:
         keep = min(int(keep), max(0, len(self._final) - 1))
         if keep > 0:
             self._final = self._final.slice(keep)
-            self._pieces = None
+            self._rebuild_pieces()
 
     # ---- geometry -------------------------------------------------------------------------
 
     @property
     def pieces(self) -> Pieces:
         """The final pieces and, while a move is open, its provisional tail (ending at rest)."""
-        if self._pieces is None:
-            self._pieces = self._final
-            if self._open is not None:
-                tail = _line_pieces(_Prepared(self, self._open), np.array([self._open_trim]),
-                                    np.zeros(1), np.ones(1, bool))
-                tail.s_begin = np.array([self._final_end])
-                self._pieces = Pieces.concatenate([self._final, tail])
         return self._pieces
+
+    def _rebuild_pieces(self) -> None:
+        pieces = self._final
+        if self._open is not None:
+            tail = _line_pieces(_Prepared(self, self._open), np.array([self._open_trim]),
+                                np.zeros(1), np.ones(1, bool))
+            tail.s_begin = np.array([self._final_end])
+            pieces = Pieces.concatenate([self._final, tail])
+        self._pieces = pieces
 
     def evaluate(self, s, lo=None, hi=None) -> PathState:
         """Position, tangent, curvature and source line at path parameters s (any array).
@@ -412,7 +417,7 @@ class BlendedPath:
             self._final_end = float(pieces.s_begin[-1] + pieces.length[-1])
         self._open = moves.slice(n - 1) if hold else None
         self._open_trim = float(trim_start[-1]) if hold else 0.0
-        self._pieces = None
+        self._rebuild_pieces()
 
 
 class _Prepared:

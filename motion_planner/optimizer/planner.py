@@ -128,6 +128,7 @@ class OptimizingPlanner:
         self._cost = 0.0
         self._violation: float | None = None
         self._junction_derivation = None     # a Future: the adopted model's axis limits, for the junction caps
+        self._pending = 0
 
     # ---- the Planner protocol ---------------------------------------------------------------
     @property
@@ -144,9 +145,15 @@ class OptimizingPlanner:
 
     @property
     def pending(self) -> int:
-        """Path pieces (moves and corner blends) held beyond the committed point."""
+        """Path pieces (moves and corner blends) held beyond the committed point, as counted
+        when the path or the committed point last changed. The status timer reads this from its
+        own thread: counting on the path there filled the path's lazy piece cache while this
+        thread extended it, and a stale cache once cut a stretch past the path's final end."""
+        return self._pending
+
+    def _count_pending(self) -> None:
         pieces = self.path.pieces
-        return int(len(pieces) - np.searchsorted(pieces.s_end, self._s + EPSILON_M)) if len(pieces) else 0
+        self._pending = int(len(pieces) - np.searchsorted(pieces.s_end, self._s + EPSILON_M)) if len(pieces) else 0
 
     @property
     def buffer_size(self) -> int:
@@ -175,14 +182,17 @@ class OptimizingPlanner:
 
     def add(self, moves: MoveBatch) -> None:
         self.path.add(moves)
+        self._count_pending()
 
     def finish(self) -> None:
         self.path.finish()
+        self._count_pending()
 
     def flush(self) -> None:
         """The path did not arrive in time: commit what is known, to rest at its final end;
         the next step() hands it over."""
         self._flushed.append(self._commit_until(math.inf, everything=True))
+        self._count_pending()
 
     @property
     def current_margin(self) -> float:
@@ -223,6 +233,7 @@ class OptimizingPlanner:
         self._apply_junction_caps()
         parts, self._flushed = self._flushed, []
         parts.append(self._commit_until(need_until_s, everything=False))
+        self._count_pending()
         return self._joined([p for p in parts if len(p) or p.end_of_job])
 
     # ---- the cycle --------------------------------------------------------------------------
@@ -243,9 +254,6 @@ class OptimizingPlanner:
         s = np.concatenate([parts[0].s] + [p.s[1:] for p in parts[1:]])
         v = np.concatenate([parts[0].v] + [p.v[1:] for p in parts[1:]])
         return Stretch(s, v, end_of_job=parts[-1].end_of_job, path=parts[-1].path)
-
-    def _horizon_end(self) -> float:
-        return min(self._s + self.options.horizon_m, self.path.final_s)
 
     def _solve_and_commit(self, need_until_s: float, everything: bool) -> Stretch | None:
         final = self.path.final_s
@@ -426,5 +434,8 @@ def options_from(machine: MachineConfig, options: Mapping) -> OptimizerOptions:
 def load_planner(machine: MachineConfig, options: Mapping):
     """The planner registry's entry (motion_planner.planners): (planner, sampler) for one job."""
     planner = OptimizingPlanner(machine, options_from(machine, options))
-    sampler = OptimizerSampler(machine, planner.path, planner.options.sample_interval_s, planner.sampled)
+    # The sampler runs on the node's timer: it gets its own snapshot of the (still empty) path,
+    # then each stretch's (Stretch.path), never the path the planning thread extends.
+    sampler = OptimizerSampler(machine, copy.copy(planner.path), planner.options.sample_interval_s,
+                               planner.sampled)
     return planner, sampler
