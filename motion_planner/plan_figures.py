@@ -3,7 +3,8 @@
 - bound time: the time-optimal traversal of the whole job under the hard model at the machine's
   model_margin, the optimizer's constraints (reference.py, TOPP-RA style). The job's blended path
   is swept in horizons of the optimizer's size; each horizon's reference ends at rest, and only
-  the part before the horizon's middle is kept (all of it on the last horizon), so what is kept
+  the part before the middle of the path the horizon covers is kept (its grid's points can run
+  out before horizon_m on dense geometry; all of it on the last horizon), so what is kept
   equals the whole-job optimum wherever the stopping distance from full speed is shorter than
   half a horizon (millimetres against the 150-250 mm half horizons of both machines). It is the
   same bound for both planners: the trapezoid's plan is measured against the optimizer's bound.
@@ -110,8 +111,9 @@ def bound_time(path: BlendedPath, options: OptimizerOptions, reference: Referenc
         if not np.all(np.isfinite(v[:count])):
             raise RuntimeError(f"bound: non-finite reference speeds at s = {s0:.6f} m")
         last = count - 1
-        if s[last] < final - EPSILON_M:   # keep up to the horizon's middle, never less than a step
-            last = max(1, int(np.searchsorted(s[:count], s0 + 0.5 * options.horizon_m, side="right")) - 1)
+        if s[last] < final - EPSILON_M:   # keep up to the covered horizon's middle, never less than a step
+            middle = s0 + 0.5 * min(options.horizon_m, float(s[last]) - s0)
+            last = max(1, int(np.searchsorted(s[:count], middle, side="right")) - 1)
         valid = np.arange(len(s)) <= last
         total += float(path_time(jnp.asarray(np.where(valid, grid.ds, 0.0)), jnp.asarray(v),
                                  jnp.asarray(valid)))

@@ -339,8 +339,8 @@ class OptimizingPlanner:
         return np.where(np.arange(len(grid.ds)) == 0, self._v, 0.0), self.last_fallback
 
     def _commit_index(self, grid, s, v, need_until_s, everything, full_view) -> int:
-        """Last point of the committed prefix: commit_fraction of the horizon (a solve takes tens
-        to hundreds of ms here, so each commits far more than one 10 Hz cycle executes), only
+        """Last point of the committed prefix: commit_fraction of the horizon the grid covers (a
+        solve takes tens to hundreds of ms here, so each commits far more than one 10 Hz cycle executes), only
         what the job clock needs while the path ahead is short, all of it at the job's end or
         when flushing."""
         count = grid.count
@@ -348,7 +348,10 @@ class OptimizingPlanner:
         if everything or (self.path.finished and s[last] >= self.path.final_s - EPSILON_M
                           and s[last] - self._s <= self.options.commit_fraction * self.options.horizon_m):
             return last
-        limit = self._s + self.options.commit_fraction * self.options.horizon_m
+        # Of the horizon the grid covers: on dense geometry (small arcs) the grid's points run
+        # out before horizon_m, and a fraction of horizon_m would commit the stop at its end.
+        span = min(self.options.horizon_m, float(s[last]) - self._s)
+        limit = self._s + self.options.commit_fraction * span
         k = max(1, int(np.searchsorted(s[:count], limit, side="right")) - 1)
         if math.isfinite(need_until_s) and not full_view:
             # The path ahead is short (not yet arrived): commit only what the clock needs now,
