@@ -26,11 +26,11 @@ RETRY_S = 0.2
 def bridge_motors(node, wanted: str | None, service: str) -> list[str]:
     """Motors whose bridge offers /motors/<m>/<service> (std_srvs/srv/Trigger): the named one
     as soon as it shows, else every one found once the set stayed the same for STABLE_S
-    (discovery brings the bridges in one by one) and every bridge node seen (driver_bridge_<m>,
-    or an unnamed driver_bridge) offers it, within DISCOVERY_S: on a loaded machine a node's
-    services can show seconds after the node, and a reset must not leave one bridge out."""
+    (discovery brings the bridges in one by one) and there are as many as bridge nodes seen
+    (driver_bridge_<m>, or unnamed driver_bridge ones), within DISCOVERY_S: on a loaded machine a
+    node's services can show seconds after the node, and a reset must not leave one bridge out."""
     import rclpy
-    from motion_control.graph import BRIDGE_NODE, BRIDGE_NODE_PREFIX
+    from motion_control.graph import BRIDGE_NODE
     start = changed = time.monotonic()
     found: list[str] = []
     while True:
@@ -45,9 +45,7 @@ def bridge_motors(node, wanted: str | None, service: str) -> list[str]:
         now = time.monotonic()
         if now_found != found:
             found, changed = now_found, now
-        named = {name[len(BRIDGE_NODE_PREFIX):] for name in bridges if name.startswith(BRIDGE_NODE_PREFIX)}
-        complete = named <= set(found) and len(bridges) <= len(found)
-        if (found and complete and now - changed >= STABLE_S) or now - start >= DISCOVERY_S:
+        if (found and len(found) >= len(bridges) and now - changed >= STABLE_S) or now - start >= DISCOVERY_S:
             return found
         rclpy.spin_once(node, timeout_sec=0.1)
 

@@ -27,10 +27,9 @@ def _graph_watchdog() -> dict:
     """The driver watchdog of the graph's bridges (config/nodes/driver_bridge.yaml): a bridge
     started by a test with the node's defaults (0.25 s) trips it whenever a busy CI machine
     stalls the bridge process that long."""
-    import yaml
+    from machine_models.config import read_parameters_file
     from motion_control.paths import config_dir
-    with open(os.path.join(config_dir(), "nodes", "driver_bridge.yaml")) as handle:
-        values = yaml.safe_load(handle)["/**"]["ros__parameters"]
+    values = read_parameters_file(os.path.join(config_dir(), "nodes", "driver_bridge.yaml"))
     return {key: values[key] for key in ("watchdog_timeout_s", "heartbeat_interval_s")}
 
 

@@ -340,9 +340,9 @@ class OptimizingPlanner:
 
     def _commit_index(self, grid, s, v, need_until_s, everything, full_view) -> int:
         """Last point of the committed prefix: commit_fraction of the horizon the grid covers (a
-        solve takes tens to hundreds of ms here, so each commits far more than one 10 Hz cycle executes), only
-        what the job clock needs while the path ahead is short, all of it at the job's end or
-        when flushing."""
+        solve takes tens to hundreds of ms here, so each commits far more than one 10 Hz cycle
+        executes), only what the job clock needs while the path ahead is short, all of it at the
+        job's end or when flushing."""
         count = grid.count
         last = count - 1
         if everything or (self.path.finished and s[last] >= self.path.final_s - EPSILON_M
