@@ -33,6 +33,8 @@ from model_fitting.kinematic_fit import moved_motors
 from model_fitting.motor_program import motor_test
 from model_fitting.report import summary_lines, write_report
 
+STANDING_SLACK_M = 10e-6   # how far off a workspace edge a motor at rest may read (a few counts)
+
 
 def _csv_floats(text: str) -> list[float]:
     try:
@@ -201,12 +203,20 @@ def chirp_motors(machine: MachineConfig, axis: str) -> list[str]:
 
 def start_from_positions(machine: MachineConfig, positions: dict[str, float]) -> np.ndarray:
     """Axis positions of the observed actuator positions; motors without telemetry are taken
-    where the machine starts."""
+    where the machine starts. An axis standing at a workspace edge reads either side of it (a
+    closed-loop motor at rest sits a few encoder counts off its setpoint): within
+    STANDING_SLACK_M of the edge it is taken at the edge, so the chirp's held axis stays inside;
+    farther out it is left as read, and the chirp test refuses it."""
     params = machine.kinematic_params
     actuators = np.array(kinematics.inverse_kinematics(params, machine.start_position_m), dtype=float)
     for motor, position in positions.items():
         actuators[machine.actuator_names.index(motor)] = position
-    return np.asarray(kinematics.forward_kinematics(params, actuators), dtype=float)
+    axes = np.asarray(kinematics.forward_kinematics(params, actuators), dtype=float)
+    low, high = machine.workspace_min_m, machine.workspace_max_m
+    xyz = axes[:3]
+    near = (xyz >= low - STANDING_SLACK_M) & (xyz <= high + STANDING_SLACK_M)
+    axes[:3] = np.where(near, np.clip(xyz, low, high), xyz)
+    return axes
 
 
 def command_chirp(args) -> int:

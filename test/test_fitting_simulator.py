@@ -124,3 +124,28 @@ def test_refused_parameters_exit_2_and_say_why(tmp_path, capsys):
     assert not (tmp_path / "c" / "bag").exists()
     assert characterise.main(["motor", "--simulate", "--motor", "a", "--flywheel-inertia", "-1",
                               "--out", str(tmp_path / "m")]) == 2
+
+
+def _motor_positions(machine, axes) -> dict[str, float]:
+    actuators = np.asarray(kinematics.inverse_kinematics(machine.kinematic_params, np.asarray(axes)), dtype=float)
+    return dict(zip(machine.actuator_names, actuators.tolist()))
+
+
+def test_a_motor_reading_a_hair_outside_a_workspace_edge_starts_the_chirp_at_the_edge():
+    axes = np.array(PRINTER.start_position_m, dtype=float)
+    axes[0] = 0.5 * (PRINTER.workspace_min_m[0] + PRINTER.workspace_max_m[0])
+    axes[1] = PRINTER.workspace_min_m[1] - 7.3e-9    # as a simulated motor at rest read it in CI
+    start = characterise.start_from_positions(PRINTER, _motor_positions(PRINTER, axes))
+    assert start[1] == PRINTER.workspace_min_m[1]
+    assert start[0] == pytest.approx(axes[0], abs=1e-12)
+    chirp = characterise.chirp_test(PRINTER, "x", 0.01, 1.0, 8.0, 6.0, start_m=start)
+    assert chirp.axis_positions[:, 1].min() >= PRINTER.workspace_min_m[1]
+
+
+def test_a_motor_standing_well_outside_the_workspace_is_refused_not_moved_inside():
+    axes = np.array(PRINTER.start_position_m, dtype=float)
+    axes[1] = PRINTER.workspace_min_m[1] - 1e-3
+    start = characterise.start_from_positions(PRINTER, _motor_positions(PRINTER, axes))
+    assert start[1] == pytest.approx(axes[1], abs=1e-12)
+    with pytest.raises(characterise.RoutineError, match="axis y would span"):
+        characterise.chirp_test(PRINTER, "x", 0.01, 1.0, 8.0, 6.0, start_m=start)
