@@ -410,42 +410,46 @@ class PlannerNode(Node):
     def _release_cycle(self) -> None:
         self._notice_own_stall()
         with self.lock:
-            schedule = self.schedule if not self.error and self.held_since_ns is None else None
+            schedule = self.schedule if not self.error else None
         if schedule is not None:
-            self._release_due_chunks(schedule)
+            self._release_due_chunks(schedule, held=self.held_since_ns is not None)
         self._watch_liveness()
         if not self.error_reported or time.monotonic() - self.last_status >= self.values["status_period_s"]:
             self._publish_status()
 
     def _notice_own_stall(self) -> None:
         """After this node was stopped or starved for OWN_STALL_S (SIGSTOP, a frozen machine),
-        what it would release may belong to a job the ingest failed meanwhile: nothing is released
-        until a /job/status stamped after the stall has been read (the ingest sends one every
-        status period; halts go out regardless)."""
+        the plan it would release may belong to a job the ingest failed meanwhile: none of it goes
+        out until a /job/status stamped after the stall has been read (the ingest sends one every
+        status period). The stream stays alive meanwhile, as in an underrun: a moving machine
+        stops on the path within what was sent, a resting one gets rest samples (a bridge that
+        faulted takes none), and the job goes on once that status says it runs."""
         now = time.monotonic()
         gap, self.last_cycle = now - self.last_cycle, now
         if gap > OWN_STALL_S and self.schedule is not None:
             self.held_since_ns = self.get_clock().now().nanoseconds
-            self.get_logger().warning(f"job {self.job_id}: this node stalled for {gap:.2f} s: releasing nothing "
-                                      f"until a fresh job status")
+            self.get_logger().warning(f"job {self.job_id}: this node stalled for {gap:.2f} s: releasing none "
+                                      f"of the plan until a fresh job status")
 
     def _job_time(self, job_start) -> float:
         return (self.get_clock().now() - job_start).nanoseconds * 1e-9
 
-    def _release_due_chunks(self, schedule: SetpointSchedule) -> None:
+    def _release_due_chunks(self, schedule: SetpointSchedule, held: bool = False) -> None:
+        """Publish what is due: the schedule's chunks, or, while paused, resting or held (see
+        _notice_own_stall), the samples that keep the drivers' stream alive."""
         lead = self.values["lead_s"]
         while True:
             with self.lock:
                 if schedule is not self.schedule or self.error:
                     return  # failed or replaced meanwhile: nothing more of it goes out
                 if self.job_start is None:
-                    if not schedule.ready:
+                    if held or not schedule.ready:
                         return
                     self.job_start = self.get_clock().now() + Duration(seconds=lead)
                 job_start = self.job_start
                 control = self.control
                 now = self._job_time(job_start)
-                if control.mode == PAUSED and control.starved and schedule.ready:
+                if control.mode == PAUSED and control.starved and schedule.ready and not held:
                     # the late path has arrived: start on the path again
                     self.get_logger().warning(f"job {self.job_id}: the plan caught up, resume at job time {now:.3f} s")
                     for out in control.resume(now):
@@ -454,8 +458,8 @@ class PlannerNode(Node):
                     for out in control.hold_more(now, lead, schedule.chunk_samples):
                         self.setpoint_publisher.publish(self._message(out, job_start))
                     return
-                chunk = schedule.next_chunk(control.plan_time(now), lead)
-                if chunk is None:   # the plan fell behind, or rests at a pause point: no gap
+                chunk = None if held else schedule.next_chunk(control.plan_time(now), lead)
+                if chunk is None:   # the plan fell behind, rests at a pause point, or is held: no gap
                     underrun = control.underrun(now, lead, schedule.chunk_samples)
                     for out in underrun:
                         self.setpoint_publisher.publish(self._message(out, job_start))
