@@ -26,7 +26,7 @@ from machine_models.inverse_model import Plant
 from motion_planner.optimizer.grid import PathGrid
 from motion_planner.optimizer.path import BlendedPath, GridSettings
 from motion_planner.optimizer.planner import OptimizerOptions, options_from
-from motion_planner.optimizer.reference import path_time, time_optimal_speeds
+from motion_planner.optimizer.reference import Geometry, path_time, time_optimal_speeds
 from motion_planner.setpoint_judge import judge_setpoints
 
 # Samples judged per call: few shapes (powers of two up to this), few compiles, bounded memory
@@ -83,7 +83,9 @@ def standalone_reference(plant: Plant, margin: float) -> Reference:
     Adam solver)."""
     def reference(grid: PathGrid, v0: float) -> np.ndarray:
         cast = lambda value: jnp.asarray(value, jnp.zeros(()).dtype)
-        return np.asarray(_REFERENCE(plant, cast(grid.ds), cast(grid.tangent), cast(grid.curvature),
+        geometry = Geometry(cast(grid.tangent), cast(grid.curvature), cast(grid.arriving_tangent),
+                            cast(grid.arriving_curvature))
+        return np.asarray(_REFERENCE(plant, cast(grid.ds), geometry,
                                    cast(grid.speed_limit), cast(grid.current_scale),
                                    jnp.asarray(grid.valid, bool), cast(v0), cast(margin)), float)
     return reference

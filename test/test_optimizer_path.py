@@ -400,3 +400,27 @@ def test_a_step_in_extrusion_per_mm_caps_the_speed_where_it_steps(printer):
     uncapped = plain.horizon(0.0, 400).grid.speed_limit[:count]
     assert np.all(uncapped[stepping] > grid.speed_limit[:count][stepping])
     np.testing.assert_array_equal(grid.speed_limit[:count][~stepping], uncapped[~stepping])
+
+
+def test_every_grid_point_where_pieces_meet_carries_both_sides_geometry(printer):
+    """A step is judged on its own piece at both ends (grid.py): where a line meets a blend arc
+    the point leaves with the arc's curvature and arrives with the line's, and the reverse at
+    the arc's end; everywhere else the two sides agree."""
+    path = built(printer, polyline(turn_points(90.0)))
+    (arc,) = arcs_of(path)
+    pieces = path.pieces
+    horizon = path.horizon(0.0, 400)
+    grid, count = horizon.grid, horizon.grid.count
+    s = horizon.s[:count]
+    radius = pieces.radius[arc]
+    start = int(np.flatnonzero(s == pieces.s_begin[arc])[0])
+    end = int(np.flatnonzero(s == pieces.s_begin[arc] + pieces.length[arc])[0])
+    leaving = np.linalg.norm(grid.curvature[:count, :3], axis=1)
+    arriving = np.linalg.norm(grid.arriving_curvature[:count, :3], axis=1)
+    assert leaving[start] == pytest.approx(1 / radius) and arriving[start] == 0.0
+    assert leaving[end] == 0.0 and arriving[end] == pytest.approx(1 / radius)
+    elsewhere = np.ones(count, bool)
+    elsewhere[[start, end]] = False
+    elsewhere[0] = False   # nothing arrives at the horizon's first point
+    np.testing.assert_allclose(grid.arriving_curvature[:count][elsewhere], grid.curvature[:count][elsewhere], atol=1e-9)
+    np.testing.assert_allclose(grid.arriving_tangent[:count][elsewhere], grid.tangent[:count][elsewhere], atol=1e-9)

@@ -63,14 +63,16 @@ def analytic_straight_profile(plant, length, speed_limit, s):
 
 def hard_current_use(plant, grid, v, margin):
     """Peak required / (margin x scale x hard dq bound) over both ends of every step, computed
-    here from the grid and the speeds alone."""
+    here from the grid and the speeds alone: a step's start with the geometry leaving its first
+    point, its end with the geometry arriving at its last (both on the step's own piece)."""
     valid = np.asarray(grid.valid)
     count = int(valid.sum())
-    ds, t, k = grid.ds[:count - 1], grid.tangent[:count], grid.curvature[:count]
+    ds = grid.ds[:count - 1]
     v = np.asarray(v[:count], float)
     accel = (v[1:] ** 2 - v[:-1] ** 2) / (2 * ds)
     worst = 0.0
-    for rows, speeds in ((slice(0, count - 1), v[:-1]), (slice(1, count), v[1:])):
+    for rows, speeds, t, k in ((slice(0, count - 1), v[:-1], grid.tangent, grid.curvature),
+                               (slice(1, count), v[1:], grid.arriving_tangent, grid.arriving_curvature)):
         velocity = t[rows] * speeds[:, None]
         acceleration = t[rows] * accel[:, None] + k[rows] * speeds[:, None] ** 2
         required = np.asarray(required_currents(plant, velocity, acceleration))
@@ -148,6 +150,53 @@ def test_solver_stays_near_the_reference_and_within_the_margin(printer, solver):
     assert result.ok
     assert result.time_s <= 1.03 * reference_time
     assert hard_current_use(plant, grid, result.v, MARGIN) <= 1.02
+
+
+def use_along_pieces(plant, pieces, grid, v, margin, per_step=9):
+    """Peak required / (margin x hard dq bound) all along the path itself: per_step points
+    inside every step, on the exact geometry of the piece the step lies on (v^2 linear in s,
+    constant path acceleration), independent of how the grid describes its points."""
+    count = grid.count
+    s = np.concatenate([[0.0], np.cumsum(grid.ds[:count - 1])])
+    v = np.asarray(v[:count], float)
+    ends = np.cumsum([piece.length for piece in pieces])
+    offsets = np.concatenate([[0.0], ends[:-1]])
+    fraction = np.linspace(0.0, 1.0, per_step)
+    worst = 0.0
+    for i in range(count - 1):
+        k = min(int(np.searchsorted(ends, 0.5 * (s[i] + s[i + 1]))), len(pieces) - 1)
+        here = s[i] + fraction * (s[i + 1] - s[i])
+        x = v[i] ** 2 + fraction * (v[i + 1] ** 2 - v[i] ** 2)
+        accel = (v[i + 1] ** 2 - v[i] ** 2) / (2 * (s[i + 1] - s[i]))
+        _, tangent, curvature = pieces[k].at(np.clip(here - offsets[k], 0.0, pieces[k].length))
+        velocity = np.zeros((per_step, 4))
+        acceleration = np.zeros((per_step, 4))
+        velocity[:, :2] = tangent * np.sqrt(x)[:, None]
+        acceleration[:, :2] = tangent * accel + curvature * x[:, None]
+        required = np.asarray(required_currents(plant, velocity, acceleration))
+        rotor = velocity @ np.asarray(plant.kinematics.matrix).T
+        lower, upper = (np.asarray(b) for b in dq_current_bounds(plant.motors, rotor, margin=margin))
+        worst = max(worst, float(np.max(np.maximum(required / upper, required / lower))))
+    return worst
+
+
+def test_plans_keep_the_margin_all_along_the_path_where_lines_meet_tight_blends(printer, solver):
+    """Where a line meets a blend arc the curvature steps. Judged with one side only, a line's
+    end at speed passed with the arc's centripetal term cancelling part of a CoreXY motor's
+    tangential demand: the line itself asked up to 1.17 x the motor's current (short_segments)."""
+    _, plant = printer
+    rng = np.random.default_rng(7)
+    heading, corners = 0.0, [np.zeros(2)]
+    for _ in range(16):   # short moves, turns of 20-100 degrees, blends of a few tenths of a mm
+        heading += np.radians(rng.uniform(20.0, 100.0)) * rng.choice([-1.0, 1.0])
+        corners.append(corners[-1] + rng.uniform(0.002, 0.006) * np.array([np.cos(heading), np.sin(heading)]))
+    pieces = sample_grids.rounded_polyline(np.array(corners), 0.0003)
+    grid = sample_grids.grid_from_pieces(pieces, DS, N_POINTS, 4, 1.0, max_turn_rad=np.radians(5.0))   # as path.py
+    reference, grid, _ = solver.feasible_reference(grid, 0.0, plant, MARGIN)
+    assert use_along_pieces(plant, pieces, grid, reference, MARGIN) <= 1.02
+    result = solver.solve(grid, 0.0, plant, MARGIN, reference)
+    assert result.within_limits
+    assert use_along_pieces(plant, pieces, grid, result.v, MARGIN) <= 1.02
 
 
 def test_effort_scale_half_keeps_currents_within_half_the_limit(printer, solver):
@@ -253,6 +302,7 @@ def test_didt_is_taken_over_the_setpoint_interval_not_the_grid_step(printer):
             dt=jnp.asarray(dt), mask=jnp.ones(n - 1, bool), start=jnp.asarray(current[:-1]),
             end=jnp.asarray(current[1:]), rotor_start=jnp.zeros((n - 1, 4)), rotor_end=jnp.zeros((n - 1, 4)))
         horizon = solver_module.Horizon(ds=jnp.ones(n), tangent=jnp.zeros((n, 4)), curvature=jnp.zeros((n, 4)),
+                                        arriving_tangent=jnp.zeros((n, 4)), arriving_curvature=jnp.zeros((n, 4)),
                                         speed_limit=jnp.ones(n), current_scale=jnp.ones(n),
                                         didt_scale=jnp.ones(n), valid=jnp.ones(n, bool))
         rate, _, _, mask = solver_module.current_rates(currents, plant, horizon, MARGIN, interval)

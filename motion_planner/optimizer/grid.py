@@ -9,10 +9,17 @@ Conventions (all SI):
 - point i sits at path parameter s_i; step i joins point i and point i + 1 and has length ds[i]
   (m of path parameter: xyz arc length, or |de| on an extruder-only move). ds of the last valid
   point and of padding is 0.
-- tangent[i] = dx/ds and curvature[i] = d2x/ds2 at point i, per axis (x, y, z[, e]): a straight
-  line has curvature 0, a blend arc of radius r has |curvature_xyz| = 1/r. With path speed v and
-  path acceleration a the axis velocity is tangent * v and the axis acceleration
-  tangent * a + curvature * v**2.
+- tangent[i] = dx/ds and curvature[i] = d2x/ds2 at point i, per axis (x, y, z[, e]), on the
+  piece step i lies on: a straight line has curvature 0, a blend arc of radius r has
+  |curvature_xyz| = 1/r. With path speed v and path acceleration a the axis velocity is
+  tangent * v and the axis acceleration tangent * a + curvature * v**2.
+- arriving_tangent[i] and arriving_curvature[i]: the same at point i on the piece step i - 1
+  lies on. Every piece boundary is a grid point, so each step lies on one piece and is judged
+  with its geometry at both ends. The two sides differ where pieces meet: the curvature steps
+  where a line meets an arc, and the e column's de/ds where moves of different extrusion meet.
+  Judging such a point with one side only is not safe either way: the centripetal term is a
+  vector, and on some motor it cancels part of the tangential demand (a line's end judged with
+  the arc's curvature passed at 0.8 of a motor's current while the line itself asked 1.17).
 - within a step the path acceleration is constant: v[i+1]**2 = v[i]**2 + 2 a[i] ds[i], so the
   step takes dt[i] = 2 ds[i] / (v[i] + v[i+1]).
 - speed_limit[i] (m/s, >= 0) is the most the path speed may be at point i: the G-code feed, the
@@ -29,8 +36,10 @@ import numpy as np
 class PathGrid(NamedTuple):
     ds: np.ndarray             # (n_points,) m, step i -> i + 1; 0 on the last valid point and padding
     position: np.ndarray       # (n_points, n_axes) m
-    tangent: np.ndarray        # (n_points, n_axes) dx/ds
-    curvature: np.ndarray      # (n_points, n_axes) d2x/ds2, 1/m
+    tangent: np.ndarray        # (n_points, n_axes) dx/ds, leaving point i (step i's piece)
+    curvature: np.ndarray      # (n_points, n_axes) d2x/ds2, 1/m, leaving point i
+    arriving_tangent: np.ndarray    # (n_points, n_axes) dx/ds arriving at point i (step i - 1's piece)
+    arriving_curvature: np.ndarray  # (n_points, n_axes) d2x/ds2 arriving at point i
     speed_limit: np.ndarray    # (n_points,) m/s
     current_scale: np.ndarray  # (n_points,) [0, 1] fraction of the available current allowed
     didt_scale: np.ndarray     # (n_points,) [0, 1] fraction of the available dI/dt allowed
@@ -52,6 +61,7 @@ def empty_grid(n_points: int, n_axes: int) -> PathGrid:
     zero = np.zeros(n_points)
     return PathGrid(ds=zero.copy(), position=np.zeros((n_points, n_axes)),
                     tangent=np.zeros((n_points, n_axes)), curvature=np.zeros((n_points, n_axes)),
+                    arriving_tangent=np.zeros((n_points, n_axes)), arriving_curvature=np.zeros((n_points, n_axes)),
                     speed_limit=zero.copy(), current_scale=np.ones(n_points),
                     didt_scale=np.ones(n_points), valid=np.zeros(n_points, bool),
                     line=np.zeros(n_points, np.int64))

@@ -303,15 +303,16 @@ class BlendedPath:
             return Horizon(grid, np.zeros(n_points))
         sides = self._sides(pieces, s)
         (left, before), (right, after) = sides
-        last = count - 1  # the last point carries the piece it ends, the others the next one
+        # Every point leaves on the piece after it and arrives on the piece before it (grid.py);
+        # the last point, which nothing leaves, carries the piece it ends on both sides.
+        last = count - 1
         position, tangent, line = after.position.copy(), after.tangent.copy(), after.line.copy()
+        curvature = after.curvature.copy()
         position[last], tangent[last], line[last] = before.position[last], before.tangent[last], before.line[last]
-        # Where a line meets an arc the curvature jumps; the point takes the larger side, so
-        # the arc's load is seen at both of its ends.
-        larger = np.linalg.norm(before.curvature, axis=1) > np.linalg.norm(after.curvature, axis=1)
+        curvature[last] = before.curvature[last]
         fields = dict(
-            ds=np.append(np.diff(s), 0.0), position=position, tangent=tangent,
-            curvature=np.where(larger[:, None], before.curvature, after.curvature),
+            ds=np.append(np.diff(s), 0.0), position=position, tangent=tangent, curvature=curvature,
+            arriving_tangent=before.tangent, arriving_curvature=before.curvature,
             speed_limit=self._limit(pieces, s, sides),
             current_scale=np.minimum(pieces.current_scale[right], pieces.current_scale[left]),
             didt_scale=np.minimum(pieces.didt_scale[right], pieces.didt_scale[left]),

@@ -8,11 +8,13 @@ tangent * u + curvature * v^2), so the feasible u form one interval found in clo
 actuator: machine_models.envelope.acceleration_interval, within margin * current_scale of the
 exact dq bounds. A step is feasible when its u lies in the interval at its start (x[i], point
 i's geometry), its middle ((x[i] + x[i+1]) / 2, the geometry averaged, as the hard check
-solver.step_use judges it) and its end (x[i+1], point i + 1's): the setpoints are sampled all
-along the step, and on a tight blend at speed the bounds move within it.
+solver.step_use judges it) and its end (x[i+1], point i + 1's geometry arriving on the step's
+own piece, grid.py): the setpoints are sampled all along the step, and on a tight blend at speed
+the bounds move within it.
 
 1. Maximum velocity curve: per point the largest x <= speed_limit^2 whose interval is not
-   empty and lets the step end short of rest (bisection, all points at once).
+   empty on either side of the point and lets the step end short of rest (bisection, all
+   points at once).
 2. Backward pass: the largest x[i] from which some arrival at the next point (a few fractions
    of its controllable x tried at once) makes the whole step feasible; ends at rest at the
    last valid point.
@@ -28,6 +30,8 @@ it). Judged at the grid points alone (as the seed's cost does, and these passes 
 blend's end at speed asked up to 13x the available current between them.
 """
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -66,17 +70,18 @@ def speed_caps(speed_limit, valid):
     return jnp.where(index == last, 0.0, cap)
 
 
-def maximum_velocity_curve(plant, tangent, curvature, bound_scale, cap, ds):
-    """Largest x in [0, cap] per point where the acceleration interval is not empty and does
-    not force braking to (near) rest within the step: on a tight blend the centripetal demand
-    can leave only strong braking, and a step forced to end at rest inside the path would stop
-    the machine there (x + 2 ds hi >= FORCED_BRAKING_KEEPS x).
+def maximum_velocity_curve(plant, geometry: Geometry, bound_scale, cap, ds):
+    """Largest x in [0, cap] per point where the acceleration interval is not empty on either
+    side of the point and does not force braking to (near) rest within the step: on a tight
+    blend the centripetal demand can leave only strong braking, and a step forced to end at rest
+    inside the path would stop the machine there (x + 2 ds hi >= FORCED_BRAKING_KEEPS x).
 
     Both fail from some speed upwards (centripetal demand, back-EMF), so bisection finds the
     edge; a point where even rest is infeasible (gravity beyond the motor) gets 0."""
     def feasible(x):
-        lo, hi = point_interval(plant, tangent, curvature, bound_scale, x)
-        return (lo <= hi) & (x + 2.0 * ds * hi >= FORCED_BRAKING_KEEPS * x)
+        lo, hi = point_interval(plant, geometry.tangent, geometry.curvature, bound_scale, x)
+        lo_in, hi_in = point_interval(plant, geometry.arriving_tangent, geometry.arriving_curvature, bound_scale, x)
+        return (lo <= hi) & (lo_in <= hi_in) & (x + 2.0 * ds * hi >= FORCED_BRAKING_KEEPS * x)
 
     def bisect(_, bracket):
         low, high = bracket
@@ -88,14 +93,22 @@ def maximum_velocity_curve(plant, tangent, curvature, bound_scale, cap, ds):
     return jnp.where(feasible(cap), cap, low)
 
 
-def step_geometry(tangent, curvature, bound_scale):
-    """(here, middle, there) geometry of every step (n - 1 rows each): its start point, its
-    middle (tangent and curvature averaged, the smaller effort scale; the one definition, which
-    the hard check takes too: solver.middle_currents), its end point."""
-    here = (tangent[:-1], curvature[:-1], bound_scale[:-1])
-    middle = (0.5 * (tangent[:-1] + tangent[1:]), 0.5 * (curvature[:-1] + curvature[1:]),
-              jnp.minimum(bound_scale[:-1], bound_scale[1:]))
-    there = (tangent[1:], curvature[1:], bound_scale[1:])
+class Geometry(NamedTuple):
+    """A grid's geometry as the passes and the hard check judge it (grid.PathGrid's fields)."""
+    tangent: jax.Array             # (n, n_axes) leaving each point
+    curvature: jax.Array
+    arriving_tangent: jax.Array    # (n, n_axes) arriving at each point
+    arriving_curvature: jax.Array
+
+
+def step_geometry(geometry: Geometry, bound_scale):
+    """(here, middle, there) geometry of every step (n - 1 rows each): its start point leaving
+    on the step's piece, its middle (both ends' tangent and curvature averaged, the smaller
+    effort scale; the one definition, which the hard check takes too: solver.middle_currents),
+    its end point arriving on the step's piece."""
+    here = (geometry.tangent[:-1], geometry.curvature[:-1], bound_scale[:-1])
+    there = (geometry.arriving_tangent[1:], geometry.arriving_curvature[1:], bound_scale[1:])
+    middle = (0.5 * (here[0] + there[0]), 0.5 * (here[1] + there[1]), jnp.minimum(here[2], there[2]))
     return here, middle, there
 
 
@@ -114,12 +127,12 @@ def step_feasible(plant, length, middle, x, here_interval, y, there_interval):
     return _within(u, here_interval) & _within(u, middle_interval) & _within(u, there_interval)
 
 
-def controllable_speeds(plant, ds, tangent, curvature, bound_scale, mvc):
+def controllable_speeds(plant, ds, geometry: Geometry, bound_scale, mvc):
     """Largest x (n_points,) per point from which rest at the last valid point stays reachable,
     each step feasible at its start, middle and end (step_feasible) for one of a few arrival
     speeds at the next point."""
     step_length = ds[:-1]
-    here, middle, there = step_geometry(tangent, curvature, bound_scale)
+    here, middle, there = step_geometry(geometry, bound_scale)
 
     def backward(reachable_next, step):
         length, mvc_here, geometry_here, geometry_middle, geometry_there = step
@@ -168,15 +181,15 @@ def fastest_feasible(feasible, candidates):
     return jax.lax.fori_loop(0, SEARCH_BISECTIONS, bisect, (low, high))[0]
 
 
-def time_optimal_speeds(plant, ds, tangent, curvature, speed_limit, current_scale, valid, v0, margin):
+def time_optimal_speeds(plant, ds, geometry: Geometry, speed_limit, current_scale, valid, v0, margin):
     """Path speeds (n_points,) m/s: the fastest profile the hard model allows, from v0 at point 0
     to rest at the last valid point, 0 on padding. Pure JAX, fixed shapes: jit it once."""
     bound_scale = margin * current_scale
     cap = speed_caps(speed_limit, valid)
-    mvc = maximum_velocity_curve(plant, tangent, curvature, bound_scale, cap, ds)
-    controllable = controllable_speeds(plant, ds, tangent, curvature, bound_scale, mvc)
+    mvc = maximum_velocity_curve(plant, geometry, bound_scale, cap, ds)
+    controllable = controllable_speeds(plant, ds, geometry, bound_scale, mvc)
     step_length = ds[:-1]
-    here, middle, there = step_geometry(tangent, curvature, bound_scale)
+    here, middle, there = step_geometry(geometry, bound_scale)
 
     def forward(x, step):
         length, reachable_next, geometry_here, geometry_middle, geometry_there = step

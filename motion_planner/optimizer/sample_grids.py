@@ -83,12 +83,18 @@ def grid_from_pieces(pieces, ds, n_points, n_axes, speed_limit, current_scale=1.
     count = len(s)
     if count > n_points:
         raise ValueError(f"path of {lengths.sum():.4f} m at ds {ds} needs {count} points, the grid has {n_points}")
-    which = np.minimum(np.searchsorted(np.cumsum(lengths), s, side="right"), len(pieces) - 1)
+    ends = np.cumsum(lengths)
+    leaving = np.minimum(np.searchsorted(ends, s, side="right"), len(pieces) - 1)
+    arriving = np.minimum(np.searchsorted(ends, s, side="left"), len(pieces) - 1)
+    leaving[count - 1] = arriving[count - 1]
     grid = empty_grid(n_points, n_axes)._asdict()
     for index, piece in enumerate(pieces):
-        rows = np.flatnonzero(which == index)
+        rows = np.flatnonzero(leaving == index)
         position, tangent, curvature = piece.at(s[rows] - offsets[index])
         grid["position"][rows, :2], grid["tangent"][rows, :2], grid["curvature"][rows, :2] = position, tangent, curvature
+        rows = np.flatnonzero(arriving == index)
+        _, tangent, curvature = piece.at(s[rows] - offsets[index])
+        grid["arriving_tangent"][rows, :2], grid["arriving_curvature"][rows, :2] = tangent, curvature
     grid["ds"][:count - 1] = np.diff(s)
     grid["speed_limit"][:count] = speed_limit
     grid["speed_limit"][count - 1] = 0.0

@@ -4,8 +4,8 @@ Per iteration, for the speeds V at the grid points (seed 5.6.1.1 - 5.6.1.5, corr
 - dt per step from the kinematic equation dt = 2 ds / (v[i] + v[i+1]), soft-clamped (in log
   space, so it stays positive) into [dt_min_s, dt_max_s]; path acceleration (v[i+1] - v[i]) / dt;
 - axis velocity tangent * v and acceleration tangent * a + curvature * v^2 at both ends and the
-  middle of every step (the setpoints are sampled all along it); required currents through the shared inverse
-  model; dI/dt by numerical difference of the currents over one setpoint interval of time
+  middle of every step (the setpoints are sampled all along it), each end with the geometry of
+  the step's own piece (grid.py); required currents through the shared inverse model; dI/dt by numerical difference of the currents over one setpoint interval of time
   (didt_interval_s), as the drivers see it, not over a grid step (often far shorter);
 - available current from the smooth dq bounds (machine_models.motor.smooth_dq_current_bounds),
   available dI/dt from the back-EMF-aware dq_current_rate_bounds, both times margin and the
@@ -42,7 +42,7 @@ from machine_models.motor import (apply_margin, current_use, dq_current_bounds, 
                                   smooth_dq_current_bounds, soft_clip)
 from motion_planner.optimizer import program_cache
 from motion_planner.optimizer.grid import PathGrid
-from motion_planner.optimizer.reference import step_geometry, time_optimal_speeds
+from motion_planner.optimizer.reference import Geometry, step_geometry, time_optimal_speeds
 from motion_planner.optimizer.settings import SolverKnobs, SolverSettings
 
 LOGIT_EDGE = 1e-3     # warm starts are held within [LOGIT_EDGE, 1 - LOGIT_EDGE] of the speed limit
@@ -59,10 +59,16 @@ class Horizon(NamedTuple):
     ds: jax.Array
     tangent: jax.Array
     curvature: jax.Array
+    arriving_tangent: jax.Array
+    arriving_curvature: jax.Array
     speed_limit: jax.Array
     current_scale: jax.Array
     didt_scale: jax.Array
     valid: jax.Array
+
+    @property
+    def geometry(self) -> Geometry:
+        return Geometry(self.tangent, self.curvature, self.arriving_tangent, self.arriving_curvature)
 
 
 program_cache.register(Horizon, SolverKnobs, Plant, MotorParams, AxisParams, KinematicParams)
@@ -122,11 +128,12 @@ def step_currents(v, horizon: Horizon, plant: Plant, knobs: SolverKnobs) -> Step
                        jnp.log(knobs.dt_max_s), DT_SOFTNESS)
     dt = jnp.where(mask, jnp.exp(log_dt), 0.0)
     accel = jnp.where(mask, (v_end - v_start) / jnp.where(mask, dt, 1.0), 0.0)[:, None]
-    tangent_start, tangent_end = horizon.tangent[:-1], horizon.tangent[1:]
+    # Both ends on the step's own piece (grid.py: a step's end arrives, its start leaves).
+    tangent_start, tangent_end = horizon.tangent[:-1], horizon.arriving_tangent[1:]
     velocity_start = tangent_start * v_start[:, None]
     velocity_end = tangent_end * v_end[:, None]
     accel_start = tangent_start * accel + horizon.curvature[:-1] * (v_start ** 2)[:, None]
-    accel_end = tangent_end * accel + horizon.curvature[1:] * (v_end ** 2)[:, None]
+    accel_end = tangent_end * accel + horizon.arriving_curvature[1:] * (v_end ** 2)[:, None]
     return StepCurrents(
         dt=dt, mask=mask,
         start=required_currents(plant, velocity_start, accel_start),
@@ -189,13 +196,14 @@ def cost(theta, horizon: Horizon, v0, plant: Plant, margin, knobs: SolverKnobs, 
     motors = plant.motors
     scale = margin * horizon.current_scale
     limit = motors.current_limit_a
-    # A step's end is the next step's start: the bounds (functions of the point's speed) once per point.
-    lower, upper = smooth_dq_current_bounds(motors, point_rotor_speeds(currents), scale[:, None], saturation,
-                                            knobs.bound_width_a)
     current_terms = []
-    for required, rows in ((currents.start, slice(None, -1)), (currents.end, slice(1, None))):
-        current_terms.append(_masked_mean(_soft_excess(required, lower[rows], upper[rows], limit,
-                                                       knobs.violation_blend), currents.mask[:, None]))
+    # Each end at its own rotor speeds: where the e column's de/ds steps, a point's extruder
+    # speed differs between the step arriving there and the step leaving it.
+    for required, rotor, rows in ((currents.start, currents.rotor_start, slice(None, -1)),
+                                  (currents.end, currents.rotor_end, slice(1, None))):
+        lower, upper = smooth_dq_current_bounds(motors, rotor, scale[rows, None], saturation, knobs.bound_width_a)
+        current_terms.append(_masked_mean(_soft_excess(required, lower, upper, limit, knobs.violation_blend),
+                                          currents.mask[:, None]))
     # The middle of every step too, as the hard check judges it (step_use).
     required, rotor, middle_scale = middle_currents(v, currents, horizon, plant, margin)
     lower, upper = smooth_dq_current_bounds(motors, rotor, middle_scale[:, None],
@@ -225,18 +233,14 @@ def rate_use_of(v, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
     return jnp.max(jnp.where(mask, current_use(rate, lower, upper), 0.0))
 
 
-def point_rotor_speeds(currents: StepCurrents):
-    """(n, n_actuators) rad/s at every point: a step's end is where the next one starts."""
-    return jnp.concatenate([currents.rotor_start, currents.rotor_end[-1:]])
-
-
 def _end_use(currents: StepCurrents, plant: Plant, scale):
     """(n - 1,) worst current use at either end of every step, any actuator, against scale x
     the hard dq bounds (scale per point: margin x current_scale)."""
-    lower, upper = dq_current_bounds(plant.motors, point_rotor_speeds(currents), margin=scale[:, None])
     worst = jnp.zeros(currents.dt.shape)
-    for required, rows in ((currents.start, slice(None, -1)), (currents.end, slice(1, None))):
-        worst = jnp.maximum(worst, jnp.max(current_use(required, lower[rows], upper[rows]), axis=1))
+    for required, rotor, rows in ((currents.start, currents.rotor_start, slice(None, -1)),
+                                  (currents.end, currents.rotor_end, slice(1, None))):
+        lower, upper = dq_current_bounds(plant.motors, rotor, margin=scale[rows, None])
+        worst = jnp.maximum(worst, jnp.max(current_use(required, lower, upper), axis=1))
     return worst
 
 
@@ -261,8 +265,7 @@ def middle_currents(v, currents: StepCurrents, horizon: Horizon, plant: Plant, m
     scale of reference.step_geometry (the passes judge the same middle)."""
     v_mid = jnp.sqrt(0.5 * (v[:-1] ** 2 + v[1:] ** 2))
     accel = jnp.where(currents.mask, (v[1:] - v[:-1]) / jnp.where(currents.mask, currents.dt, 1.0), 0.0)
-    _, (tangent, curvature, scale), _ = step_geometry(horizon.tangent, horizon.curvature,
-                                                      margin * horizon.current_scale)
+    _, (tangent, curvature, scale), _ = step_geometry(horizon.geometry, margin * horizon.current_scale)
     velocity = tangent * v_mid[:, None]
     required = required_currents(plant, velocity, tangent * accel[:, None] + curvature * (v_mid ** 2)[:, None])
     return required, kinematics.inverse_kinematics(plant.kinematics, velocity), scale
@@ -287,7 +290,7 @@ def repaired_reference(horizon: Horizon, v0, plant: Plant, margin, knobs: Solver
     fixed step), a use u asks for v / sqrt(u), and REPAIR_FACTOR at least, so a horizon is
     repaired in one or two passes. Point 0 is never cut: it is where the committed plan is."""
     def reference(limit):
-        return time_optimal_speeds(plant, horizon.ds, horizon.tangent, horizon.curvature, limit,
+        return time_optimal_speeds(plant, horizon.ds, horizon.geometry, limit,
                                    horizon.current_scale, horizon.valid, v0, margin)
 
     def use_of(v, limit):
@@ -342,7 +345,7 @@ def adam_solve(horizon: Horizon, v0, plant: Plant, margin, v_init, knobs: Solver
     # Still broken (lowering onto the warm start is stuck where Adam's slower end is already
     # below it): the fastest feasible profile under Adam's speeds, by the reference's passes.
     v = jax.lax.cond(broken,
-                     lambda: time_optimal_speeds(plant, horizon.ds, horizon.tangent, horizon.curvature,
+                     lambda: time_optimal_speeds(plant, horizon.ds, horizon.geometry,
                                                  jnp.minimum(horizon.speed_limit, v), horizon.current_scale,
                                                  horizon.valid, v0, margin),
                      lambda: v)
@@ -404,7 +407,8 @@ class Solver:
     def _compile(self, function, with_v_init):
         n, dtype = self.n_points, self._dtype
         shape = lambda *dims: jax.ShapeDtypeStruct(dims, dtype)
-        horizon = Horizon(ds=shape(n), tangent=shape(n, self.n_axes), curvature=shape(n, self.n_axes),
+        axes = shape(n, self.n_axes)
+        horizon = Horizon(ds=shape(n), tangent=axes, curvature=axes, arriving_tangent=axes, arriving_curvature=axes,
                           speed_limit=shape(n), current_scale=shape(n), didt_scale=shape(n),
                           valid=jax.ShapeDtypeStruct((n,), jnp.bool_))
         knobs = SolverKnobs(*(shape() for _ in SolverKnobs._fields))
@@ -420,8 +424,9 @@ class Solver:
                      KinematicParams(jax.ShapeDtypeStruct((self.n_actuators, self.n_axes), self._dtype)))
 
     def _horizon(self, grid: PathGrid) -> Horizon:
-        expected = {"ds": (self.n_points,), "tangent": (self.n_points, self.n_axes),
-                    "curvature": (self.n_points, self.n_axes), "speed_limit": (self.n_points,),
+        axes = (self.n_points, self.n_axes)
+        expected = {"ds": (self.n_points,), "tangent": axes, "curvature": axes, "arriving_tangent": axes,
+                    "arriving_curvature": axes, "speed_limit": (self.n_points,),
                     "current_scale": (self.n_points,), "didt_scale": (self.n_points,), "valid": (self.n_points,)}
         for name, shape in expected.items():
             got = np.shape(getattr(grid, name))
