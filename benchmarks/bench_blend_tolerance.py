@@ -22,7 +22,8 @@ import dynamics_jobs  # noqa: E402
 from machine_models.config import load_machine  # noqa: E402
 from machine_models.inverse_model import plant_from_machine  # noqa: E402
 from motion_planner import ingest, plan, plan_figures  # noqa: E402
-from motion_planner.optimizer.path import BlendedPath, junction_velocity_steps  # noqa: E402
+from motion_planner.optimizer.path import BlendedPath  # noqa: E402
+from motion_planner.trapezoid.limits import junction_velocity_steps  # noqa: E402
 
 
 def bound_s(machine, job_path: str, interval_s: float) -> float:

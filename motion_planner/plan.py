@@ -31,10 +31,11 @@ from machine_models.config import ConfigError, MachineConfig, load_machine
 from machine_models.inverse_model import plant_from_machine
 from motion_planner import ingest, plan_figures, plan_plots, planners
 from motion_planner.ingest.moves import MoveBatch
-from motion_planner.optimizer.path import BlendedPath, junction_velocity_steps
+from motion_planner.optimizer.path import BlendedPath
 from motion_planner.optimizer.planner import OptimizingPlanner
 from motion_planner.setpoint_schedule import SampleChunk, SetpointSchedule
 from motion_planner.trapezoid import Blocks, PlannerSettings
+from motion_planner.trapezoid.limits import junction_velocity_steps
 
 DEFAULT_MACHINE = "corexy_printer"
 CHUNK_SAMPLES = 200_000

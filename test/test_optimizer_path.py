@@ -7,9 +7,8 @@ import pytest
 
 from machine_models.config import ConfigError, load_machine, machine_from_parameters, machine_path, read_parameters_file
 from motion_planner.ingest.moves import MoveBatch
-from motion_planner.optimizer.path import (BlendedPath, GridSettings, REST_STEPS, REVERSAL_RAD, STRAIGHT_RAD,
-                                         junction_velocity_steps)
-from motion_planner.trapezoid.limits import replace_limits
+from motion_planner.optimizer.path import BlendedPath, GridSettings, REST_STEPS, REVERSAL_RAD, STRAIGHT_RAD
+from motion_planner.trapezoid.limits import junction_velocity_steps, replace_limits
 
 FEED = 0.1
 

@@ -220,7 +220,7 @@ def test_the_optimizer_plans_with_the_margin_it_is_given(machine):
 def test_the_optimizer_takes_its_junction_caps_from_the_adopted_model(machine):
     """The velocity steps allowed where the path's tangent jumps follow the adopted model's
     acceleration limits (derived in the background, applied by a later step)."""
-    from motion_planner.optimizer.path import junction_velocity_steps
+    from motion_planner.trapezoid.limits import junction_velocity_steps
     from motion_planner.optimizer.planner import OptimizingPlanner
     from motion_planner.trapezoid.limits import with_model
     planner = OptimizingPlanner(machine)

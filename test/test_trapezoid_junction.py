@@ -123,6 +123,24 @@ def test_e_only_move_joins_at_rest_when_the_angle_is_xyz_only():
     assert 0.0 < with_e <= 0.03
 
 
+def test_where_the_extrusion_per_mm_steps_the_extruder_velocity_steps_by_one_interval_of_its_accel_at_most():
+    """A travel straight into a priming move (18 mm of filament over 1.6 mm, as triangle.gcode's
+    first): straight on in xyz, so junction deviation alone keeps the feed, and the extruder's
+    speed would step from 0 to 11 x the path speed within one sample (Klipper caps the step by
+    its extruder's instantaneous_corner_velocity)."""
+    machine = machine_with()
+    points = np.array([[0, 0, 0, 0], [LONG, 0, 0, 0], [LONG + 0.0016, 0, 0, 0.018]], float)
+    batch = MoveBatch.from_arrays(points[:-1], points[1:], [FAST, FAST])
+    interval = 0.001
+    capped = junction_speed(machine, batch, PlannerSettings(setpoint_interval_s=interval))
+    e_step = 10.0 * interval                              # the e axis's accel limit over one interval
+    assert capped == pytest.approx(e_step / (0.018 / 0.0016), rel=1e-9)
+    assert junction_speed(machine, batch, PlannerSettings()) > 10 * capped   # no cap: the feed, nearly
+    # xyz corners are junction deviation's alone: the cap is for the axes beyond xyz
+    assert junction_speed(machine, corner(90.0), PlannerSettings(setpoint_interval_s=interval)) == pytest.approx(
+        junction_speed(machine, corner(90.0)), rel=1e-12)
+
+
 @pytest.mark.parametrize("kind", ["dwell", "zero_length"])
 def test_dwell_and_zero_length_moves_force_rest(kind):
     machine = machine_with()

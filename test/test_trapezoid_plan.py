@@ -9,7 +9,7 @@ from machine_models.config import load_machine
 from motion_control.paths import builtin_job
 from motion_planner import ingest
 from motion_planner.plan import main_plan, speed_polyline
-from motion_planner.trapezoid import plan_moves
+from motion_planner.trapezoid import PlannerSettings, plan_moves
 
 
 def run_json(capsys, argv):
@@ -20,7 +20,8 @@ def run_json(capsys, argv):
 def test_json_summary_of_the_demo_part(capsys):
     report = run_json(capsys, [builtin_job()])
     machine = load_machine("corexy_printer")
-    blocks = plan_moves(machine, ingest.iter_moves(builtin_job(), machine))
+    settings = PlannerSettings(setpoint_interval_s=0.001)   # as `plan` loads it, at its default interval
+    blocks = plan_moves(machine, ingest.iter_moves(builtin_job(), machine), settings)
     assert report["machine"] == "corexy_printer" and report["planner"] == "trapezoid"
     assert report["moves"] == len(blocks)
     assert report["job_time_s"] == pytest.approx(blocks.duration.sum(), rel=1e-12)

@@ -113,16 +113,6 @@ class GridSettings:
             raise ValueError(f"horizon_m must be > 0, got {self.horizon_m!r}")
 
 
-def junction_velocity_steps(machine: MachineConfig, interval_s: float) -> np.ndarray:
-    """Per axis, the most its velocity may step where the path's tangent jumps (m/s): what its
-    acceleration limit (limits.max_accel_m_s2: derived from the models at model_margin when
-    limits.source is models) does in one setpoint interval, so that the step, taken between two samples, asks no more of the motor
-    than that acceleration. The blended path is tangent-continuous in xyz, but its extrusion per
-    mm (the tangent's e column) steps where two moves of different extrusion meet; the
-    extruder's velocity then steps with the path speed there."""
-    return np.asarray(machine.limits.max_accel_m_s2, float)[:machine.n_axes] * float(interval_s)
-
-
 class BlendedPath:
     def __init__(self, machine: MachineConfig, junction_steps_m_s: np.ndarray | None = None):
         """junction_steps_m_s: junction_velocity_steps(), None for no cap at tangent jumps."""

@@ -31,11 +31,11 @@ import numpy as np
 from machine_models.config import MachineConfig
 from machine_models.inverse_model import Plant, plant_from_machine
 from motion_planner.ingest.moves import MoveBatch
-from motion_planner.optimizer.path import BlendedPath, GridSettings, junction_velocity_steps
+from motion_planner.optimizer.path import BlendedPath, GridSettings
 from motion_planner.optimizer.settings import SolverSettings
 from motion_planner.optimizer.solver import Solver
 from motion_planner.optimizer.timing import PathSampler
-from motion_planner.trapezoid.limits import derive_in_background
+from motion_planner.trapezoid.limits import derive_in_background, junction_velocity_steps
 
 # Where a solution ends at rest before its horizon end (the end of a horizon that is not the end
 # of the path), the previous solution braked: it is not a warm start there. This much of the

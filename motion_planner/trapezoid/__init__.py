@@ -34,5 +34,6 @@ def load_planner(machine: MachineConfig, options: Mapping) -> tuple[TrapezoidPla
     buffer_blocks = options.get("buffer_blocks", PlannerSettings.buffer_size)
     if isinstance(buffer_blocks, bool) or not isinstance(buffer_blocks, int):
         raise ValueError(f"trapezoid planner options: buffer_blocks must be an integer, got {buffer_blocks!r}")
-    planner = TrapezoidPlanner(machine, PlannerSettings(buffer_size=buffer_blocks))
+    planner = TrapezoidPlanner(machine, PlannerSettings(buffer_size=buffer_blocks,
+                                                        setpoint_interval_s=options["sample_interval_s"]))
     return planner, SetpointSampler(machine, options["sample_interval_s"])

@@ -8,6 +8,12 @@ axis (and per actuator) along the unit vector of the velocity change, as GRBL's
 limit_value_by_axis_maximum does. Klipper sets d = scv^2 * (sqrt(2) - 1) / a, so that a
 90 degree corner is taken at exactly scv, and adds that the circle must touch each move no
 further out than its middle: v^2 <= a * L/2 * tan(theta/2).
+
+Beyond xyz (the extruder) a junction turns no corner: where the extrusion per mm changes, the
+extruder's velocity steps by v * |de/ds out - de/ds in| within one sample, whatever the corner
+angle. With PlannerSettings.setpoint_interval_s the junction speed caps that step at what the
+axis's acceleration limit does in one interval, as Klipper caps it by its extruder's
+instantaneous_corner_velocity.
 """
 from __future__ import annotations
 
@@ -16,7 +22,7 @@ import math
 import numpy as np
 
 from machine_models.config import MachineConfig
-from motion_planner.trapezoid.limits import DirectionLimits
+from motion_planner.trapezoid.limits import DirectionLimits, component_limit, junction_velocity_steps
 from motion_planner.trapezoid.settings import PlannerSettings
 
 
@@ -40,6 +46,10 @@ class JunctionModel:
         # cos of the direction change (0 degrees: straight on)
         self.cos_straight = math.cos(math.radians(settings.straight_below_deg))
         self.cos_reversal = math.cos(math.radians(settings.reversal_above_deg))
+        self.steps = None   # per axis, the most its velocity may step at a junction (0: no cap)
+        if settings.setpoint_interval_s is not None:
+            self.steps = junction_velocity_steps(machine, settings.setpoint_interval_s)
+            self.steps[:3] = 0.0
 
     def angle_vectors(self, unit: np.ndarray) -> np.ndarray:
         """Unit vectors of the space the corner angle is measured in (xyz, or xyz and e)."""
@@ -67,6 +77,8 @@ class JunctionModel:
                                                        0.5 * length_out * tan_half * accel_out))
         speed2 = np.where(cos_change >= self.cos_straight, np.inf, speed2)
         speed2 = np.where(cos_change <= self.cos_reversal, 0.0, speed2)
+        if self.steps is not None:
+            speed2 = np.minimum(speed2, component_limit(self.steps, unit_out - unit_in) ** 2)
         return np.where(defined, speed2, 0.0)
 
     def deviation(self, accel: np.ndarray) -> np.ndarray | float:

@@ -72,6 +72,16 @@ def component_limit(maximum: np.ndarray, unit: np.ndarray) -> np.ndarray:
     return functools.reduce(np.minimum, ratio.T, np.full(len(unit), np.inf))  # few columns: faster than min(axis=1)
 
 
+def junction_velocity_steps(machine: MachineConfig, interval_s: float) -> np.ndarray:
+    """Per axis, the most its velocity may step where the path's direction jumps (m/s): what its
+    acceleration limit (limits.max_accel_m_s2: derived from the models at model_margin when
+    limits.source is models) does in one setpoint interval, so that the step, taken between two
+    samples, asks no more of the motor than that acceleration. Both planners take it where the
+    extrusion per mm steps (two moves of different extrusion meet): the optimizer's blended path
+    at every tangent jump, the trapezoid's junctions on the e axis (JunctionModel)."""
+    return np.asarray(machine.limits.max_accel_m_s2, float)[:machine.n_axes] * float(interval_s)
+
+
 class DirectionLimits:
     """Path speed and acceleration limits for batches of unit directions."""
 

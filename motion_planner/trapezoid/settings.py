@@ -20,6 +20,12 @@ class PlannerSettings:
     False measures the angle in xyz only, so a junction with an e-only move is a stop.
     straight_below_deg / reversal_above_deg: direction changes below / above these pass at full
     speed / stop (GRBL: about 0.08 and 179.92 degrees; pyGCodeDecode: 18 and 162).
+    setpoint_interval_s: where set, a junction's speed is capped so that the velocity of each
+    axis beyond xyz (the extruder) steps by at most what its acceleration limit does in one
+    setpoint interval (limits.junction_velocity_steps, as the optimizing planner's path): where
+    the extrusion per mm changes, junction deviation alone steps the extruder's speed within
+    one sample (Klipper bounds the same step by its extruder's instantaneous_corner_velocity).
+    None: no such cap (pyGCodeDecode's model).
     """
     buffer_size: int = 64
     junction_deviation_m: float | None = None
@@ -27,6 +33,7 @@ class PlannerSettings:
     junction_with_e: bool = True
     straight_below_deg: float = GRBL_STRAIGHT_DEG
     reversal_above_deg: float = 180.0 - GRBL_STRAIGHT_DEG
+    setpoint_interval_s: float | None = None
 
     def __post_init__(self):
         if self.buffer_size < 1:
@@ -35,5 +42,8 @@ class PlannerSettings:
             raise ValueError(f"junction_deviation_m must be >= 0, got {self.junction_deviation_m}")
         if not self.path_accel_m_s2 > 0.0:
             raise ValueError(f"path_accel_m_s2 must be > 0, got {self.path_accel_m_s2}")
+        if self.setpoint_interval_s is not None and not (math.isfinite(self.setpoint_interval_s)
+                                                         and self.setpoint_interval_s > 0.0):
+            raise ValueError(f"setpoint_interval_s must be None or a finite number > 0, got {self.setpoint_interval_s}")
         if not 0.0 <= self.straight_below_deg <= self.reversal_above_deg <= 180.0:
             raise ValueError("need 0 <= straight_below_deg <= reversal_above_deg <= 180")
