@@ -54,6 +54,14 @@ SEARCH_BISECTIONS = 3
 ACCEL_SLACK = 1e-4   # relative (and m/s^2 near 0)
 
 
+class Geometry(NamedTuple):
+    """A grid's geometry as the passes and the hard check judge it (grid.PathGrid's fields)."""
+    tangent: jax.Array             # (n, n_axes) leaving each point
+    curvature: jax.Array
+    arriving_tangent: jax.Array    # (n, n_axes) arriving at each point
+    arriving_curvature: jax.Array
+
+
 def point_interval(plant, tangent, curvature, bound_scale, speed_squared):
     """(lo, hi) feasible path acceleration at one or more points at speed sqrt(x), finite."""
     speed = jnp.sqrt(jnp.maximum(speed_squared, 0.0))
@@ -91,14 +99,6 @@ def maximum_velocity_curve(plant, geometry: Geometry, bound_scale, cap, ds):
 
     low, _ = jax.lax.fori_loop(0, MVC_BISECTIONS, bisect, (jnp.zeros_like(cap), cap))
     return jnp.where(feasible(cap), cap, low)
-
-
-class Geometry(NamedTuple):
-    """A grid's geometry as the passes and the hard check judge it (grid.PathGrid's fields)."""
-    tangent: jax.Array             # (n, n_axes) leaving each point
-    curvature: jax.Array
-    arriving_tangent: jax.Array    # (n, n_axes) arriving at each point
-    arriving_curvature: jax.Array
 
 
 def step_geometry(geometry: Geometry, bound_scale):

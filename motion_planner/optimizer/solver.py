@@ -5,8 +5,9 @@ Per iteration, for the speeds V at the grid points (seed 5.6.1.1 - 5.6.1.5, corr
   space, so it stays positive) into [dt_min_s, dt_max_s]; path acceleration (v[i+1] - v[i]) / dt;
 - axis velocity tangent * v and acceleration tangent * a + curvature * v^2 at both ends and the
   middle of every step (the setpoints are sampled all along it), each end with the geometry of
-  the step's own piece (grid.py); required currents through the shared inverse model; dI/dt by numerical difference of the currents over one setpoint interval of time
-  (didt_interval_s), as the drivers see it, not over a grid step (often far shorter);
+  the step's own piece (grid.py); required currents through the shared inverse model; dI/dt by
+  numerical difference of the currents over one setpoint interval of time (didt_interval_s), as
+  the drivers see it, not over a grid step (often far shorter);
 - available current from the smooth dq bounds (machine_models.motor.smooth_dq_current_bounds),
   available dI/dt from the back-EMF-aware dq_current_rate_bounds, both times margin and the
   point's effort scalar (current_scale, didt_scale);
