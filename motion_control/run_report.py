@@ -64,13 +64,15 @@ def recordings_of(outcome, description: str) -> list[str]:
     return readable
 
 
-def trapezoid_job_time(job: str, machine, homing: str) -> float | None:
-    """What the trapezoid baseline plans for the same job (offline, a second or two): the
-    yardstick the optimizer's executed job time is read against."""
+def trapezoid_job_time(job: str, machine, homing: str, interval_s: float) -> float | None:
+    """What the trapezoid baseline plans for the same job (offline, a second or two), with the
+    settings its node plans with at the run's setpoint interval: the yardstick the optimizer's
+    executed job time is read against."""
     from motion_planner import ingest
-    from motion_planner.trapezoid import plan_moves
+    from motion_planner.trapezoid import PlannerSettings, plan_moves
     try:
-        blocks = plan_moves(machine, ingest.iter_moves(job, machine, ingest.IngestOptions(homing=homing)))
+        blocks = plan_moves(machine, ingest.iter_moves(job, machine, ingest.IngestOptions(homing=homing)),
+                            PlannerSettings(setpoint_interval_s=interval_s))
     except (ingest.JobError, OSError, ValueError):
         return None
     return round(float(blocks.duration.sum()), 3)
@@ -101,7 +103,8 @@ def write_report(run_dir: str, bags: list[str], machine, args, outcome, started_
                    stale_setpoint_samples=samples - len(series.time_s))
     summary.update(planner_summary(recorded(bags, PLANNER_STATUS), outcome.job_id))
     if args.planner != "trapezoid":
-        summary["trapezoid_job_time_s"] = trapezoid_job_time(args.job, machine, args.homing)
+        interval = setpoints[0].sample_interval_s
+        summary["trapezoid_job_time_s"] = trapezoid_job_time(args.job, machine, args.homing, interval)
     summary["plots"] = write_plots(series, machine, run_dir)
     with open(os.path.join(run_dir, "summary.json"), "w", encoding="utf-8") as stream:
         json.dump(summary, stream, indent=2)

@@ -93,3 +93,20 @@ def test_the_summary_prints_the_planners_line():
                     "(last: current use 1.05: reference)")
     del summary["planner_fallbacks"]
     assert not any(line.startswith("planner") for line in format_summary(summary).splitlines())
+
+
+def test_the_trapezoid_yardstick_is_planned_as_the_trapezoid_node_plans(capsys):
+    """The summary's 'the trapezoid plans X s' is the trapezoid as its node runs at the run's
+    interval (its extruder cap at junctions included), the figure `plan --planner trapezoid`
+    gives for the same job."""
+    import json
+
+    from machine_models.config import load_machine
+    from motion_control.paths import builtin_job
+    from motion_control.run_report import trapezoid_job_time
+    from motion_planner.plan import main_plan
+
+    machine = load_machine("corexy_printer")
+    assert main_plan([builtin_job(), "--planner", "trapezoid", "--sample-interval", "0.001", "--json"]) == 0
+    planned = json.loads(capsys.readouterr().out)["job_time_s"]
+    assert trapezoid_job_time(builtin_job(), machine, "error", 0.001) == pytest.approx(planned, abs=1e-3)
