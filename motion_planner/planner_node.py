@@ -91,6 +91,9 @@ INGEST = "gcode_ingest"   # the watched /job/status stream
 WATCH_STALL_S = 0.05
 RELEASE_PERIOD_S = 0.01  # the timer that releases due chunks and publishes status
 OWN_STALL_S = 0.5        # a release cycle this late: the node was stopped or starved
+# After such a stall, rest samples reach only this far ahead until a fresh job status is read:
+# enough to ride a further short stall, few for the bridges to refuse if the job had failed.
+HELD_LEAD_S = 0.2
 WARMING_UP, READY = "warming up", "ready"  # diagnostics messages the run layer waits for
 
 
@@ -421,9 +424,11 @@ class PlannerNode(Node):
         """After this node was stopped or starved for OWN_STALL_S (SIGSTOP, a frozen machine),
         the plan it would release may belong to a job the ingest failed meanwhile: none of it goes
         out until a /job/status stamped after the stall has been read (the ingest sends one every
-        status period). The stream stays alive meanwhile, as in an underrun: a moving machine
-        stops on the path within what was sent, a resting one gets rest samples (a bridge that
-        faulted takes none), and the job goes on once that status says it runs."""
+        status period). A stream still alive is kept alive meanwhile, as in an underrun: a moving
+        machine stops on the path within what was sent, a resting one gets rest samples, only
+        HELD_LEAD_S ahead (a bridge of a failed job refuses them), and the job goes on once that
+        status says it runs. A stream that ran dry during the stall gets nothing: the drivers
+        have stopped it, and anything sent now would be stale."""
         now = time.monotonic()
         gap, self.last_cycle = now - self.last_cycle, now
         if gap > OWN_STALL_S and self.schedule is not None:
@@ -438,6 +443,7 @@ class PlannerNode(Node):
         """Publish what is due: the schedule's chunks, or, while paused, resting or held (see
         _notice_own_stall), the samples that keep the drivers' stream alive."""
         lead = self.values["lead_s"]
+        hold_lead = min(lead, HELD_LEAD_S) if held else lead
         while True:
             with self.lock:
                 if schedule is not self.schedule or self.error:
@@ -449,18 +455,20 @@ class PlannerNode(Node):
                 job_start = self.job_start
                 control = self.control
                 now = self._job_time(job_start)
+                if held and (control.sent_until_s is None or control.sent_until_s <= now):
+                    return   # the stream ran dry during the stall: nothing left to keep alive
                 if control.mode == PAUSED and control.starved and schedule.ready and not held:
                     # the late path has arrived: start on the path again
                     self.get_logger().warning(f"job {self.job_id}: the plan caught up, resume at job time {now:.3f} s")
                     for out in control.resume(now):
                         self.setpoint_publisher.publish(self._message(out, job_start))
                 if control.mode != RUNNING:   # paused: rest samples keep the stream alive
-                    for out in control.hold_more(now, lead, schedule.chunk_samples):
+                    for out in control.hold_more(now, hold_lead, schedule.chunk_samples):
                         self.setpoint_publisher.publish(self._message(out, job_start))
                     return
                 chunk = None if held else schedule.next_chunk(control.plan_time(now), lead)
                 if chunk is None:   # the plan fell behind, rests at a pause point, or is held: no gap
-                    underrun = control.underrun(now, lead, schedule.chunk_samples)
+                    underrun = control.underrun(now, hold_lead, schedule.chunk_samples)
                     for out in underrun:
                         self.setpoint_publisher.publish(self._message(out, job_start))
                     return

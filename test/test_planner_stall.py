@@ -15,7 +15,7 @@ import rclpy
 from motion_control_msgs.msg import JobStatus
 from rclpy.duration import Duration
 
-from motion_planner.planner_node import OWN_STALL_S
+from motion_planner.planner_node import HELD_LEAD_S, OWN_STALL_S
 from motion_planner.setpoint_schedule import SampleChunk
 from motion_planner.stopping import PAUSED, RUNNING, StreamControl
 from motion_planner.trapezoid_planner_node import TrapezoidPlannerNode
@@ -140,7 +140,7 @@ def test_a_pause_that_outlasts_the_stall_keeps_its_rest_samples_coming(streaming
     run_cycles(node, 2.5)                                          # no fresh job status yet
     assert node.control.mode == PAUSED and node.schedule.taken == taken   # none of the plan went out
     times, x = executed(node.sent)
-    assert times[-1] >= 2.5 + 1.0 - 0.05                           # rest samples a lead ahead
+    assert times[-1] >= 2.5 + HELD_LEAD_S - 0.05                   # rest samples ahead, the stream alive
     resting = times >= 0.5 + 0.03 + 0.15 + INTERVAL
     assert np.ptp(x[resting]) == 0.0                               # at rest, where the pause stopped
 
@@ -154,7 +154,7 @@ def test_a_moving_job_held_after_a_stall_stops_on_its_path_and_goes_on_once_the_
     run_cycles(node, 2.0)
     assert node.control.mode == PAUSED and node.control.starved
     times, x = executed(node.sent)
-    assert times[-1] >= 2.0 + 1.0 - 0.05 and x[-1] <= SPEED * sent_until   # stopped within what was sent
+    assert times[-1] >= 2.0 + HELD_LEAD_S - 0.05 and x[-1] <= SPEED * sent_until   # stopped within what was sent
     assert np.all(np.abs(np.diff(x)) <= SPEED * INTERVAL * 1.001)         # on the path, no step
     taken = node.schedule.taken
     node._on_job_status(status(node, 0.0))      # the job still runs
@@ -163,3 +163,15 @@ def test_a_moving_job_held_after_a_stall_stops_on_its_path_and_goes_on_once_the_
     times, x = executed(node.sent)
     assert np.all(np.abs(np.diff(x)) <= SPEED * INTERVAL * 1.001)
     assert np.diff(x)[-1] == pytest.approx(SPEED * INTERVAL)             # moving at the plan's speed again
+
+
+def test_a_stall_longer_than_what_was_sent_publishes_nothing_until_the_ingest_has_spoken(streaming):
+    """The drivers' stream ran dry during the stall (SIGSTOP for 2 s against a 1 s lead): they
+    have stopped it, and the ingest has most likely failed the job; anything sent now would be
+    stale (issue 9: stale work is dropped at the planner)."""
+    node = streaming
+    run_cycles(node, 0.5)
+    sent = len(node.sent)
+    run_cycles(node, 2.5, stalled_at_s=0.51)
+    run_cycles(node, 3.0)
+    assert node.held_since_ns is not None and len(node.sent) == sent
