@@ -129,12 +129,13 @@ def step_currents(v, horizon: Horizon, plant: Plant, knobs: SolverKnobs) -> Step
                        jnp.log(knobs.dt_max_s), DT_SOFTNESS)
     dt = jnp.where(mask, jnp.exp(log_dt), 0.0)
     accel = jnp.where(mask, (v_end - v_start) / jnp.where(mask, dt, 1.0), 0.0)[:, None]
-    # Both ends on the step's own piece (grid.py: a step's end arrives, its start leaves).
-    tangent_start, tangent_end = horizon.tangent[:-1], horizon.arriving_tangent[1:]
+    # Both ends on the step's own piece, as the reference judges them (step_geometry).
+    (tangent_start, curvature_start, _), _, (tangent_end, curvature_end, _) = step_geometry(
+        horizon.geometry, horizon.current_scale)
     velocity_start = tangent_start * v_start[:, None]
     velocity_end = tangent_end * v_end[:, None]
-    accel_start = tangent_start * accel + horizon.curvature[:-1] * (v_start ** 2)[:, None]
-    accel_end = tangent_end * accel + horizon.arriving_curvature[1:] * (v_end ** 2)[:, None]
+    accel_start = tangent_start * accel + curvature_start * (v_start ** 2)[:, None]
+    accel_end = tangent_end * accel + curvature_end * (v_end ** 2)[:, None]
     return StepCurrents(
         dt=dt, mask=mask,
         start=required_currents(plant, velocity_start, accel_start),
