@@ -17,7 +17,7 @@ from machine_models.config import MachineConfig
 from machine_models.motor import dq_current_bounds
 from motion_control.run_summary import SetpointSeries
 
-GRID_FIELDS = ("obsv_position", "obsv_velocity", "cur_cmd", "cur_d")
+GRID_FIELDS = ("obsv_position",)   # compared with the setpoint due at the same time (tracking_errors)
 LINK_KEYS = ("crc_errors", "rejected_frames", "drops", "retransmissions", "duplicates", "deadline_misses",
              "heartbeats_missed", "telemetry_lost", "latency_mean_ms", "latency_max_ms", "connections", "faults")
 
@@ -88,29 +88,49 @@ def tracking_errors(series: SetpointSeries, grids, machine: MachineConfig) -> tu
 AT_LIMIT_FRACTION = 0.99   # a sample whose command is within 1% of what is available sits at the limit
 
 
-def current_peaks(series: SetpointSeries, grids, machine: MachineConfig) -> dict[str, dict]:
+def job_telemetry(series: SetpointSeries, states: list, offset_ns: int, fields) -> dict[str, np.ndarray]:
+    """One motor's telemetry samples themselves (not interpolated) that fall within the job's
+    setpoint stream, half a period either side, in time order."""
+    stamps = np.concatenate([np.asarray(m.timestamp_us, dtype=np.int64) for m in states])
+    order = np.argsort(stamps, kind="stable")
+    times = (stamps[order] * 1000 + offset_ns - series.start_ns) * 1e-9
+    half = 0.5 * (float(np.median(np.diff(series.time_s))) if len(series.time_s) > 1 else 1e-3)
+    inside = (times >= series.time_s[0] - half) & (times <= series.time_s[-1] + half)
+    return {field: np.concatenate([np.asarray(getattr(m, field), dtype=np.float64) for m in states])[order][inside]
+            for field in fields}
+
+
+def current_peaks(series: SetpointSeries, states_by_motor: dict[str, list], offsets: dict[str, int],
+                  machine: MachineConfig) -> dict[str, dict]:
     """Per motor: the peak current the position loop asked for (cur_cmd), what the nominal motor
     can deliver in that direction at the measured speed, the worst ratio, and how many samples
     sat at the limit. Available current is the exact steady dq winding bound the drivers obey
     (dq_current_bounds, with the measured d current), not the seed's (V - ke w)/Z, which is
-    optimistic when braking at speed."""
-    speed = np.nan_to_num(grids["obsv_velocity"])
-    current_d = np.nan_to_num(grids["cur_d"])
-    lower, upper = (np.asarray(b) for b in dq_current_bounds(machine.motors, speed, current_d))
-    required = grids["cur_cmd"]
-    available = np.where(required >= 0, upper, -lower)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(available > 0, np.abs(required) / available, np.inf)
+    optimistic when braking at speed. Counted on the telemetry samples themselves: on the setpoint
+    grid, a saturated sample interpolated with its neighbour reads below the limit, and how often
+    depended on the phase of the driver's clock (the same job counted 13 or 25 from run to run)."""
     peaks = {}
     for k, motor in enumerate(series.actuator_names):
-        valid = np.isfinite(required[:, k])
+        states = [m for m in states_by_motor.get(motor, []) if len(m.timestamp_us)]
+        if not states or motor not in offsets:
+            continue
+        samples = job_telemetry(series, states, offsets[motor], ("obsv_velocity", "cur_cmd", "cur_d"))
+        required = samples["cur_cmd"]
+        valid = np.isfinite(required)
         if not valid.any():
             continue
+        speed = np.zeros((len(required), len(series.actuator_names)))
+        current_d = np.zeros_like(speed)
+        speed[:, k], current_d[:, k] = np.nan_to_num(samples["obsv_velocity"]), np.nan_to_num(samples["cur_d"])
+        lower, upper = (np.asarray(b)[:, k] for b in dq_current_bounds(machine.motors, speed, current_d))
+        available = np.where(required >= 0, upper, -lower)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(available > 0, np.abs(required) / available, np.inf)
         rows = np.flatnonzero(valid)
-        peak = rows[np.argmax(np.abs(required[rows, k]))]
-        peaks[motor] = {"required_a": float(abs(required[peak, k])), "available_a": float(available[peak, k]),
-                        "ratio_max": _finite_or_none(float(np.max(ratio[rows, k]))),
-                        "samples_at_limit": int(np.count_nonzero(ratio[rows, k] >= AT_LIMIT_FRACTION)),
+        peak = rows[np.argmax(np.abs(required[rows]))]
+        peaks[motor] = {"required_a": float(abs(required[peak])), "available_a": float(available[peak]),
+                        "ratio_max": _finite_or_none(float(np.max(ratio[rows]))),
+                        "samples_at_limit": int(np.count_nonzero(ratio[rows] >= AT_LIMIT_FRACTION)),
                         "samples": int(rows.size)}
     return peaks
 
@@ -142,12 +162,13 @@ def fault_reports(statuses) -> list[dict]:
 def motor_summary(series: SetpointSeries, machine: MachineConfig, states_by_motor: dict[str, list],
                   diagnostic_arrays, fault_statuses) -> dict:
     diagnostics = bridge_diagnostics(diagnostic_arrays)
-    grids = motor_grids(series, states_by_motor, clock_offsets(diagnostics))
+    offsets = clock_offsets(diagnostics)
+    grids = motor_grids(series, states_by_motor, offsets)
     rms, worst = tracking_errors(series, grids, machine)
     return {
         "tracking_error_rms_m": rms,
         "tracking_error_max_m": worst,
-        "motor_current_peak": current_peaks(series, grids, machine),
+        "motor_current_peak": current_peaks(series, states_by_motor, offsets, machine),
         "motor_state_samples": {m: int(sum(len(s.timestamp_us) for s in states)) for m, states in states_by_motor.items()},
         "link_stats": link_statistics(diagnostics),
         "faults": fault_reports(fault_statuses),

@@ -93,6 +93,23 @@ def test_peak_current_is_compared_with_the_exact_dq_bound_at_that_speed_and_samp
     assert -float(lower[0]) <= -float(seed_lower[0]) + 1e-9
 
 
+def test_samples_at_the_limit_are_the_drivers_own_not_interpolated_between_them():
+    """Telemetry half a period off the setpoint grid: a saturated sample is counted once, not
+    averaged with its neighbour into a value below the limit; telemetry outside the job is not."""
+    run = series()
+    speed = np.full(500, 50.0)
+    _, upper = dq_current_bounds(MACHINE.motors, np.full(4, 50.0))
+    cur_cmd = np.zeros(500)
+    cur_cmd[250] = float(upper[0])
+    cur_cmd[499] = float(upper[0])              # half a period past the job's last sample: still the job's
+    recorded = {m: states(run, k, 0.0, cur_cmd, speed) for k, m in enumerate(MACHINE.actuator_names)}
+    recorded["a"].append(SimpleNamespace(timestamp_us=np.array([EPOCH_US + 600_000]), obsv_position=np.zeros(1),
+                                         obsv_velocity=np.full(1, 50.0), cur_cmd=np.full(1, 2.5), cur_d=np.zeros(1)))
+    half = [diagnostics(m, clock_offset_ns=START_NS - EPOCH_US * 1000 - 500_000) for m in MACHINE.actuator_names]
+    peaks = motor_summary(run, MACHINE, recorded, half, [])["motor_current_peak"]
+    assert peaks["a"]["samples_at_limit"] == 2 and peaks["a"]["samples"] == 500
+
+
 def test_link_figures_and_faults_are_listed_and_printed():
     summary = summary_of([0.0] * 4)
     assert summary["link_stats"]["a"]["crc_errors"] == 3 and summary["link_stats"]["a"]["buffer_fill_max"] == 120
