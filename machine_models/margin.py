@@ -1,26 +1,35 @@
 """The current margin to plan with, following the model's certainty (issue 7, section 3).
 
-model_margin (0.8 by default) keeps 20% of every driver's current in reserve because the model
-may be wrong. A refit says how wrong it is: the held-out current-prediction error. Rules (the
+model_margin (0.8 by default) keeps 20% of every driver's current in reserve because the plan's
+current prediction may be wrong. A refit says how wrong it is as the drivers run a plan: per
+motor, the RMS of the current the position loop asked for against what the model predicts from
+the setpoints (ModelParams.plan_error_a, model_fitting.job_fit.plan_errors). Rules (the
 planners' parameter margin_rule):
 
 - fixed: the configured margin, whatever the fit says (what the planners did before refits);
-- model_error: 1 - k sigma / I_limit, sigma the held-out RMS error of the current prediction,
-  k the planners' margin_sigmas (3 by default) and I_limit the smallest driver current limit
-  of the machine: a current the plan puts at margin x I_limit is then within the limit unless
-  the model is off by more than k sigma there.
+- model_error: min over motors of 1 - k sigma_m / I_limit_m, sigma_m that motor's plan error,
+  k the planners' margin_sigmas (3 by default) and I_limit_m its driver's current limit: a
+  current the plan puts at margin x I_limit then stays within the limit unless the loop needs
+  more than k sigma beyond the prediction there.
   Clipped to [MIN_MARGIN, MAX_MARGIN]: below 0.5 a model is too poor to plan with (refit it,
-  plan with the fixed margin); above 0.95 the unmodelled (position-loop corrections, cogging,
-  current ripple) is larger than any fit error says, and the drivers' own limit sits there.
-  Without a fit error (a nominal model: NaN) model_error falls back to the fixed margin.
+  plan with the fixed margin); above 0.95 the drivers' own limit sits too close.
+  Without a plan error for every motor (a nominal model, or a motor that hardly moved in the
+  recording) the rule keeps the fixed margin: nothing vouches for that motor.
 
-A pure function: the planners call it with what ModelParams carries (fit_error_a, the held-out
-RMS) and their configured margin.
+Why not the fit's held-out error (ModelParams.fit_error_a): it is the error of the *filtered*
+measured current (the fit's kernel removes the position loop's ringing to see the rigid model),
+0.004 A on the simulated printer, and 3 sigma of it put the margin at the clip, 0.95, where
+pass 2 of `make run` met the current limit twice as often as pass 1 (docs/refitting.md). The
+loop's corrections on top of the plan are what the reserve is for, and only the raw request sees
+them (0.12 A RMS on the printer's a and b).
+
+A pure function: the planners call it with what ModelParams carries and their configured margin.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Sequence
 
 RULES = ("fixed", "model_error")
 MIN_MARGIN = 0.5
@@ -40,24 +49,37 @@ def rule_problem(rule: str) -> str | None:
     return None if rule in RULES else f"must be one of {', '.join(RULES)}, got {rule!r}"
 
 
-def current_margin(rule: str, fixed_margin: float, current_limit_a: float, error_rms_a: float = math.nan,
+def current_margin(rule: str, fixed_margin: float, current_limits_a: Sequence[float],
+                   plan_errors_a: Sequence[float] = (), names: Sequence[str] = (),
                    sigmas: float = DEFAULT_SIGMAS) -> Margin:
-    """The margin to plan with under rule; ValueError names a bad argument."""
+    """The margin to plan with under rule, from each motor's current limit and plan error (RMS, A;
+    empty or NaN where unknown); names label the motors in the reason. ValueError names a bad
+    argument."""
     if rule_problem(rule):
         raise ValueError(f"margin rule {rule_problem(rule)}")
     if not 0.0 < fixed_margin <= 1.0:
         raise ValueError(f"fixed margin must be in (0, 1], got {fixed_margin}")
-    if not current_limit_a > 0.0:
-        raise ValueError(f"current limit must be > 0 A, got {current_limit_a}")
+    limits = [float(limit) for limit in current_limits_a]
+    if not limits or not all(limit > 0.0 for limit in limits):
+        raise ValueError(f"current limits must be > 0 A, got {limits}")
     if not sigmas > 0.0:
         raise ValueError(f"sigmas must be > 0, got {sigmas}")
     if rule == "fixed":
         return Margin(fixed_margin, rule, f"fixed {fixed_margin:g}")
-    if not math.isfinite(error_rms_a):
-        return Margin(fixed_margin, "fixed", f"model_error without a fit error: fixed {fixed_margin:g}")
-    if error_rms_a < 0.0:
-        raise ValueError(f"current error must be >= 0 A, got {error_rms_a}")
-    raw = 1.0 - sigmas * error_rms_a / current_limit_a
+    names = list(names) or [str(k) for k in range(len(limits))]
+    errors = [float(error) for error in plan_errors_a]
+    if len(errors) != len(limits):
+        return Margin(fixed_margin, "fixed", f"model_error without a plan error: fixed {fixed_margin:g}")
+    unknown = [name for name, error in zip(names, errors) if not math.isfinite(error)]
+    if unknown:
+        return Margin(fixed_margin, "fixed", f"model_error without a plan error for {', '.join(unknown)}: "
+                                             f"fixed {fixed_margin:g}")
+    if any(error < 0.0 for error in errors):
+        raise ValueError(f"plan errors must be >= 0 A, got {errors}")
+    raws = [1.0 - sigmas * error / limit for error, limit in zip(errors, limits)]
+    worst = min(range(len(raws)), key=raws.__getitem__)
+    raw = raws[worst]
     value = min(MAX_MARGIN, max(MIN_MARGIN, raw))
     clipped = "" if value == raw else f", clipped to [{MIN_MARGIN}, {MAX_MARGIN}]"
-    return Margin(value, rule, f"1 - {sigmas:g} x {error_rms_a:.4f} A / {current_limit_a:g} A = {raw:.3f}{clipped}")
+    return Margin(value, rule, f"1 - {sigmas:g} x {errors[worst]:.4f} A / {limits[worst]:g} A "
+                               f"(motor {names[worst]}) = {raw:.3f}{clipped}")

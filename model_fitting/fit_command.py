@@ -138,6 +138,9 @@ def summary_lines(results: dict, outcomes: dict) -> list[str]:
     lines.append(f"held-out current error  before: {error['before']['mae']:.4f} A MAE, {error['before']['rms']:.4f} A RMS"
                  f"   after: {error['after']['mae']:.4f} A MAE, {error['after']['rms']:.4f} A RMS "
                  f"({error['after']['samples']} samples)")
+    if results["plan_error_a"]:
+        lines.append("plan error (cur_cmd against the setpoints' predicted current, RMS): " + ", ".join(
+            f"{motor} {e['rms']:.4f} A" for motor, e in results["plan_error_a"].items()))
     if len(outcomes) > 1:
         for source, (fit, _) in outcomes.items():
             lines.append(f"  motion from {source:<9} held-out RMS before {fit.before.rms_a:.4f} A, after {fit.after.rms_a:.4f} A")

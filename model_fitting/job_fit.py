@@ -43,7 +43,7 @@ from scipy.optimize import least_squares
 
 from machine_models.inverse_model import Plant, required_currents
 from machine_models.kinematics import forward_kinematics
-from model_fitting.job_samples import JobSamples
+from model_fitting.job_samples import JobSamples, PlanSamples
 
 MOTOR_TERMS = ("kt_nm_per_a", "kd_nm_s_per_rad", "coulomb_friction_nm")
 AXIS_TERMS = ("coulomb_friction_n", "viscous_friction_n_s_per_m")
@@ -65,6 +65,7 @@ class FitSettings:
     cov_block_s: float = 0.1            # blocks of the robust covariance
     min_effect_a: float = 0.001         # a parameter moving the current less than this is not excited
     min_samples_per_parameter: int = 2000   # nor one that acts on fewer fitted samples (2 s of one motor)
+    min_plan_error_samples: int = 200   # a motor's plan error over fewer moving samples is not reported (NaN)
     collinearity_limit: float = 0.02    # smallest / largest singular value of the unit-column Jacobian
     max_relative_std: float = 0.5       # a parameter less certain than this (std / max(|value|, scale)) is held
     prior_relative_std: float = 0.0     # > 0: the prior model enters as values +- this fraction
@@ -76,6 +77,8 @@ class FitSettings:
                      "max_relative_std"):
             if not getattr(self, name) > 0.0:
                 found.append(f"{name}: must be > 0, got {getattr(self, name)}")
+        if self.min_plan_error_samples < 1:
+            found.append(f"min_plan_error_samples: must be >= 1, got {self.min_plan_error_samples}")
         if self.min_samples_per_parameter < 1:
             found.append(f"min_samples_per_parameter: must be >= 1, got {self.min_samples_per_parameter}")
         if self.speed_bins < 1:
@@ -116,6 +119,8 @@ class JobFit:
     singular_values: list[float] = field(default_factory=list)
     condition: float = float("nan")
     current_source: str = "cur_q"                    # which telemetry current was fitted (JobSamples')
+    plan_error: dict[str, CurrentError] = field(default_factory=dict)   # per actuator, the fitted model's
+    #                                                 (plan_errors); empty where the plan was not recorded
 
     @property
     def identified(self) -> bool:
@@ -190,6 +195,32 @@ def current_error(predicted: np.ndarray, measured: np.ndarray, mask: np.ndarray)
     if not error.size:
         return CurrentError(float("nan"), float("nan"), 0)
     return CurrentError(float(np.mean(np.abs(error))), float(np.sqrt(np.mean(error * error))), int(error.size))
+
+
+def plan_errors(plant: Plant, plan: PlanSamples, min_speed_rad_s: float, min_samples: int) -> tuple[CurrentError, ...]:
+    """Per actuator: the current the drivers' position loops asked for (cur_cmd) against what
+    plant predicts from the setpoints they followed, unfiltered, over the samples where the
+    setpoint moves the motor faster than min_speed_rad_s: the current a plan made with plant
+    misses as it is run (the loop's corrections, belt resonance, unmodelled terms and the model's
+    own error). machine_models.margin reads it; NaN for a motor with fewer than min_samples.
+    Every recorded sample counts, not only the held-out ones: the fit does not minimise this
+    error (it fits the filtered measured current), and a motor that moves briefly in a job (z at
+    layer changes) needs all of them."""
+    velocity = np.asarray(forward_kinematics(plant.kinematics, np.nan_to_num(plan.speed)))
+    acceleration = np.asarray(forward_kinematics(plant.kinematics, np.nan_to_num(plan.acceleration)))
+    with jax.enable_x64(True):
+        wide = jax.tree.map(lambda a: jnp.asarray(np.asarray(a), dtype=jnp.float64), plant)
+        predicted = np.array(_required_currents(wide, jnp.asarray(velocity), jnp.asarray(acceleration)))
+    moving = (np.isfinite(plan.speed) & np.isfinite(plan.acceleration) & np.isfinite(plan.commanded)
+              & (np.abs(np.nan_to_num(plan.speed)) > min_speed_rad_s))
+    errors = []
+    for k in range(moving.shape[1]):
+        error = current_error(predicted[:, k], plan.commanded[:, k], moving[:, k])
+        errors.append(error if error.samples >= min_samples else CurrentError(float("nan"), float("nan"), error.samples))
+    return tuple(errors)
+
+
+_required_currents = jax.jit(required_currents)
 
 
 def _axis_motion(plant: Plant, samples: JobSamples):
@@ -350,10 +381,13 @@ def fit_job(prior: Plant, actuator_names, axis_names, samples: JobSamples, setti
     after = current_error(predict(fitted_plant, samples), samples.current, test)
     fitted = {entries[j][0]: (float(values[j]), float(s)) for j, s in zip(active, std)}
     held = {entries[j][0]: float(start[j]) for j in every if j not in active}
+    plan_error = {} if samples.plan is None else dict(zip(actuator_names, plan_errors(
+        fitted_plant, samples.plan, settings.min_speed_rad_s, settings.min_plan_error_samples)))
     return JobFit(fitted_plant, prior, fitted, held, degenerate, not_excited, weak, before, after,
                   float(np.sqrt(np.mean((data_residual / root_w) ** 2))),
                   int(train.sum()), samples.source, samples.clock, [float(s) for s in singular],
-                  float(singular[0] / singular[-1]) if len(singular) else float("nan"), samples.current_source)
+                  float(singular[0] / singular[-1]) if len(singular) else float("nan"), samples.current_source,
+                  plan_error)
 
 
 def _covariance(hessian, jac, residual, clusters, n_params) -> np.ndarray:

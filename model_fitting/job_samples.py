@@ -89,6 +89,17 @@ def stream_of(chunks: list[ChunkArrays], job_id: str | None = None) -> SetpointS
 
 
 @dataclass(frozen=True)
+class PlanSamples:
+    """What the planner sent and what the drivers' position loops asked for, raw, on the stream's
+    grid (n, k): the current a plan's prediction misses as the drivers run it
+    (job_fit.plan_errors), which is what the planners' current margin must hold in reserve. Not
+    filtered: the loop's corrections on top of the plan are exactly what the fit's kernel removes."""
+    speed: np.ndarray               # rad/s, the setpoints' velocities
+    acceleration: np.ndarray        # rad/s^2, the setpoints' accelerations
+    commanded: np.ndarray           # A, the position loop's current request (cur_cmd)
+
+
+@dataclass(frozen=True)
 class JobSamples:
     """Samples on the stream grid (n, k) in the machine's actuator order; NaN where unknown."""
     actuator_names: tuple[str, ...]
@@ -101,6 +112,7 @@ class JobSamples:
     kernel: np.ndarray = field(default_factory=lambda: np.ones(1))   # what acceleration and current were
     #                                 filtered by; the fit filters the model's friction by it too
     current_source: str = "cur_q"   # cur_q_avg (protocol 1.3) or cur_q, for every motor
+    plan: PlanSamples | None = None  # the plan and the loops' requests, where recorded
 
     def __len__(self) -> int:
         return len(self.time_s)
@@ -155,7 +167,7 @@ def job_samples(actuator_names, series: dict[str, MotorSeries], stream: Setpoint
     if absent:
         raise ValueError(f"the setpoint stream has no column for motor(s) {', '.join(absent)}")
     grid = stream.times_s - stream.start_s
-    columns = {"speed": [], "acceleration": [], "current": []}
+    columns = {"speed": [], "acceleration": [], "current": [], "commanded": []}
     clocks, currents = set(), set()
     for name in actuator_names:
         data = series[name]
@@ -168,6 +180,7 @@ def job_samples(actuator_names, series: dict[str, MotorSeries], stream: Setpoint
         currents.add(which)
         current = kernel_smoothed(data.timestamp_us, paired, kernel)
         current = np.where(inside, np.interp(grid, times, current), np.nan)
+        columns["commanded"].append(np.where(inside, np.interp(grid, times, data.cur_cmd), np.nan))
         # speed as it is (the fit filters the friction it drives), acceleration through the kernel
         if source == "setpoint":
             k = stream.actuator_names.index(name)
@@ -181,5 +194,7 @@ def job_samples(actuator_names, series: dict[str, MotorSeries], stream: Setpoint
         for key, value in (("speed", speed), ("acceleration", acceleration), ("current", current)):
             columns[key].append(np.asarray(value, dtype=float))
     stacked = {key: np.stack(values, axis=1) for key, values in columns.items()}
+    order = [stream.actuator_names.index(name) for name in actuator_names]
+    plan = PlanSamples(stream.velocities[:, order], stream.accelerations[:, order], stacked["commanded"])
     return JobSamples(tuple(actuator_names), grid, stacked["speed"], stacked["acceleration"], stacked["current"],
-                      source, " and ".join(sorted(clocks)), kernel, " and ".join(sorted(currents)))
+                      source, " and ".join(sorted(clocks)), kernel, " and ".join(sorted(currents)), plan)

@@ -12,7 +12,7 @@ from machine_models.config import MachineConfig
 from machine_models.inverse_model import Plant
 from motion_control.setpoint_messages import ChunkArrays, chunk_arrays
 from model_fitting.job_fit import FitSettings, JobFit, fit_job
-from model_fitting.job_samples import JobSamples, job_samples, stream_of
+from model_fitting.job_samples import JobSamples, PlanSamples, job_samples, stream_of
 from model_fitting.recording_io import SETPOINTS_TOPIC
 from model_fitting.telemetry import STATE_TOPIC, series_from_batches
 
@@ -63,20 +63,27 @@ def concatenate(parts: list[JobSamples]) -> JobSamples:
         return parts[0]
     # a kernel's length of unknown rows between jobs: the fit's filtered friction never reaches across
     pad = len(parts[0].kernel)
+    with_plan = all(part.plan is not None for part in parts)
     times, columns, offset = [], {key: [] for key in ("speed", "acceleration", "current")}, 0.0
+    plan_columns = {key: [] for key in ("speed", "acceleration", "commanded")} if with_plan else {}
     for number, part in enumerate(parts):
+        gap = np.full((pad, len(part.actuator_names)), np.nan)
         if number:
             times.append(offset - JOB_GAP_S + np.linspace(0.0, JOB_GAP_S, pad + 2)[1:-1])
-            for values in columns.values():
-                values.append(np.full((pad, len(part.actuator_names)), np.nan))
+            for values in (*columns.values(), *plan_columns.values()):
+                values.append(gap)
         times.append(part.time_s - part.time_s[0] + offset)
         for key, values in columns.items():
             values.append(getattr(part, key))
+        for key, values in plan_columns.items():
+            values.append(getattr(part.plan, key))
         offset = times[-1][-1] + JOB_GAP_S
     stacked = {key: np.concatenate(values) for key, values in columns.items()}
+    plan = PlanSamples(*(np.concatenate(plan_columns[key]) for key in ("speed", "acceleration", "commanded"))) \
+        if with_plan else None
     return JobSamples(parts[0].actuator_names, np.concatenate(times), stacked["speed"], stacked["acceleration"],
                       stacked["current"], parts[0].source, " and ".join(sorted({p.clock for p in parts})),
-                      parts[0].kernel, " and ".join(sorted({p.current_source for p in parts})))
+                      parts[0].kernel, " and ".join(sorted({p.current_source for p in parts})), plan)
 
 
 def refit(machine: MachineConfig, prior: Plant, messages: Messages, source: str = "encoder",

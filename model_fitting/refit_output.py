@@ -39,7 +39,8 @@ def fitted_machine_yaml(machine_yaml: str, fit: JobFit, origin: str) -> str:
 
 
 def fit_results(fit: JobFit, origin: str) -> dict:
-    """Plain values: params (fitted and held), uncertainty, current_error_a {before, after}."""
+    """Plain values: params (fitted and held), uncertainty, current_error_a {before, after},
+    plan_error_a per motor (the margin rules' input)."""
     def error(e):
         return {"mae": e.mae_a, "rms": e.rms_a, "samples": e.samples}
     return {"origin": origin, "motion_source": fit.source, "current_source": fit.current_source, "clock": fit.clock,
@@ -48,6 +49,7 @@ def fit_results(fit: JobFit, origin: str) -> dict:
             "fitted": list(fit.fitted), "held": sorted(fit.held), "degenerate": fit.degenerate,
             "not_excited": fit.not_excited, "weak": fit.weak,
             "current_error_a": {"before": error(fit.before), "after": error(fit.after)},
+            "plan_error_a": {motor: error(e) for motor, e in fit.plan_error.items()},
             "training_rms_a": fit.training_rms_a, "samples_fitted": fit.samples_fitted,
             "condition": fit.condition}
 

@@ -76,9 +76,9 @@ COMMON_SPECS = (
               "deadline, and on a loaded machine a start that reaches a bridge late loses its first "
               "samples, s", above(0.0)),
     ParamSpec("margin_rule", "fixed", "current margin of an adopted model: fixed (limits.model_margin) or "
-              "model_error (1 - margin_sigmas x its held-out RMS current error / the smallest driver "
-              "current limit, clipped to [0.5, 0.95]; machine_models/margin.py)", one_of(*RULES)),
-    ParamSpec("margin_sigmas", DEFAULT_SIGMAS, "model_error rule: standard deviations of the current error "
+              "model_error (the least over motors of 1 - margin_sigmas x the model's plan error / the "
+              "driver's current limit, clipped to [0.5, 0.95]; machine_models/margin.py)", one_of(*RULES)),
+    ParamSpec("margin_sigmas", DEFAULT_SIGMAS, "model_error rule: standard deviations of the plan error "
               "kept in reserve", above(0.0)),
 )
 # Job states whose setpoints are never published again.
@@ -354,9 +354,9 @@ class PlannerNode(Node):
 
     def _margin_of(self, message: ModelParams):
         """The current margin to plan a model with, by margin_rule (machine_models.margin)."""
-        limit = min(float(m.current_limit_a) for m in message.motors)
-        return current_margin(self.values["margin_rule"], float(self.machine.limits.model_margin), limit,
-                              float(message.fit_error_a), self.values["margin_sigmas"])
+        return current_margin(self.values["margin_rule"], float(self.machine.limits.model_margin),
+                              [m.current_limit_a for m in message.motors], list(message.plan_error_a),
+                              [m.name for m in message.motors], self.values["margin_sigmas"])
 
     # The planning thread
 

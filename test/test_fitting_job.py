@@ -10,11 +10,12 @@ from motion_control_msgs.msg import MotorState, SetpointChunk
 
 from machine_models import kinematics
 from machine_models.config import machine_from_yaml
-from machine_models.inverse_model import plant_from_machine
+from machine_models.inverse_model import plant_from_machine, required_currents
 from motion_control.setpoint_messages import chunk_arrays
 from motion_control.telemetry_messages import clock_offset_ns, sample_times_ns, state_columns, telemetry_records
-from model_fitting.job_fit import FitSettings, NotIdentifiable, current_error, fit_job, flat_velocity_weights, predict
-from model_fitting.job_samples import JobSamples, kernel_smoothed
+from model_fitting.job_fit import (CurrentError, FitSettings, NotIdentifiable, current_error, fit_job, flat_velocity_weights,
+                                   plan_errors, predict)
+from model_fitting.job_samples import JobSamples, PlanSamples, kernel_smoothed
 from machine_models.margin import MAX_MARGIN, MIN_MARGIN, current_margin
 from model_fitting.refit_guard import judge
 from model_fitting.refit_output import fitted_machine_yaml
@@ -151,20 +152,70 @@ def test_fitted_machine_yaml_loads_with_the_fitted_values(corexy_fit):
     assert text.startswith("# Refitted by motion-control fit from synthetic")
 
 
+def test_plan_error_is_the_loops_request_against_the_prediction_from_the_setpoints():
+    """Per motor: RMS of cur_cmd against the model's current for the setpoints, unfiltered, over
+    the moving samples only; NaN for a motor that moved in too few samples."""
+    samples, machine = synthetic_samples(duration_s=4.0)
+    plant = plant_from_machine(machine)
+    velocity = np.asarray(kinematics.forward_kinematics(machine.kinematic_params, samples.speed))
+    acceleration = np.asarray(kinematics.forward_kinematics(machine.kinematic_params, samples.acceleration))
+    predicted = np.asarray(required_currents(plant, velocity, acceleration), float)
+    rng = np.random.default_rng(3)
+    loop = rng.normal(0.0, 0.05, predicted.shape) * np.array([1.0, 2.0, 1.0, 1.0])   # b's loop works twice as hard
+    speed = samples.speed.copy()
+    speed[:, 3] = np.where(np.arange(len(speed)) < 150, 5.0, 0.0)        # e moves in 150 samples only
+    commanded = predicted + loop
+    commanded[speed == 0.0] += 1.0                                       # at rest: not counted
+    errors = plan_errors(plant, PlanSamples(speed, samples.acceleration, commanded), 1.0, 200)
+    moving = np.abs(speed) > 1.0
+    for k in range(3):
+        assert errors[k].samples == int(moving[:, k].sum())
+        assert errors[k].rms_a == pytest.approx(float(np.sqrt(np.mean(loop[moving[:, k], k] ** 2))), rel=0.05)
+    assert errors[1].rms_a > 1.8 * errors[0].rms_a
+    assert math.isnan(errors[3].rms_a) and errors[3].samples == 150
+    with_plan = replace(samples, plan=PlanSamples(samples.speed, samples.acceleration, commanded))
+    fit = fit_job(plant, machine.actuator_names, machine.axis_names, with_plan)
+    assert list(fit.plan_error) == list(machine.actuator_names)
+    assert all(math.isfinite(e.rms_a) for e in fit.plan_error.values())
+    assert fit_job(plant, machine.actuator_names, machine.axis_names, samples).plan_error == {}
+
+
+def test_a_published_model_carries_each_motors_plan_error_in_actuator_order(corexy_fit):
+    from motion_control.ros.model_messages import fitted_model_message, nominal_model_message
+    fit, machine = corexy_fit
+    errors = {"e": CurrentError(0.0, 0.04, 900), "a": CurrentError(0.0, 0.12, 900), "z": CurrentError(0.0, 0.16, 900),
+              "b": CurrentError(0.0, 0.11, 900)}
+    message = fitted_model_message(machine, replace(fit, plan_error=errors), 2, "synthetic")
+    assert list(message.plan_error_a) == pytest.approx([errors[m].rms_a for m in machine.actuator_names])
+    margin = current_margin("model_error", 0.8, [m.current_limit_a for m in message.motors],
+                            list(message.plan_error_a), [m.name for m in message.motors])
+    assert margin.value == pytest.approx(1.0 - 3 * 0.16 / 2.5) and "motor z" in margin.reason
+    nominal = nominal_model_message(machine)
+    assert list(nominal.plan_error_a) == []
+    assert current_margin("model_error", 0.8, [2.5] * 4, list(nominal.plan_error_a)).value == 0.8
+
+
 def test_margin_rules():
-    assert current_margin("fixed", 0.8, 2.5, 0.01).value == 0.8
-    three = current_margin("model_error", 0.8, 2.5, 0.1)
+    limits = [2.5, 2.5, 2.0]
+    assert current_margin("fixed", 0.8, limits, [0.01, 0.01, 0.01]).value == 0.8
+    three = current_margin("model_error", 0.8, limits, [0.1, 0.05, 0.05], ["a", "b", "z"])
     assert math.isclose(three.value, 1.0 - 3 * 0.1 / 2.5) and three.rule == "model_error"
-    five = current_margin("model_error", 0.8, 2.5, 0.1, sigmas=5.0)
-    assert math.isclose(five.value, 1.0 - 5 * 0.1 / 2.5)
-    assert current_margin("model_error", 0.8, 2.5, 0.0001).value == MAX_MARGIN
-    assert current_margin("model_error", 0.8, 2.5, 1.0).value == MIN_MARGIN
-    fallback = current_margin("model_error", 0.8, 2.5, math.nan)
-    assert fallback.value == 0.8 and fallback.rule == "fixed"
+    assert "motor a" in three.reason
+    by_limit = current_margin("model_error", 0.8, limits, [0.1, 0.05, 0.09], ["a", "b", "z"])
+    assert math.isclose(by_limit.value, 1.0 - 3 * 0.09 / 2.0) and "motor z" in by_limit.reason   # the worst relative to its limit
+    five = current_margin("model_error", 0.8, limits, [0.1, 0.1, 0.1], sigmas=5.0)
+    assert math.isclose(five.value, 1.0 - 5 * 0.1 / 2.0)
+    assert current_margin("model_error", 0.8, limits, [0.0001] * 3).value == MAX_MARGIN
+    assert current_margin("model_error", 0.8, limits, [1.0] * 3).value == MIN_MARGIN
+    for unknown, why in (([], "without a plan error"), ([0.01, math.nan, 0.01], "for b")):
+        fallback = current_margin("model_error", 0.8, limits, unknown, ["a", "b", "z"])
+        assert fallback.value == 0.8 and fallback.rule == "fixed" and why in fallback.reason
     with pytest.raises(ValueError, match="margin rule must be one of fixed, model_error"):
-        current_margin("hope", 0.8, 2.5)
+        current_margin("hope", 0.8, limits)
     with pytest.raises(ValueError, match="sigmas must be > 0"):
-        current_margin("model_error", 0.8, 2.5, 0.1, sigmas=0.0)
+        current_margin("model_error", 0.8, limits, [0.1] * 3, sigmas=0.0)
+    with pytest.raises(ValueError, match="current limits must be > 0"):
+        current_margin("model_error", 0.8, [2.5, 0.0, 2.5], [0.1] * 3)
 
 
 def test_telemetry_converter_round_trips_a_motor_state():

@@ -90,6 +90,7 @@ def test_model_fitter_publishes_a_model_from_replayed_data(synthetic_bag, tmp_pa
     assert abs(kt / 0.1564 - 1.0) < 0.02 and 0.0 < model.motors[0].kt_nm_per_a_std < 0.01
     assert model.motors[0].ke_v_s_per_rad == pytest.approx(0.17)    # ke stays from characterisation (here: nominal)
     assert model.fit_error_a < model.prior_error_a and model.samples_used > 1000
+    assert len(model.plan_error_a) == 4 and all(0.0 <= e < 1.0 for e in model.plan_error_a)   # the margin rules' input
     assert (out / "model-v1" / "machine.yaml").is_file() and (out / "model-v1" / "current.png").is_file()
 
 
@@ -115,3 +116,5 @@ def test_replay_at_1x_and_4x_fits_what_the_direct_fit_of_the_recording_does(synt
     for name, (value, std) in direct_fit.fitted.items():
         assert abs(live[name][0] - value) <= std, (name, live[name], (value, std))
     assert model.fit_error_a == pytest.approx(direct_fit.after.rms_a, rel=0.05)
+    assert list(model.plan_error_a) == pytest.approx([direct_fit.plan_error[m].rms_a for m in model.actuator_names],
+                                                     rel=0.05)

@@ -8,7 +8,7 @@ optimizing_planner:
     halt_latency_s: 0.08      # a halt or a pause replaces the setpoints from this long on: more than the bridges' lead_s (0.05)
     status_period_s: 0.1
     margin_rule: fixed        # current margin of an adopted model: fixed (limits.model_margin) or model_error
-    margin_sigmas: 3.0        # model_error: 1 - margin_sigmas x fit_error_a / current limit, in [0.5, 0.95]
+    margin_sigmas: 3.0        # model_error: least over motors of 1 - margin_sigmas x plan_error_a / current limit, in [0.5, 0.95]
     horizon_m: 0.0            # path per horizon; 0: the machine's limits.optimizer_horizon_m (printer 0.5, mill 0.3)
     n_points: 1536            # grid points per horizon: a fixed shape, so one compile at start-up
     max_ds_m: 0.0005          # longest grid step on lines (arcs: by turning, max_turn_deg)

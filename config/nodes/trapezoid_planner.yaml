@@ -10,4 +10,4 @@ trapezoid_planner:
     buffer_blocks: 64         # look-ahead planner buffer (GRBL: 16-36; more costs nothing here)
     status_period_s: 0.1
     margin_rule: fixed        # current margin of an adopted model: fixed (limits.model_margin) or model_error
-    margin_sigmas: 3.0        # model_error: 1 - margin_sigmas x fit_error_a / current limit, in [0.5, 0.95]
+    margin_sigmas: 3.0        # model_error: least over motors of 1 - margin_sigmas x plan_error_a / current limit, in [0.5, 0.95]

@@ -40,7 +40,7 @@ def nominal_model_message(machine, version: int = 1) -> ModelParams:
 def fitted_model_message(machine, fit, version: int, origin: str) -> ModelParams:
     """A refit's model (model_fitting.job_fit.JobFit): the prior with the fitted values, their
     standard deviations (NaN for what was held), the held-out current errors before and after,
-    what was fitted and what was degenerate."""
+    the plan error per motor (JobFit.plan_error), what was fitted and what was degenerate."""
     message = model_message(fit.plant, machine, version, f"fitted: {origin}")
     for group, names, fields in (("motors", machine.actuator_names, MOTOR_STD_FIELDS),
                                  ("axes", machine.axis_names, AXIS_STD_FIELDS)):
@@ -50,6 +50,9 @@ def fitted_model_message(machine, fit, version: int, origin: str) -> ModelParams
                 setattr(entry, f"{field}_std", value[1] if value else math.nan)
     message.fit_error_a, message.fit_error_mae_a = fit.after.rms_a, fit.after.mae_a
     message.prior_error_a, message.prior_error_mae_a = fit.before.rms_a, fit.before.mae_a
+    if fit.plan_error:
+        message.plan_error_a = [fit.plan_error[name].rms_a if name in fit.plan_error else math.nan
+                                for name in machine.actuator_names]
     message.samples_used = fit.samples_fitted
     message.fitted_parameters = list(fit.fitted)
     message.degenerate = list(fit.degenerate)

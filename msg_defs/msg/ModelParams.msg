@@ -17,5 +17,11 @@ float64 fit_error_mae_a      # mean absolute error on the same held-out samples,
 float64 prior_error_a        # RMS error of the model the fit started from, same samples, A (NaN for nominal)
 float64 prior_error_mae_a    # its mean absolute error, A (NaN for nominal)
 uint32 samples_used          # motor current samples fitted (held-out ones not counted)
+float64[] plan_error_a       # per actuator (actuator_names order): RMS of the current the drivers'
+                             # position loops asked for against this model's prediction from the
+                             # setpoints they followed, moving samples of the recording, A (NaN: a
+                             # motor that hardly moved; empty for nominal models). The margin rules read it.
+                             # After samples_used, not after a float64: an empty
+                             # float64[] there is padded by rosbags, not by Fast CDR
 string[] fitted_parameters   # what the recording identified, e.g. "motors.a.kt_nm_per_a", "axes.x.coulomb_friction_n"
 string[] degenerate          # combinations it could not separate, kept from the prior (e.g. "axes.z.viscous ~ motors.z.kd")
