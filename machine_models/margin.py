@@ -19,7 +19,8 @@ planners' parameter margin_rule):
 Why not the fit's held-out error (ModelParams.fit_error_a): it is the error of the *filtered*
 measured current (the fit's kernel removes the position loop's ringing to see the rigid model),
 0.004 A on the simulated printer, and 3 sigma of it put the margin at the clip, 0.95, where
-pass 2 of `make run` met the current limit twice as often as pass 1 (docs/refitting.md). The
+pass 2 of `make run` met the current limit more often than pass 1 (62 samples against 44;
+docs/refitting.md). The
 loop's corrections on top of the plan are what the reserve is for, and only the raw request sees
 them (0.12 A RMS on the printer's a and b).
 

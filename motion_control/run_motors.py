@@ -43,15 +43,23 @@ def clock_offsets(diagnostics: dict[str, list[dict]]) -> dict[str, int]:
     return offsets
 
 
-def on_grid(series: SetpointSeries, states: list, offset_ns: int) -> dict[str, np.ndarray]:
-    """One motor's telemetry at the setpoint samples' times (nan where none is within a period)."""
+def _telemetry_times(series: SetpointSeries, states: list, offset_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """(time order of one motor's samples, their times in s from the stream's sample 0)."""
     stamps = np.concatenate([np.asarray(m.timestamp_us, dtype=np.int64) for m in states])
     order = np.argsort(stamps, kind="stable")
-    times = (stamps[order] * 1000 + offset_ns - series.start_ns) * 1e-9
-    interval = float(np.median(np.diff(series.time_s))) if len(series.time_s) > 1 else 1e-3
+    return order, (stamps[order] * 1000 + offset_ns - series.start_ns) * 1e-9
+
+
+def _interval(series: SetpointSeries) -> float:
+    return float(np.median(np.diff(series.time_s))) if len(series.time_s) > 1 else 1e-3
+
+
+def on_grid(series: SetpointSeries, states: list, offset_ns: int) -> dict[str, np.ndarray]:
+    """One motor's telemetry at the setpoint samples' times (nan where none is within a period)."""
+    order, times = _telemetry_times(series, states, offset_ns)
     near = np.clip(np.searchsorted(times, series.time_s), 1, max(len(times) - 1, 1))
     gap = np.minimum(np.abs(times[near - 1] - series.time_s), np.abs(times[near] - series.time_s))
-    covered = gap <= interval
+    covered = gap <= _interval(series)
     grid = {}
     for field in GRID_FIELDS:
         values = np.concatenate([np.asarray(getattr(m, field), dtype=np.float64) for m in states])[order]
@@ -91,10 +99,8 @@ AT_LIMIT_FRACTION = 0.99   # a sample whose command is within 1% of what is avai
 def job_telemetry(series: SetpointSeries, states: list, offset_ns: int, fields) -> dict[str, np.ndarray]:
     """One motor's telemetry samples themselves (not interpolated) that fall within the job's
     setpoint stream, half a period either side, in time order."""
-    stamps = np.concatenate([np.asarray(m.timestamp_us, dtype=np.int64) for m in states])
-    order = np.argsort(stamps, kind="stable")
-    times = (stamps[order] * 1000 + offset_ns - series.start_ns) * 1e-9
-    half = 0.5 * (float(np.median(np.diff(series.time_s))) if len(series.time_s) > 1 else 1e-3)
+    order, times = _telemetry_times(series, states, offset_ns)
+    half = 0.5 * _interval(series)
     inside = (times >= series.time_s[0] - half) & (times <= series.time_s[-1] + half)
     return {field: np.concatenate([np.asarray(getattr(m, field), dtype=np.float64) for m in states])[order][inside]
             for field in fields}
@@ -107,8 +113,8 @@ def current_peaks(series: SetpointSeries, states_by_motor: dict[str, list], offs
     sat at the limit. Available current is the exact steady dq winding bound the drivers obey
     (dq_current_bounds, with the measured d current), not the seed's (V - ke w)/Z, which is
     optimistic when braking at speed. Counted on the telemetry samples themselves: on the setpoint
-    grid, a saturated sample interpolated with its neighbour reads below the limit, and how often
-    depended on the phase of the driver's clock (the same job counted 13 or 25 from run to run)."""
+    grid, a saturated sample interpolated with its neighbour reads below the limit, as often as the
+    phase of the driver's clock has it (make run's two passes: 13 and 25 there, 41 and 35 here)."""
     peaks = {}
     for k, motor in enumerate(series.actuator_names):
         states = [m for m in states_by_motor.get(motor, []) if len(m.timestamp_us)]
