@@ -12,7 +12,7 @@ from machine_models.motor import dq_current_bounds
 from motion_planner.optimizer import sample_grids, solver as solver_module
 from motion_planner.optimizer.reference import path_time
 from motion_planner.optimizer.settings import SolverSettings
-from motion_planner.optimizer.solver import Solver
+from motion_planner.optimizer.solver import Solver, horizon_time
 
 MARGIN = 0.8
 N_POINTS = 400
@@ -139,6 +139,21 @@ def test_solver_keeps_feed_limits_start_speed_and_final_rest(printer, solver):
     # the corners slow it down and it recovers between them
     corner = np.argmax(np.linalg.norm(grid.curvature, axis=1))
     assert result.v[corner] < 0.8 * result.v[corner + 40]
+
+
+def test_a_cruise_at_the_feed_runs_at_the_feed_not_just_below_it(printer, solver):
+    """A long move whose feed binds: Adam's sigmoid never reaches the limit, so without the
+    final at-limit step every cruise ran about 0.1% slow (the trapezoid beat the optimizer by
+    5 ms on triangle.gcode)."""
+    _, plant = printer
+    feed = 0.1
+    reference, grid, _ = solver.feasible_reference(straight_grid(length=0.1, speed_limit=feed), 0.0, plant, MARGIN)
+    result = solver.solve(grid, 0.0, plant, MARGIN, reference)
+    assert result.within_limits
+    cruise = reference[:grid.count] >= feed * (1 - 1e-9)
+    assert cruise.sum() > grid.count // 2
+    assert np.all(result.v[:grid.count][cruise] == pytest.approx(feed, rel=1e-6))
+    assert result.time_s <= horizon_time(grid, reference) * (1 + 1e-4)
 
 
 def test_solver_stays_near_the_reference_and_within_the_margin(printer, solver):

@@ -47,6 +47,10 @@ from motion_planner.optimizer.reference import Geometry, step_geometry, time_opt
 from motion_planner.optimizer.settings import SolverKnobs, SolverSettings
 
 LOGIT_EDGE = 1e-3     # warm starts are held within [LOGIT_EDGE, 1 - LOGIT_EDGE] of the speed limit
+# Adam's speeds never reach the limit (sigmoid < 1; from the edge its steps move a logit by about
+# learning_rate each): a point Adam left within this fraction of its speed limit is taken at the
+# limit (at_speed_limit), else every cruise at the feed would run 0.1% slow.
+AT_LIMIT_FRACTION = 2 * LOGIT_EDGE
 DT_SOFTNESS = 0.05    # width of the dt clamp's corners, in ln units (5%)
 # Repair of a reference that breaks the hard model at some steps (repaired_reference): passes
 # at most, the least cut of the speed limit there (a fraction of the profile's speed), the use
@@ -111,6 +115,16 @@ def speeds_from_logits(theta, horizon: Horizon, v0):
     v = jnp.maximum(horizon.speed_limit, 0.0) * jax.nn.sigmoid(theta)
     v = jnp.where(free_points(horizon), v, 0.0)
     return v.at[0].set(jnp.where(horizon.valid[0], v0, 0.0))
+
+
+def at_speed_limit(v, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
+    """v with the free points within AT_LIMIT_FRACTION of their speed limit set to it, except
+    where that breaks a step beside the point under the hard model (there v stands)."""
+    near = free_points(horizon) & (v >= (1.0 - AT_LIMIT_FRACTION) * horizon.speed_limit)
+    raised = jnp.where(near, horizon.speed_limit, v)
+    bad = step_use(raised, horizon, plant, margin, knobs) > 1.0
+    beside = jnp.concatenate([bad, jnp.zeros(1, bool)]) | jnp.concatenate([jnp.zeros(1, bool), bad])
+    return jnp.where(beside, v, raised)
 
 
 def logits_from_speeds(v, horizon: Horizon):
@@ -343,7 +357,8 @@ def adam_solve(horizon: Horizon, v0, plant: Plant, margin, v_init, knobs: Solver
     better = last_cost < best_cost
     best_theta = jnp.where(better, theta, best_theta)
     best_cost = jnp.where(better, last_cost, best_cost)
-    v, broken = project_onto(speeds_from_logits(best_theta, horizon, v0), v_init, horizon, plant, margin, knobs)
+    v = at_speed_limit(speeds_from_logits(best_theta, horizon, v0), horizon, plant, margin, knobs)
+    v, broken = project_onto(v, v_init, horizon, plant, margin, knobs)
     # Still broken (lowering onto the warm start is stuck where Adam's slower end is already
     # below it): the fastest feasible profile under Adam's speeds, by the reference's passes.
     v = jax.lax.cond(broken,
