@@ -1,6 +1,7 @@
 """The optimizing planner's blended path: corner arcs, rests, speed limits, grids, streaming."""
 import math
 import threading
+from typing import NamedTuple
 
 import numpy as np
 import pytest
@@ -46,9 +47,20 @@ def turn_points(turn_deg, length=0.01):
     return [[0, 0, 0], [length, 0, 0], [length * (1 + math.cos(turn)), length * math.sin(turn), 0]]
 
 
-def arcs_of(path):
+class Arc(NamedTuple):
+    s_begin: float
+    s_end: float
+    radius: float
+    length: float
+
+
+def arcs_of(path) -> list[Arc]:
+    """The blend arcs, each as one (the path keeps it as two halves, one per move)."""
     pieces = path.pieces
-    return np.flatnonzero(pieces.radius > 0)
+    rows = np.flatnonzero(pieces.radius > 0)
+    assert len(rows) % 2 == 0 and np.all(np.diff(rows)[0::2] == 1)
+    return [Arc(pieces.s_begin[a], pieces.s_end[b], pieces.radius[a], pieces.length[a] + pieces.length[b])
+            for a, b in zip(rows[0::2], rows[1::2])]
 
 
 def dense(path, begin, end, n=2001):
@@ -60,8 +72,7 @@ def test_corner_arc_leaves_the_corner_by_the_tolerance_at_most(printer):
     for turn_deg in (10.0, 45.0, 90.0, 135.0, 170.0):
         path = built(printer, polyline(turn_points(turn_deg)))
         (arc,) = arcs_of(path)
-        pieces = path.pieces
-        s = dense(path, pieces.s_begin[arc], pieces.s_end[arc])
+        s = dense(path, arc.s_begin, arc.s_end)
         corner = np.array([0.01, 0.0, 0.0])
         distance = np.linalg.norm(path.evaluate(s).position[:, :3] - corner, axis=1)
         assert distance.min() <= tolerance * (1 + 1e-9)
@@ -69,9 +80,9 @@ def test_corner_arc_leaves_the_corner_by_the_tolerance_at_most(printer):
         assert distance.min() == pytest.approx(tolerance, rel=1e-6)
         # it replaces the corner symmetrically, tangent to both moves at its ends
         half = math.radians(turn_deg) / 2
-        radius = pieces.radius[arc]
+        radius = arc.radius
         assert radius == pytest.approx(tolerance * math.cos(half) / (1 - math.cos(half)), rel=1e-9)
-        assert pieces.length[arc] == pytest.approx(radius * math.radians(turn_deg), rel=1e-12)
+        assert arc.length == pytest.approx(radius * math.radians(turn_deg), rel=1e-12)
 
 
 def test_path_is_tangent_continuous_with_curvature_one_over_r_on_arcs(printer):
@@ -79,19 +90,18 @@ def test_path_is_tangent_continuous_with_curvature_one_over_r_on_arcs(printer):
     path = built(printer, polyline(square))
     pieces = path.pieces
     boundaries = pieces.s_end[:-1]
-    eps = 1e-10
+    eps = 1e-12   # across an arc's interior (the corner between its halves) the tangent turns by 2 eps / r
     before = path.evaluate(boundaries - eps).tangent[:, :3]
     after = path.evaluate(boundaries + eps).tangent[:, :3]
     np.testing.assert_allclose(before, after, atol=1e-6)
     np.testing.assert_allclose(np.linalg.norm(after, axis=1), 1.0, atol=1e-12)
     for arc in arcs_of(path):
-        s = dense(path, pieces.s_begin[arc], pieces.s_end[arc], 101)
+        s = dense(path, arc.s_begin, arc.s_end, 101)
         state = path.evaluate(s, s[0], s[-1])
-        np.testing.assert_allclose(np.linalg.norm(state.curvature[:, :3], axis=1),
-                                   1 / pieces.radius[arc], rtol=1e-9)
+        np.testing.assert_allclose(np.linalg.norm(state.curvature[:, :3], axis=1), 1 / arc.radius, rtol=1e-9)
         # curvature is perpendicular to the tangent and the tangent stays a unit vector
         np.testing.assert_allclose(np.sum(state.curvature[:, :3] * state.tangent[:, :3], axis=1), 0,
-                                   atol=1e-6 / pieces.radius[arc])
+                                   atol=1e-6 / arc.radius)
         np.testing.assert_allclose(np.linalg.norm(state.tangent[:, :3], axis=1), 1.0, atol=1e-12)
 
 
@@ -407,13 +417,12 @@ def test_every_grid_point_where_pieces_meet_carries_both_sides_geometry(printer)
     the arc's end; everywhere else the two sides agree."""
     path = built(printer, polyline(turn_points(90.0)))
     (arc,) = arcs_of(path)
-    pieces = path.pieces
     horizon = path.horizon(0.0, 400)
     grid, count = horizon.grid, horizon.grid.count
     s = horizon.s[:count]
-    radius = pieces.radius[arc]
-    start = int(np.flatnonzero(s == pieces.s_begin[arc])[0])
-    end = int(np.flatnonzero(s == pieces.s_begin[arc] + pieces.length[arc])[0])
+    radius = arc.radius
+    start = int(np.flatnonzero(s == arc.s_begin)[0])
+    end = int(np.flatnonzero(np.isclose(s, arc.s_end, rtol=0.0, atol=1e-12))[0])
     leaving = np.linalg.norm(grid.curvature[:count, :3], axis=1)
     arriving = np.linalg.norm(grid.arriving_curvature[:count, :3], axis=1)
     assert leaving[start] == pytest.approx(1 / radius) and arriving[start] == 0.0
@@ -423,3 +432,21 @@ def test_every_grid_point_where_pieces_meet_carries_both_sides_geometry(printer)
     elsewhere[0] = False   # nothing arrives at the horizon's first point
     np.testing.assert_allclose(grid.arriving_curvature[:count][elsewhere], grid.curvature[:count][elsewhere], atol=1e-9)
     np.testing.assert_allclose(grid.arriving_tangent[:count][elsewhere], grid.tangent[:count][elsewhere], atol=1e-9)
+
+
+def test_each_half_of_a_blend_runs_at_most_at_its_own_moves_feed(printer):
+    """A travel (0.12 m/s) meets a print move (0.018 m/s) at a 45 degree corner: the blend's
+    first half replaces the travel's end and may run at the travel's feed, its second half the
+    print move's start, and the corner between them takes the lower feed, as a trapezoid's
+    junction does. (One arc at the lower feed held the travel to the print feed there.)"""
+    points = np.array([[0.0, 0.0, 0.0, 0.0], [0.01, 0.0, 0.0, 0.0], [0.017, 0.007, 0.0, 0.0003]])
+    batch = MoveBatch.from_arrays(points[:-1], points[1:], np.array([0.12, 0.018]), line=np.array([1, 2]))
+    path = built(printer, batch)
+    (arc,) = arcs_of(path)
+    corner = 0.5 * (arc.s_begin + arc.s_end)
+    inside = np.array([arc.s_begin + 0.1 * arc.length, corner, arc.s_end - 0.1 * arc.length])
+    travel_side, at_corner, print_side = path.speed_limit(inside)
+    assert print_side == pytest.approx(0.018) and at_corner == pytest.approx(0.018)
+    assert travel_side > 0.1
+    assert list(path.evaluate(inside).line) == [1, 2, 2]
+    assert np.isclose(path.horizon(0.0, 400).s, corner, rtol=0.0, atol=1e-12).any()   # a grid point at the corner

@@ -461,7 +461,12 @@ class _Prepared:
         self.direction1, self.direction2 = direction1, direction2
 
     def arc_pieces(self) -> Pieces:
-        """One arc per junction (rows where self.arc is False are filled but unused, dropped later)."""
+        """Two half arcs per junction, [first half of 0, second half of 0, first half of 1, ...]
+        (rows where self.arc is False are filled but unused, dropped later). Each half replaces
+        the end of one move and runs at most at that move's feed, with its effort scalars and
+        source line; the point between them, the corner, takes the lower feed of the two, as a
+        trapezoid's junction does. (One arc at the lower feed, as before, held a travel that
+        meets a print move to the print feed for up to half a millimetre of its length.)"""
         arcs, m = self.arc, len(self.arc)
         u1, u2 = self.direction1, self.direction2
         radius, turn, trim = self.radius, self.turn, self.trim
@@ -469,20 +474,36 @@ class _Prepared:
         inward = _normalised(inward)
         start = self.end[:m] - self.unit[:m] * trim[:, None]
         finish = self.start[1:m + 1] + self.unit[1:m + 1] * trim[:, None]
-        length = radius * turn
+        half_length = 0.5 * np.where(arcs, radius * turn, 0.0)
+        radial = -inward
         unit = np.zeros_like(start)
         unit[:, :3] = u1
         if unit.shape[1] > 3:
-            unit[:, 3:] = np.divide(finish[:, 3:] - start[:, 3:], length[:, None],
+            unit[:, 3:] = np.divide(finish[:, 3:] - start[:, 3:], 2.0 * half_length[:, None],
                                     out=np.zeros_like(start[:, 3:]), where=arcs[:, None])
+        # The corner: half the turn along the arc (Pieces: xyz(u) = start + r (cos - 1) radial + r sin unit)
+        cos, sin = np.cos(0.5 * turn)[:, None], np.sin(0.5 * turn)[:, None]
+        middle = start.copy()
+        middle[:, :3] += radius[:, None] * ((cos - 1.0) * radial + sin * u1)
+        middle[:, 3:] += unit[:, 3:] * half_length[:, None]
+        middle_unit = unit.copy()
+        middle_unit[:, :3] = cos * u1 - sin * radial
         moves = self.moves
-        return Pieces(s_begin=np.zeros(m), length=np.where(arcs, length, 0.0), start=start,
-                      unit=unit, radial=-inward, radius=np.where(arcs, radius, 0.0),
-                      feed=np.minimum(self.feed[:m], self.feed[1:m + 1]),
-                      rest_end=np.zeros(m, bool), dwell=np.zeros(m),
-                      line=np.asarray(moves.line[:m], np.int64),
-                      current_scale=np.minimum(moves.current_scale[:m], moves.current_scale[1:m + 1]).astype(float),
-                      didt_scale=np.minimum(moves.didt_scale[:m], moves.didt_scale[1:m + 1]).astype(float))
+        own, next_ = slice(0, m), slice(1, m + 1)
+
+        def halves(first, second):
+            both = np.empty((2 * m, *np.shape(first)[1:]), dtype=np.asarray(first).dtype)
+            both[0::2], both[1::2] = first, second
+            return both
+
+        return Pieces(s_begin=np.zeros(2 * m), length=halves(half_length, half_length),
+                      start=halves(start, middle), unit=halves(unit, middle_unit),
+                      radial=halves(radial, cos * radial + sin * u1), radius=halves(radius, radius),
+                      feed=halves(self.feed[own], self.feed[next_]),
+                      rest_end=np.zeros(2 * m, bool), dwell=np.zeros(2 * m),
+                      line=halves(np.asarray(moves.line[own], np.int64), np.asarray(moves.line[next_], np.int64)),
+                      current_scale=halves(moves.current_scale[own], moves.current_scale[next_]).astype(float),
+                      didt_scale=halves(moves.didt_scale[own], moves.didt_scale[next_]).astype(float))
 
 
 def _actuator_rates(machine: MachineConfig, directions: np.ndarray) -> np.ndarray:
@@ -508,11 +529,11 @@ def _line_pieces(prepared: "_Prepared", trim_start, trim_end, rest_end) -> Piece
 
 
 def _interleave(lines: Pieces, arcs: Pieces, has_arc: np.ndarray) -> Pieces:
-    """line 0, arc 0, line 1, arc 1, ...: arc j (where has_arc) follows line j."""
+    """line 0, arc 0 (its two halves), line 1, arc 1, ...: arc j (where has_arc) follows line j."""
     n = len(lines)
-    m = len(arcs)
-    order_key = np.concatenate([2 * np.arange(n), 2 * np.arange(m) + 1])
-    present = np.concatenate([np.ones(n, bool), np.asarray(has_arc, bool)[:m]])
+    m = len(arcs) // 2
+    order_key = np.concatenate([2 * np.arange(n), np.repeat(2 * np.arange(m) + 1, 2)])
+    present = np.concatenate([np.ones(n, bool), np.repeat(np.asarray(has_arc, bool)[:m], 2)])
     both = Pieces.concatenate([lines, arcs]) if m else lines
     order = np.argsort(order_key[present], kind="stable")
     return _select(_select(both, present), order)
