@@ -16,6 +16,9 @@ from motion_planner.setpoint_schedule import SampleChunk
 from motion_planner.trapezoid.limits import to_actuators
 
 
+REST_SPEED = 1e-9   # rad/s (m/s on axes): a plan's end slower than this is at rest
+
+
 class SampledPlan(ABC):
     def __init__(self, machine: MachineConfig, interval_s: float):
         if not interval_s > 0.0:
@@ -59,13 +62,31 @@ class SampledPlan(ABC):
         if n <= 0:
             return None
         times = (self._next + np.arange(n)) * self.interval_s
+        chunk = self._chunk(times, end_of_job=self._last == self._next + n - 1)
+        self._next += n
+        return chunk
+
+    def rest_sample(self) -> SampleChunk | None:
+        """Where the plan rests, when every sample before its end has been taken and it ends at
+        rest with more to come (a pause point, whose path the ingest holds back; a flush to
+        rest): one sample at rest at the plan's end, due with the next sample. None otherwise.
+        A stream held there holds the plan's own rest point: the last sample before the end
+        lies short of it by up to a dt^2 / 2 (11 um at a pause point)."""
+        if self._last is not None or not self._started or self.available() > 0:
+            return None
+        chunk = self._chunk(np.array([self._time_end]), end_of_job=False)
+        if np.any(np.abs(chunk.velocities) > REST_SPEED):
+            return None
+        return SampleChunk(self._next * self.interval_s, self.interval_s, chunk.positions,
+                           np.zeros_like(chunk.velocities), np.zeros_like(chunk.accelerations),
+                           chunk.axis_positions, np.zeros(1, np.uint32), False)
+
+    def _chunk(self, times: np.ndarray, end_of_job: bool) -> SampleChunk:
         axis_pos, axis_vel, axis_acc, line = self._evaluate(times)
         actuator = to_actuators(self.machine, np.concatenate([axis_pos, axis_vel, axis_acc]))
         positions, velocities, accelerations = np.split(actuator, 3)
-        chunk = SampleChunk(float(times[0]), self.interval_s, positions, velocities, accelerations,
-                            axis_pos, line, end_of_job=self._last == self._next + n - 1)
-        self._next += n
-        return chunk
+        return SampleChunk(float(times[0]), self.interval_s, positions, velocities, accelerations,
+                           axis_pos, line, end_of_job=end_of_job)
 
     @abstractmethod
     def _evaluate(self, times: np.ndarray):

@@ -154,6 +154,10 @@ class Sampler(Protocol):
 
     def take(self, max_samples: int) -> SampleChunk | None: ...
 
+    def rest_sample(self) -> SampleChunk | None:
+        """One sample at rest at the plan's end once everything before it was taken and the plan
+        ends at rest with more to come; None otherwise (sample_clock.SampledPlan)."""
+
 
 @dataclass
 class Progress:
@@ -249,6 +253,11 @@ class SetpointSchedule:
             if chunk.end_of_job:
                 self.progress.end_time_s = chunk.end_time_s
             return chunk
+
+    def rest_sample(self) -> SampleChunk | None:
+        """Where the released plan rests, if it has run out at rest (Sampler.rest_sample)."""
+        with self.lock:
+            return self.sampler.rest_sample()
 
     def line_at(self, job_time_s: float) -> int:
         """Source line of the released sample due at job_time_s (0 before the first)."""

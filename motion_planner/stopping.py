@@ -23,7 +23,7 @@ analytic velocities, so positions, velocities and accelerations stay continuous.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -239,12 +239,14 @@ class StreamControl:
         self.sent_until_s = out.start_s + out.chunk.interval_s * len(out.chunk)
         return out
 
-    def halt(self, execution_now_s: float, end_job: bool) -> list[Outgoing]:
+    def halt(self, execution_now_s: float, end_job: bool, rest_at: SampleChunk | None = None) -> list[Outgoing]:
         """Stop on the path as soon as the drivers can take it (latency_s on): the job ends
         there (end_job) or holds there until resume(). Nothing to send when nothing moves after
-        now. A pause, too, is as prompt as a halt: a feed hold is what an operator reaches for
-        when something is about to go wrong, and a replacement that reaches a bridge late loses
-        only its first samples there (bridge._on_time_part), it does not fault the job."""
+        now; rest_at: where the released plan rests, if it has run out at rest (the schedule's
+        rest_sample), which the hold then holds instead of the last sample sent. A pause, too,
+        is as prompt as a halt: a feed hold is what an operator reaches for when something is
+        about to go wrong, and a replacement that reaches a bridge late loses only its first
+        samples there (bridge._on_time_part), it does not fault the job."""
         if self.mode != RUNNING:
             self.starved = False   # a pause or a cancel owns the rest now: no resume by itself
             if end_job and self.mode == PAUSED:  # a paused job is cancelled: it rests already
@@ -261,7 +263,8 @@ class StreamControl:
         if tail is None:   # nothing released beyond: it rests at the end of what was sent
             end = self.released.end_time_s
             self.rest_plan_s = end or 0.0
-            self.rest = None if end is None else _last_sample(self.released.since(end - self.interval_s))
+            self.rest = rest_at if rest_at is not None else (
+                None if end is None else _last_sample(self.released.since(end - self.interval_s)))
             self.end_s = self.sent_until_s
             return []
         stop = stop_on_path(tail, self.stop_time_s)
@@ -286,21 +289,24 @@ class StreamControl:
         self.end_s = self.sent_until_s
         return [out]
 
-    def underrun(self, execution_now_s: float, lead_s: float, chunk_samples: int) -> list[Outgoing]:
+    def underrun(self, execution_now_s: float, lead_s: float, chunk_samples: int,
+                 rest_of: Callable[[], SampleChunk | None] | None = None) -> list[Outgoing]:
         """RUNNING with nothing to release: once the samples sent run short (less than
         start_latency_s left), the drivers must not meet a gap. A plan that ends at rest
         (the planners flush to rest when the path is late; a pause point is a stop row) is held
-        there (resting); one still moving (a planner that fell behind) stops on the path within
-        what was sent and resumes by itself once the schedule has samples again (starved)."""
+        there (resting), at rest_of() when the schedule knows where it rests (its rest_sample);
+        one still moving (a planner that fell behind) stops on the path within what was sent
+        and resumes by itself once the schedule has samples again (starved)."""
         if self.mode != RUNNING or self.sent_until_s is None or self.job_end_released:
             return []
         if not self.resting:
             if self.sent_until_s - execution_now_s > self.start_latency_s:
                 return []
             last = self.released.since(self.released.end_time_s - self.interval_s)
-            if _ends_at_rest(last, self.interval_s):
+            rest_at = rest_of() if rest_of is not None else None
+            if rest_at is not None or _ends_at_rest(last, self.interval_s):
                 self.resting = True
-                self.rest = _last_sample(last)
+                self.rest = rest_at if rest_at is not None else _last_sample(last)
                 self.rest_plan_s = last.start_time_s
             else:
                 out = self.halt(execution_now_s, end_job=False)

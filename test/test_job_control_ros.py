@@ -193,8 +193,9 @@ def test_a_pause_point_pauses_with_its_reason_until_resumed_and_m220_halves_the_
         series, axes, summary = executed(run.out)
         check_continuous(series)
         check_tracking(summary)
-        # at rest at the pause point (80, 60) mm for the hold
-        at_point = np.linalg.norm(axes[:, :2] - [0.080, 0.060], axis=1) < 1e-5
+        # at rest at the pause point (80, 60) mm itself for the hold, not at the last sample before
+        # it (that held 7-11 um short with the optimizer's hard braking there)
+        at_point = np.linalg.norm(axes[:, :2] - [0.080, 0.060], axis=1) < 1e-7
         assert at_point.sum() * 0.001 >= HOLD_S, f"at the pause point {at_point.sum()} ms"
         # the 100 mm move after M220 S50 runs at half the feed (it reaches its cruise)
         speed = np.linalg.norm(np.gradient(axes[:, :2], 0.001, axis=0), axis=1)

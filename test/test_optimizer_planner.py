@@ -40,3 +40,19 @@ def test_a_horizon_whose_points_run_out_commits_part_of_what_it_covers_not_its_s
     first = planner.step(math.inf)
     assert first.v[-1] > 0.1
     assert 0.1 < first.s[-1] < 0.19
+
+
+def test_moves_that_end_at_a_pause_point_are_committed_to_it_while_the_job_goes_on():
+    """A pause point (a stop row) ends the moves handed out while the job still runs (more come
+    after the resume), so the path is not finished. The machine must rest at the point itself,
+    so the commits reach it exactly (where the stream then holds: test_optimizer_timing's
+    rest_sample test)."""
+    machine = load_machine("corexy_printer")
+    planner = OptimizingPlanner(machine)
+    points = np.array([[0.0, 0.0, 0.0, 0.0], [0.06, 0.0, 0.0, 0.0], [0.06, 0.04, 0.0, 0.0], [0.06, 0.04, 0.0, 0.0]])
+    planner.add(MoveBatch.from_arrays(points[:-1], points[1:], np.full(3, 0.1), line=np.array([4, 5, 6])))
+    parts = [planner.step(t) for t in np.arange(0.1, 4.0, 0.1)]       # live: the clock asks for more
+    moved = [p for p in parts if len(p)]
+    assert not planner.path.finished
+    assert moved[-1].s[-1] == planner.path.final_s and moved[-1].v[-1] == 0.0
+    assert planner.path.rest_at(np.array([moved[-1].s[-1]]))[0]

@@ -308,3 +308,27 @@ def test_a_streamed_path_sampled_as_it_grows_equals_one_shot(printer):
     for name in ("positions", "velocities", "accelerations", "line"):
         np.testing.assert_allclose(joined(taken, name), joined(expected, name), rtol=1e-12, atol=1e-12)
     assert max(held) < len(whole.pieces) / 2
+
+
+def test_a_plan_that_runs_out_at_rest_says_where_it_rests(printer):
+    """A stretch that ends at rest with more to come (a pause point): once every sample before
+    its end is taken, rest_sample() is one sample at rest at the plan's end point itself, due
+    with the next sample; the last sample before the end lies short of it. Still moving, or
+    with samples left to take, there is none."""
+    path = BlendedPath(printer)
+    path.add(polyline([[0, 0, 0], [0.05, 0, 0], [0.05, 0, 0]]))       # a stop row at the end: the job goes on
+    horizon = path.horizon(0.0, 400, GridSettings(horizon_m=1.0))
+    s, v = feasible_speeds(horizon, accel=20.0, centripetal=2.0)
+    sampler = PathSampler(printer, path, DT)
+    sampler.add(s[:11], v[:11])                                          # ends moving
+    sample_all(sampler)
+    assert sampler.rest_sample() is None
+    sampler.add(s[10:], v[10:])                                          # ends at rest at 0.05 m
+    assert sampler.rest_sample() is None                                 # samples left to take
+    chunks = sample_all(sampler)
+    rest = sampler.rest_sample()
+    assert rest is not None and len(rest) == 1
+    assert rest.axis_positions[0, 0] == pytest.approx(0.05, abs=1e-12)
+    assert joined(chunks, "axis_positions")[-1, 0] < 0.05 - 1e-7        # the last sample before the end
+    assert np.all(rest.velocities == 0.0) and np.all(rest.accelerations == 0.0)
+    assert rest.start_time_s == pytest.approx(sampler.next_time_s)

@@ -91,6 +91,9 @@ class LinePlan:
         self.next_s, self.taken = chunk.end_time_s, self.taken + 1
         return chunk
 
+    def rest_sample(self) -> SampleChunk | None:
+        return None   # the line never comes to rest
+
 
 @pytest.fixture
 def streaming(node, monkeypatch):

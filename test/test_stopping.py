@@ -165,3 +165,39 @@ def test_cancel_while_paused_ends_where_it_rests():
     assert len(end) == 1 and end[0].replace and end[0].chunk.end_of_job and len(end[0].chunk) == 1
     assert end[0].start_s == pytest.approx(0.83) and np.all(end[0].chunk.velocities == 0.0)
     assert control.mode == "stopped" and not control.finished(0.8) and control.finished(control.sent_until_s)
+
+
+def _braking_chunk(start_s: float, n: int, speed=0.02, decel=40.0) -> SampleChunk:
+    """Samples along x braking from speed at decel; the plan comes to rest between samples."""
+    t = np.arange(n) * INTERVAL
+    v = np.maximum(speed - decel * t, 0.0)
+    stop_t = speed / decel
+    x = np.where(t < stop_t, speed * t - 0.5 * decel * t * t, 0.5 * speed * stop_t)
+    pos = np.stack([x, np.zeros(n)], 1)
+    vel = np.stack([v, np.zeros(n)], 1)
+    acc = np.stack([np.where(t < stop_t, -decel, 0.0), np.zeros(n)], 1)
+    return SampleChunk(start_s, INTERVAL, pos, vel, acc, pos.copy(), np.full(n, 3, np.uint32), False)
+
+
+def test_a_plan_run_out_at_rest_is_held_at_its_own_rest_point_not_the_last_sample():
+    """The released plan brakes to rest 0.5 ms after its last sample (a pause point): with the
+    schedule's rest sample the drivers hold the plan's rest point, on an underrun and on a
+    pause alike; the last sample itself lies short of it (the 11 um at a pause point)."""
+    chunk = _braking_chunk(0.0, 1)                       # one sample at 20 mm/s, braking at 40 m/s^2
+    end_x = 0.5 * 0.02 * 0.02 / 40.0                     # where it rests: 5 um on
+    rest = SampleChunk(INTERVAL, INTERVAL, np.array([[end_x, 0.0]]), np.zeros((1, 2)), np.zeros((1, 2)),
+                       np.array([[end_x, 0.0]]), np.zeros(1, np.uint32), False)
+    for how in ("underrun", "pause"):
+        control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.03, start_latency_s=0.05)
+        outs = [control.release(chunk)]
+        if how == "underrun":
+            outs += control.underrun(0.0, 0.3, 50, rest_of=lambda: rest)
+        else:
+            outs += control.halt(0.0, end_job=False, rest_at=rest)
+            outs += control.hold_more(0.0, 0.3, 50)
+        positions, velocities = _executed(outs)
+        assert positions[0, 0] == 0.0 and np.all(positions[1:, 0] == end_x), how
+        assert np.all(velocities[1:] == 0.0)
+    unknown = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.03, start_latency_s=0.05)
+    outs = [unknown.release(chunk)] + unknown.underrun(0.0, 0.3, 50)
+    assert np.all(_executed(outs)[0][:, 0] == 0.0)          # without it: the last sample, short of the rest
