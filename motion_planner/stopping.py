@@ -153,6 +153,13 @@ def hold(at: SampleChunk, start_time_s: float, n: int) -> SampleChunk:
                        np.repeat(at.axis_positions[-1:], n, axis=0), np.zeros(n, np.uint32), False)
 
 
+def _joined(first: SampleChunk, then: SampleChunk) -> SampleChunk:
+    """Two consecutive chunks as one (then starts where first ends)."""
+    fields = {name: np.concatenate([getattr(first, name), getattr(then, name)])
+              for name in ("positions", "velocities", "accelerations", "axis_positions", "line")}
+    return SampleChunk(first.start_time_s, first.interval_s, end_of_job=then.end_of_job, **fields)
+
+
 def _last_sample(chunk: SampleChunk) -> SampleChunk:
     return SampleChunk(chunk.start_time_s + (len(chunk) - 1) * chunk.interval_s, chunk.interval_s,
                        chunk.positions[-1:], chunk.velocities[-1:] * 0.0, chunk.accelerations[-1:] * 0.0,
@@ -267,6 +274,8 @@ class StreamControl:
                 None if end is None else _last_sample(self.released.since(end - self.interval_s)))
             self.end_s = self.sent_until_s
             return []
+        if rest_at is not None:   # the plan rests just past what was released: the stop ends there too
+            tail = _joined(tail, rest_at)
         stop = stop_on_path(tail, self.stop_time_s)
         stop.end_of_job = end_job
         self.rest_plan_s = tail.start_time_s + 0.5 * (len(stop) - 1) * self.interval_s

@@ -198,6 +198,16 @@ def test_a_plan_run_out_at_rest_is_held_at_its_own_rest_point_not_the_last_sampl
         positions, velocities = _executed(outs)
         assert positions[0, 0] == 0.0 and np.all(positions[1:, 0] == end_x), how
         assert np.all(velocities[1:] == 0.0)
+    # paused while it still approaches: the stop on the path ends at the rest point too
+    approach = _braking_chunk(0.0, 60, speed=0.02, decel=0.3)       # 0.3 m/s^2: rests after 66.7 ms
+    end_x = 0.5 * 0.02 * 0.02 / 0.3
+    late = SampleChunk(0.06, INTERVAL, np.array([[end_x, 0.0]]), np.zeros((1, 2)), np.zeros((1, 2)),
+                       np.array([[end_x, 0.0]]), np.zeros(1, np.uint32), False)
+    control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.03, start_latency_s=0.05)
+    outs = [control.release(approach)] + control.halt(0.0, end_job=False, rest_at=late)
+    outs += control.hold_more(0.1, 0.3, 50)
+    positions, _ = _executed(outs)
+    assert positions[-1, 0] == pytest.approx(end_x, abs=1e-12) and np.all(np.diff(positions[:, 0]) >= 0.0)
     unknown = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.03, start_latency_s=0.05)
     outs = [unknown.release(chunk)] + unknown.underrun(0.0, 0.3, 50)
     assert np.all(_executed(outs)[0][:, 0] == 0.0)          # without it: the last sample, short of the rest
