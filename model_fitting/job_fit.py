@@ -206,11 +206,9 @@ def plan_errors(plant: Plant, plan: PlanSamples, min_speed_rad_s: float, min_sam
     Every recorded sample counts, not only the held-out ones: the fit does not minimise this
     error (it fits the filtered measured current), and a motor that moves briefly in a job (z at
     layer changes) needs all of them."""
-    velocity = np.asarray(forward_kinematics(plant.kinematics, np.nan_to_num(plan.speed)))
-    acceleration = np.asarray(forward_kinematics(plant.kinematics, np.nan_to_num(plan.acceleration)))
+    velocity, acceleration = _axis_motion(plant, plan.speed, plan.acceleration)
     with jax.enable_x64(True):
-        wide = jax.tree.map(lambda a: jnp.asarray(np.asarray(a), dtype=jnp.float64), plant)
-        predicted = np.array(_required_currents(wide, jnp.asarray(velocity), jnp.asarray(acceleration)))
+        predicted = np.array(_required_currents(_float64(plant), jnp.asarray(velocity), jnp.asarray(acceleration)))
     moving = (np.isfinite(plan.speed) & np.isfinite(plan.acceleration) & np.isfinite(plan.commanded)
               & (np.abs(np.nan_to_num(plan.speed)) > min_speed_rad_s))
     errors = []
@@ -223,9 +221,15 @@ def plan_errors(plant: Plant, plan: PlanSamples, min_speed_rad_s: float, min_sam
 _required_currents = jax.jit(required_currents)
 
 
-def _axis_motion(plant: Plant, samples: JobSamples):
-    velocity = np.asarray(forward_kinematics(plant.kinematics, np.nan_to_num(samples.speed)))
-    acceleration = np.asarray(forward_kinematics(plant.kinematics, np.nan_to_num(samples.acceleration)))
+def _float64(plant: Plant) -> Plant:
+    """plant as float64 arrays (call inside jax.enable_x64)."""
+    return jax.tree.map(lambda a: jnp.asarray(np.asarray(a), dtype=jnp.float64), plant)
+
+
+def _axis_motion(plant: Plant, speed, acceleration):
+    """Axis velocity and acceleration (n, n_axes) of actuator speed and acceleration (NaN as 0)."""
+    velocity = np.asarray(forward_kinematics(plant.kinematics, np.nan_to_num(speed)))
+    acceleration = np.asarray(forward_kinematics(plant.kinematics, np.nan_to_num(acceleration)))
     return velocity, acceleration
 
 
@@ -245,9 +249,9 @@ def filtered_currents(plant: Plant, velocity, acceleration, kernel):
 
 def predict(plant: Plant, samples: JobSamples) -> np.ndarray:
     """Model currents (n, k) at the samples' motion (filtered_currents), float64."""
-    velocity, acceleration = _axis_motion(plant, samples)
+    velocity, acceleration = _axis_motion(plant, samples.speed, samples.acceleration)
     with jax.enable_x64(True):
-        wide = jax.tree.map(lambda a: jnp.asarray(np.asarray(a), dtype=jnp.float64), plant)
+        wide = _float64(plant)
         return np.array(_filtered_currents(wide, velocity, acceleration, jnp.asarray(samples.kernel)))
 
 
@@ -284,13 +288,13 @@ def fit_job(prior: Plant, actuator_names, axis_names, samples: JobSamples, setti
     entries = candidates(prior, actuator_names, axis_names)
     start = np.array([value_of(prior, name, index) for name, _, index in entries])
     scale = np.array([abs(v) if v != 0.0 else FALLBACK_SCALE[term] for v, (_, term, _) in zip(start, entries)])
-    velocity, acceleration = _axis_motion(prior, samples)
+    velocity, acceleration = _axis_motion(prior, samples.speed, samples.acceleration)
     rows = np.nonzero(train)
     root_w = np.sqrt(weights[rows])
     measured = samples.current[rows]
 
     with jax.enable_x64(True):
-        wide = jax.tree.map(lambda a: jnp.asarray(np.asarray(a), dtype=jnp.float64), prior)
+        wide = _float64(prior)
         v64, a64 = jnp.asarray(velocity), jnp.asarray(acceleration)
         kernel = jnp.asarray(samples.kernel)
         sample_of, motor_of = jnp.asarray(rows[0]), jnp.asarray(rows[1])

@@ -248,7 +248,7 @@ class PlannerNode(Node):
             mode = self.control.mode
             if message.state in (JobStatus.STOPPING, JobStatus.PAUSED):
                 outgoing = self.control.halt(now, end_job=message.state == JobStatus.STOPPING,
-                                             rest_at=self.schedule.rest_sample())
+                                             rest_of=self.schedule.rest_sample)
                 what = "halt" if message.state == JobStatus.STOPPING else "pause"
             elif message.state == JobStatus.RUNNING and self.control.mode == PAUSED and not self.control.starved:
                 outgoing, what = self.control.resume(now), "resume"
@@ -315,7 +315,7 @@ class PlannerNode(Node):
                 return None
             job_id, job_start = self.job_id, self.job_start
             now = self._job_time(job_start)
-            outgoing = self.control.halt(now, end_job=True, rest_at=self.schedule.rest_sample())
+            outgoing = self.control.halt(now, end_job=True, rest_of=self.schedule.rest_sample)
             for out in outgoing:
                 self.setpoint_publisher.publish(self._message(out, job_start))
         self.get_logger().error(f"job {job_id}: {what}: halt on the path at job time {now:.3f} s")

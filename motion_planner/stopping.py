@@ -246,11 +246,13 @@ class StreamControl:
         self.sent_until_s = out.start_s + out.chunk.interval_s * len(out.chunk)
         return out
 
-    def halt(self, execution_now_s: float, end_job: bool, rest_at: SampleChunk | None = None) -> list[Outgoing]:
+    def halt(self, execution_now_s: float, end_job: bool,
+             rest_of: Callable[[], SampleChunk | None] | None = None) -> list[Outgoing]:
         """Stop on the path as soon as the drivers can take it (latency_s on): the job ends
         there (end_job) or holds there until resume(). Nothing to send when nothing moves after
-        now; rest_at: where the released plan rests, if it has run out at rest (the schedule's
-        rest_sample), which the hold then holds instead of the last sample sent. A pause, too,
+        now; rest_of() (the schedule's rest_sample, asked only when it matters): where the
+        released plan rests, if it has run out at rest, which the hold then holds instead of the
+        last sample sent. A pause, too,
         is as prompt as a halt: a feed hold is what an operator reaches for when something is
         about to go wrong, and a replacement that reaches a bridge late loses only its first
         samples there (bridge._on_time_part), it does not fault the job."""
@@ -267,6 +269,7 @@ class StreamControl:
         self.mode = STOPPED if end_job else PAUSED
         self.resting = False
         tail = self.released.since(start)
+        rest_at = rest_of() if rest_of is not None else None
         if tail is None:   # nothing released beyond: it rests at the end of what was sent
             end = self.released.end_time_s
             self.rest_plan_s = end or 0.0

@@ -193,7 +193,7 @@ def test_a_plan_run_out_at_rest_is_held_at_its_own_rest_point_not_the_last_sampl
         if how == "underrun":
             outs += control.underrun(0.0, 0.3, 50, rest_of=lambda: rest)
         else:
-            outs += control.halt(0.0, end_job=False, rest_at=rest)
+            outs += control.halt(0.0, end_job=False, rest_of=lambda: rest)
             outs += control.hold_more(0.0, 0.3, 50)
         positions, velocities = _executed(outs)
         assert positions[0, 0] == 0.0 and np.all(positions[1:, 0] == end_x), how
@@ -204,7 +204,7 @@ def test_a_plan_run_out_at_rest_is_held_at_its_own_rest_point_not_the_last_sampl
     late = SampleChunk(0.06, INTERVAL, np.array([[end_x, 0.0]]), np.zeros((1, 2)), np.zeros((1, 2)),
                        np.array([[end_x, 0.0]]), np.zeros(1, np.uint32), False)
     control = StreamControl(INTERVAL, stop_time_s=0.15, latency_s=0.03, start_latency_s=0.05)
-    outs = [control.release(approach)] + control.halt(0.0, end_job=False, rest_at=late)
+    outs = [control.release(approach)] + control.halt(0.0, end_job=False, rest_of=lambda: late)
     outs += control.hold_more(0.1, 0.3, 50)
     positions, _ = _executed(outs)
     assert positions[-1, 0] == pytest.approx(end_x, abs=1e-12) and np.all(np.diff(positions[:, 0]) >= 0.0)
