@@ -338,3 +338,65 @@ def test_reference_keeps_every_step_within_the_hard_model(printer, solver):
     assert solver.step_use(grid, plain, plant, MARGIN).max() <= 1.0 + 1e-4
     np.testing.assert_allclose(v, plain)
     assert np.all(repaired_grid.speed_limit <= grid.speed_limit)
+
+
+def tight_blend_grid():
+    """Short moves meeting at sharp corners blended within 0.05 mm, as path.py blends the
+    dynamics jobs: the blends are micro steps (microns long)."""
+    corners = np.array([[0, 0], [0.006, 0], [0.002, 0.004], [0.009, 0.005], [0.004, 0.0], [0.012, 0.002]])
+    pieces = sample_grids.rounded_polyline(corners, 0.00005)
+    return sample_grids.grid_from_pieces(pieces, DS, N_POINTS, 4, 1.0, max_turn_rad=np.radians(5.0))
+
+
+def solver_inputs(solver, grid, plant):
+    return (solver._horizon(grid), solver._plant(plant), jnp.asarray(MARGIN, solver._dtype), solver._knobs)
+
+
+def test_projection_mends_steps_adam_left_below_the_warm_start(printer, solver):
+    """Adam's last iterate often sits a little below the warm start on both points of a step
+    that still breaks the model (micro steps amplify a small speed difference into a large
+    acceleration). Lowering onto the warm start cannot mend such a step; the projection scales
+    the warm start's step down instead, so the reference's passes need not run again."""
+    _, plant = printer
+    reference, grid, _ = solver.feasible_reference(tight_blend_grid(), 0.0, plant, MARGIN)
+    horizon, cast, margin, knobs = solver_inputs(solver, grid, plant)
+    v_safe = jnp.asarray(reference, solver._dtype)
+    noise = np.random.default_rng(3).uniform(0.99, 1.0, N_POINTS)
+    noise[0] = 1.0
+    v = v_safe * jnp.asarray(noise, solver._dtype)
+    safe_use = np.asarray(solver_module.step_use(v_safe, horizon, cast, margin, knobs))
+    use = np.asarray(solver_module.step_use(v, horizon, cast, margin, knobs))
+    assert np.any((use > 1.0) & (use > safe_use))   # the case exists: noisy speeds below the warm start break steps
+    projected, broken = solver_module.project_onto(v, v_safe, horizon, cast, margin, knobs)
+    projected_use = np.asarray(solver_module.step_use(projected, horizon, cast, margin, knobs))
+    assert not bool(broken)
+    assert np.all((projected_use <= 1.0) | (projected_use <= safe_use))
+    assert np.all(np.asarray(projected) <= np.asarray(v) + 1e-7)
+    assert float(projected[0]) == float(v[0])
+
+
+def test_projection_takes_the_warm_start_as_it_is(printer, solver):
+    """The reference leaves steps within its rounding slack just above the bound; a profile
+    equal to it is not broken (judged broken, every solve re-ran the reference's passes)."""
+    _, plant = printer
+    reference, grid, _ = solver.feasible_reference(tight_blend_grid(), 0.0, plant, MARGIN)
+    horizon, cast, margin, knobs = solver_inputs(solver, grid, plant)
+    v_safe = jnp.asarray(reference, solver._dtype)
+    use = np.asarray(solver_module.step_use(v_safe, horizon, cast, margin, knobs))
+    assert np.any(use > 1.0) and use.max() <= 1.0 + 1e-3
+    projected, broken = solver_module.project_onto(v_safe, v_safe, horizon, cast, margin, knobs)
+    assert not bool(broken)
+    np.testing.assert_array_equal(np.asarray(projected), np.asarray(v_safe))
+
+
+def test_adam_steps_points_by_the_path_they_stand_for(solver):
+    """Adam moves every coordinate by about the learning rate; a blend's micro-step points move
+    in proportion to their share of path, the lines' at the full rate."""
+    grid = tight_blend_grid()
+    rates = np.asarray(solver_module.point_rates(solver._horizon(grid)))
+    count = grid.count
+    share = 0.5 * (np.concatenate([grid.ds[:count - 1], [0.0]]) + np.concatenate([[0.0], grid.ds[:count - 1]]))
+    np.testing.assert_allclose(rates[:count], np.clip(share / share.max(), solver_module.MIN_POINT_RATE, 1.0),
+                               rtol=1e-5)
+    assert rates[:count].max() == pytest.approx(1.0)
+    assert np.count_nonzero(rates[:count] < 0.05) >= 10   # the blends' points
