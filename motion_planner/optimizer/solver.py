@@ -56,8 +56,7 @@ DT_SOFTNESS = 0.05    # width of the dt clamp's corners, in ln units (5%)
 # at most, the least cut of the speed limit there (a fraction of the profile's speed), the use
 # a cut aims at, and what counts as broken (use above 1 + this).
 REPAIRS, REPAIR_FACTOR, REPAIR_AIM, REPAIR_TOLERANCE = 6, 0.85, 0.97, 0.01
-MIN_POINT_RATE = 1e-3   # least Adam step of a point, relative (point_rates)
-PROJECTIONS = 24   # most rounds of moving Adam's speeds onto the warm start where a step breaks the model (project_onto)
+PROJECTIONS = 8   # most rounds of lowering Adam's speeds onto the warm start where a step breaks the model
 
 
 class Horizon(NamedTuple):
@@ -330,17 +329,6 @@ def repaired_reference(horizon: Horizon, v0, plant: Plant, margin, knobs: Solver
     return v, limit, broken(use)
 
 
-def point_rates(horizon: Horizon):
-    """(n,) Adam's step per point relative to the learning rate: the length of path the point
-    stands for (half of each step beside it) against the longest such. Adam moves every
-    coordinate by about the learning rate whatever its gradient, and on a blend's micro steps
-    (microns long) that noise alone asks accelerations far beyond the motors."""
-    mask = horizon.valid[:-1] & horizon.valid[1:]
-    step = jnp.where(mask, horizon.ds[:-1], 0.0)
-    share = 0.5 * (jnp.concatenate([step, jnp.zeros(1)]) + jnp.concatenate([jnp.zeros(1), step]))
-    return jnp.clip(share / jnp.maximum(jnp.max(share), 1e-12), MIN_POINT_RATE, 1.0)
-
-
 def adam_solve(horizon: Horizon, v0, plant: Plant, margin, v_init, knobs: SolverKnobs,
                iterations: int, saturation: str):
     """(v, cost, costs, current use, dI/dt use, the warm start's dI/dt use) after `iterations`
@@ -360,9 +348,7 @@ def adam_solve(horizon: Horizon, v0, plant: Plant, margin, v_init, knobs: Solver
         best_theta = jnp.where(better, theta, best_theta)
         best_cost = jnp.where(better, value, best_cost)
         updates, state = optimizer.update(jnp.nan_to_num(grad, nan=0.0, posinf=0.0, neginf=0.0), state)
-        return (optax.apply_updates(theta, point_rate * updates), state, best_theta, best_cost), value
-
-    point_rate = point_rates(horizon)
+        return (optax.apply_updates(theta, updates), state, best_theta, best_cost), value
 
     theta0 = logits_from_speeds(v_init, horizon)
     carry = (theta0, optimizer.init(theta0), theta0, jnp.asarray(jnp.inf, theta0.dtype))
@@ -387,36 +373,17 @@ def adam_solve(horizon: Horizon, v0, plant: Plant, margin, v_init, knobs: Solver
 def project_onto(v, v_safe, horizon: Horizon, plant: Plant, margin, knobs: SolverKnobs):
     """Adam's speeds with the points of every step that breaks the hard model (step_use: the
     soft cost lets a violation of about its blend width through, and Adam's last steps
-    oscillate about the bound) moved onto the warm start's step there, v_safe (the reference,
-    hard-model feasible), scaled by the lower of the two points' ratios to it (1 at most): a
-    point above the warm start comes down onto it, and where Adam left both points below it (on
-    a blend's micro steps a small speed difference is a large acceleration) the warm start's
-    step taken uniformly slower asks less (less path acceleration, less back-EMF). No point
-    rises. A moved point can break the step beside it, so rounds repeat, PROJECTIONS at most,
-    until no step breaks; what still breaks then goes to the reference's passes (adam_solve).
-    Everywhere else Adam's speeds stand. Returns (speeds, whether a step still breaks).
-
-    A step counts as broken only where it is also worse than the warm start's: the reference
-    leaves steps within its rounding slack just above 1 (reference.ACCEL_SLACK), which no
-    projection onto it can mend.
-
-    Until this projection (lowering onto v_safe alone, 8 rounds) 24 of the 27 solves of the
-    printer's dynamics jobs ended broken and ran the passes again (about 50 ms a solve); now
-    none do."""
-    safe_use = step_use(v_safe, horizon, plant, margin, knobs)
-
+    oscillate about the bound) lowered onto the warm start's speeds there, v_safe (the
+    reference, hard-model feasible). A lowered point can break the step beside it, so rounds
+    repeat, PROJECTIONS at most, until no step breaks. Everywhere else Adam's speeds stand.
+    Returns (speeds, whether a step still breaks)."""
     def broken(v):
-        use = step_use(v, horizon, plant, margin, knobs)
-        return (use > 1.0) & (use > safe_use)
+        return step_use(v, horizon, plant, margin, knobs) > 1.0
 
     def lower(state):
         rounds, v, bad = state
-        ratio = jnp.where(v_safe > 0, v / jnp.where(v_safe > 0, v_safe, 1.0), 0.0)
-        step_scale = jnp.where(bad, jnp.minimum(jnp.minimum(ratio[:-1], ratio[1:]), 1.0), jnp.inf)
-        scale = jnp.minimum(jnp.concatenate([step_scale, jnp.full(1, jnp.inf)]),
-                            jnp.concatenate([jnp.full(1, jnp.inf), step_scale]))
-        points = jnp.isfinite(scale).at[0].set(False)
-        v = jnp.where(points, jnp.minimum(v, scale * v_safe), v)
+        points = jnp.concatenate([bad, jnp.zeros(1, bool)]) | jnp.concatenate([jnp.zeros(1, bool), bad])
+        v = jnp.where(points.at[0].set(False), jnp.minimum(v, v_safe), v)
         return rounds + 1, v, broken(v)
 
     state = (jnp.asarray(0), v, broken(v))
