@@ -39,6 +39,14 @@ class SampleChunk:
     line: np.ndarray             # (n,) uint32 source line; 0 while at rest in a dwell or after the end
     end_of_job: bool             # the job's last chunk; its last sample is at rest
 
+    ARRAYS = ("positions", "velocities", "accelerations", "axis_positions", "line")   # one row per sample
+
+    @classmethod
+    def concatenate(cls, parts: list["SampleChunk"], end_of_job: bool) -> "SampleChunk":
+        """Consecutive chunks (each starting where the one before ends) as one."""
+        arrays = {name: np.concatenate([getattr(p, name) for p in parts]) for name in cls.ARRAYS}
+        return cls(parts[0].start_time_s, parts[0].interval_s, end_of_job=end_of_job, **arrays)
+
     def __len__(self) -> int:
         return len(self.line)
 

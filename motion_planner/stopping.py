@@ -57,13 +57,12 @@ class ReleasedSamples:
         parts = [c for c in self._chunks if c.end_time_s > time_s + 1e-12]
         if not parts:
             return None
-        interval = parts[0].interval_s
-        first = max(0, int(np.ceil((time_s - parts[0].start_time_s) / interval - 1e-9)))
-        joined = {name: np.concatenate([getattr(c, name) for c in parts])[first:]
-                  for name in ("positions", "velocities", "accelerations", "axis_positions", "line")}
-        if not len(joined["line"]):
+        whole = SampleChunk.concatenate(parts, end_of_job=True)
+        first = max(0, int(np.ceil((time_s - whole.start_time_s) / whole.interval_s - 1e-9)))
+        if first >= len(whole):
             return None
-        return SampleChunk(parts[0].start_time_s + first * interval, interval, end_of_job=True, **joined)
+        return SampleChunk(whole.start_time_s + first * whole.interval_s, whole.interval_s, end_of_job=True,
+                           **{name: getattr(whole, name)[first:] for name in SampleChunk.ARRAYS})
 
 
 def playback_rate(t: np.ndarray, stop_time_s: float, starting: bool = False):
@@ -151,13 +150,6 @@ def hold(at: SampleChunk, start_time_s: float, n: int) -> SampleChunk:
     zero = np.zeros_like(rest)
     return SampleChunk(start_time_s, at.interval_s, rest, zero, zero.copy(),
                        np.repeat(at.axis_positions[-1:], n, axis=0), np.zeros(n, np.uint32), False)
-
-
-def _joined(first: SampleChunk, then: SampleChunk) -> SampleChunk:
-    """Two consecutive chunks as one (then starts where first ends)."""
-    fields = {name: np.concatenate([getattr(first, name), getattr(then, name)])
-              for name in ("positions", "velocities", "accelerations", "axis_positions", "line")}
-    return SampleChunk(first.start_time_s, first.interval_s, end_of_job=then.end_of_job, **fields)
 
 
 def _last_sample(chunk: SampleChunk) -> SampleChunk:
@@ -252,10 +244,9 @@ class StreamControl:
         there (end_job) or holds there until resume(). Nothing to send when nothing moves after
         now; rest_of() (the schedule's rest_sample, asked only when it matters): where the
         released plan rests, if it has run out at rest, which the hold then holds instead of the
-        last sample sent. A pause, too,
-        is as prompt as a halt: a feed hold is what an operator reaches for when something is
-        about to go wrong, and a replacement that reaches a bridge late loses only its first
-        samples there (bridge._on_time_part), it does not fault the job."""
+        last sample sent. A pause, too, is as prompt as a halt: a feed hold is what an operator
+        reaches for when something is about to go wrong, and a replacement that reaches a bridge
+        late loses only its first samples there (bridge._on_time_part), it does not fault the job."""
         if self.mode != RUNNING:
             self.starved = False   # a pause or a cancel owns the rest now: no resume by itself
             if end_job and self.mode == PAUSED:  # a paused job is cancelled: it rests already
@@ -278,7 +269,7 @@ class StreamControl:
             self.end_s = self.sent_until_s
             return []
         if rest_at is not None:   # the plan rests just past what was released: the stop ends there too
-            tail = _joined(tail, rest_at)
+            tail = SampleChunk.concatenate([tail, rest_at], end_of_job=rest_at.end_of_job)
         stop = stop_on_path(tail, self.stop_time_s)
         stop.end_of_job = end_job
         self.rest_plan_s = tail.start_time_s + 0.5 * (len(stop) - 1) * self.interval_s

@@ -8,6 +8,7 @@ from machine_models.config import load_machine
 from motion_planner.ingest.moves import MoveBatch
 from motion_planner.optimizer.path import BlendedPath, GridSettings
 from motion_planner.optimizer.timing import PathSampler
+from motion_planner.setpoint_schedule import SampleChunk
 from motion_planner.trapezoid.limits import replace_limits
 
 DT = 0.001
@@ -152,7 +153,7 @@ def test_streaming_in_stretches_equals_all_at_once(printer):
     for begin, end in zip(cuts[:-1], cuts[1:]):
         pieces.add(s[begin:end + 1], v[begin:end + 1], end_of_job=end == len(s) - 1)
         taken += sample_all(pieces, 23)
-    for name in ("positions", "velocities", "accelerations", "axis_positions", "line"):
+    for name in SampleChunk.ARRAYS:
         np.testing.assert_allclose(joined(taken, name), joined(reference, name), rtol=1e-12, atol=1e-12)
     assert taken[-1].end_of_job and not any(c.end_of_job for c in taken[:-1])
     assert np.allclose(np.diff(joined(taken, "times")), DT)

@@ -7,6 +7,7 @@ import pytest
 
 from machine_fixtures import hand_limits_machine
 from motion_planner.ingest.moves import MoveBatch
+from motion_planner.setpoint_schedule import SampleChunk
 from motion_planner.trapezoid import (PlannerSettings, SetpointSampler, TrapezoidPlanner, plan_moves,
                                       sample_blocks)
 from motion_planner.trapezoid.limits import replace_limits
@@ -34,8 +35,7 @@ def zigzag_job():
 
 
 def join(chunks):
-    return {name: np.concatenate([getattr(c, name) for c in chunks])
-            for name in ("positions", "velocities", "accelerations", "axis_positions", "line")}
+    return {name: np.concatenate([getattr(c, name) for c in chunks]) for name in SampleChunk.ARRAYS}
 
 
 def test_chunks_of_any_size_and_streamed_blocks_give_the_same_samples(machine):
